@@ -4,6 +4,8 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 ARGS ?=
+# MuJoCo renders headless through Mesa's software EGL.
+export MUJOCO_GL ?= egl
 
 .PHONY: install run bench test test-slow lint format clean
 

@@ -1,0 +1,101 @@
+"""The two seams between the robot loop and hardware (SPEC §4): a camera and an arm.
+
+Coordinates are table coordinates in metres: x right and y away from the arm as seen
+on the table, z up from the table surface; yaw is the gripper's rotation about z, in
+radians. Every backend (the MuJoCo stand-in, the Katana adapter) implements these.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+IMAGE_SHAPE = (480, 640, 3)  # the overhead camera's RGB frame, uint8
+
+
+class CameraError(RuntimeError):
+    """The camera gave no usable frame."""
+
+
+class ArmError(RuntimeError):
+    """The arm could not carry out a motor primitive."""
+
+
+class WorkspaceError(ArmError):
+    """A target lies outside the arm's workspace; nothing was moved."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Workspace:
+    """An axis-aligned box of reachable gripper positions, in table metres."""
+
+    x: tuple[float, float]
+    y: tuple[float, float]
+    z: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        for name, (low, high) in (("x", self.x), ("y", self.y), ("z", self.z)):
+            if not low < high:
+                raise ValueError(f"workspace.{name}={[low, high]!r}: expected low < high")
+
+    def contains(self, x: float, y: float, z: float) -> bool:
+        """Whether the point lies inside the box (bounds included)."""
+        return (
+            self.x[0] <= x <= self.x[1]
+            and self.y[0] <= y <= self.y[1]
+            and self.z[0] <= z <= self.z[1]
+        )
+
+    def check(self, x: float, y: float, z: float) -> None:
+        """Raises `WorkspaceError` naming the point and the box if it lies outside."""
+        if not self.contains(x, y, z):
+            raise WorkspaceError(
+                f"target (x={x:.4f}, y={y:.4f}, z={z:.4f}) m is outside the workspace "
+                f"x in {list(self.x)}, y in {list(self.y)}, z in {list(self.z)}"
+            )
+
+
+@runtime_checkable
+class Camera(Protocol):
+    """The overhead camera (paper §III-B step 1)."""
+
+    def snapshot(self) -> np.ndarray:
+        """One RGB uint8 frame of shape `IMAGE_SHAPE`; raises `CameraError` on failure."""
+        ...
+
+
+@runtime_checkable
+class Arm(Protocol):
+    """The motor primitives of paper §III-B step 7, in table coordinates (metres).
+
+    Each primitive checks the workspace before moving and raises `WorkspaceError`
+    (nothing moved) or `ArmError` (the move failed).
+    """
+
+    workspace: Workspace
+
+    def reach(self, x: float, y: float, z: float, yaw: float) -> None:
+        """Moves the open gripper to hover at (x, y, z) with the given yaw."""
+        ...
+
+    def move_down(self, z: float) -> None:
+        """Lowers the gripper vertically to height z."""
+        ...
+
+    def move_up(self, z: float) -> None:
+        """Raises the gripper vertically to height z."""
+        ...
+
+    def grasp(self) -> bool:
+        """Closes the gripper; returns whether a block is now held."""
+        ...
+
+    def release(self) -> None:
+        """Opens the gripper, letting go of any held block."""
+        ...
+
+    def move_out_of_view(self) -> None:
+        """Parks the arm where it does not block the overhead camera."""
+        ...
