@@ -1,0 +1,105 @@
+"""An OpenCV camera behind the `Camera` seam: a device index or a video file.
+
+`OpenCVCamera(0)` opens the first video device (V4L2 on Linux); `OpenCVCamera("run.avi")`
+replays a recording, one frame per `snapshot()`, and raises `CameraError` at its end, so a
+play loop can be run offline on a video of the real set-up or of the MuJoCo stand-in
+(any file OpenCV's FFmpeg backend reads: MJPG .avi, mp4v .mp4, FFV1 ...). Frames come back
+as RGB (OpenCV decodes to BGR).
+
+Size. A device is asked for `size` (width, height) through CAP_PROP_FRAME_WIDTH/HEIGHT;
+drivers may ignore that, and files have their own size, so every frame of another size is
+resized to `size` (INTER_AREA when shrinking, INTER_LINEAR when enlarging). A different
+aspect ratio is stretched, not cropped: calibrate the camera (table homography) on the
+frames this class returns, never on raw device frames. The default, (640, 480), is the
+seam's `IMAGE_SHAPE`; the play loop expects that.
+"""
+
+from __future__ import annotations
+
+import os
+
+import cv2
+import numpy as np
+
+from jaxcur.robot.seams import IMAGE_SHAPE, CameraError
+
+DEFAULT_SIZE = (IMAGE_SHAPE[1], IMAGE_SHAPE[0])  # (width, height)
+
+
+class OpenCVCamera:
+    """`cv2.VideoCapture` on a device index or a video file path, as a `Camera`.
+
+    `warmup` frames are read and discarded at construction (let a webcam's auto-exposure
+    and white balance settle; 10-30 is typical, 0 for files). Raises `CameraError`, naming
+    the source, when the source cannot be opened or a warm-up frame cannot be read.
+    """
+
+    def __init__(
+        self,
+        source: int | str | os.PathLike[str],
+        size: tuple[int, int] = DEFAULT_SIZE,
+        warmup: int = 0,
+    ) -> None:
+        if len(size) != 2 or not all(
+            isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in size
+        ):
+            raise ValueError(f"size={size!r}: expected (width, height), two positive integers")
+        if isinstance(warmup, bool) or not isinstance(warmup, int) or warmup < 0:
+            raise ValueError(f"warmup={warmup!r}: expected an integer >= 0")
+        if isinstance(source, bool) or not isinstance(source, (int, str, os.PathLike)):
+            raise ValueError(f"source={source!r}: expected a device index or a file path")
+        self.source: int | str = source if isinstance(source, int) else os.fspath(source)
+        self.size = (int(size[0]), int(size[1]))
+        self._capture: cv2.VideoCapture | None = cv2.VideoCapture(self.source)
+        if not self._capture.isOpened():
+            self._capture.release()
+            self._capture = None
+            raise CameraError(f"camera {self.source!r}: cannot open the device or file")
+        if isinstance(self.source, int):
+            self._capture.set(cv2.CAP_PROP_FRAME_WIDTH, self.size[0])
+            self._capture.set(cv2.CAP_PROP_FRAME_HEIGHT, self.size[1])
+        for _ in range(warmup):
+            self._read()
+
+    def _read(self) -> np.ndarray:
+        if self._capture is None:
+            raise CameraError(f"camera {self.source!r}: closed")
+        ok, frame = self._capture.read()
+        if not ok or frame is None:
+            raise CameraError(
+                f"camera {self.source!r}: no frame (end of the file, or the device was "
+                "unplugged or stopped)"
+            )
+        return frame
+
+    def snapshot(self) -> np.ndarray:
+        """The next frame as RGB uint8 of shape (height, width, 3) = `IMAGE_SHAPE` by default."""
+        frame = self._read()
+        if frame.dtype != np.uint8:
+            raise CameraError(f"camera {self.source!r}: {frame.dtype} frames, expected uint8")
+        if frame.ndim == 2:
+            rgb = cv2.cvtColor(frame, cv2.COLOR_GRAY2RGB)
+        elif frame.ndim == 3 and frame.shape[2] == 3:
+            rgb = cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
+        elif frame.ndim == 3 and frame.shape[2] == 4:
+            rgb = cv2.cvtColor(frame, cv2.COLOR_BGRA2RGB)
+        else:
+            raise CameraError(f"camera {self.source!r}: frames of shape {frame.shape}")
+        width, height = self.size
+        if rgb.shape[:2] != (height, width):
+            shrink = rgb.shape[0] * rgb.shape[1] > width * height
+            interpolation = cv2.INTER_AREA if shrink else cv2.INTER_LINEAR
+            rgb = cv2.resize(rgb, (width, height), interpolation=interpolation)
+        return np.ascontiguousarray(rgb)
+
+    def close(self) -> None:
+        """Releases the device or file; later snapshots raise `CameraError`."""
+        if self._capture is not None:
+            self._capture.release()
+            self._capture = None
+
+    def __enter__(self) -> OpenCVCamera:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
