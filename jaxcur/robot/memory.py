@@ -28,11 +28,13 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Protocol
 
+import cv2
 import numpy as np
 
+from jaxcur.robot.attention import IMAGE_HW, Surface
 from jaxcur.robot.sim import BLOCK_SIZE
 
-REST_RADIUS = 0.6 * BLOCK_SIZE  # a block resting on another has its centre this close
+REST_TOL = 0.001  # metres: slack on "the centre lies over the lower block's face"
 
 
 class DetectionLike(Protocol):
@@ -49,6 +51,8 @@ class CalibrationLike(Protocol):
     def pixel_to_table(self, uv: np.ndarray, z: float) -> np.ndarray: ...
 
     def table_to_pixel(self, xyz: np.ndarray) -> np.ndarray: ...
+
+    def image_angle_to_yaw(self, uv: np.ndarray, angle_deg: float, z: float) -> float: ...
 
 
 class WorldModelError(RuntimeError):
@@ -122,13 +126,13 @@ class WorldModel:
 
 
 @dataclasses.dataclass(frozen=True)
-class Placement:
-    """Where a block was put: the table point, the target stack's height and top block."""
+class Target:
+    """Where a block is put: the table point, the stack's height and its top block."""
 
     x: float
     y: float
     state: int  # height of the stack placed upon, 0 = the floor
-    target: str | None  # the target stack's top block, None on the floor
+    below: str | None  # the stack's top block, None on the floor
 
 
 @dataclasses.dataclass(frozen=True)
@@ -142,13 +146,9 @@ class Inference:
     missing: tuple[str, ...]  # blocks neither seen nor beneath a seen block
 
 
-def image_yaw(angle_deg: float) -> float:
-    """A detection's image angle to a table yaw (radians, modulo pi/2).
-
-    Image v points opposite to table y, so an angle counter-clockwise in the image is
-    clockwise on the table.
-    """
-    return math.radians(-angle_deg) % (math.pi / 2)
+def _yaw(calibration: CalibrationLike, detection: DetectionLike, height: int) -> float:
+    uv = np.asarray(detection.centroid, dtype=float)
+    return float(calibration.image_angle_to_yaw(uv, detection.angle_deg, height * BLOCK_SIZE))
 
 
 def _table_xy(calibration: CalibrationLike, detection: DetectionLike, height: int) -> np.ndarray:
@@ -169,7 +169,7 @@ def initial_model(
     blocks = {}
     for colour in colours:
         x, y = _table_xy(calibration, detections[colour], 1)
-        yaw = image_yaw(detections[colour].angle_deg)
+        yaw = _yaw(calibration, detections[colour], 1)
         blocks[colour] = BlockBelief(colour, float(x), float(y), yaw, 1, None, True)
     return WorldModel(blocks)
 
@@ -177,14 +177,14 @@ def initial_model(
 def update(
     model: WorldModel,
     placed: str,
-    placement: Placement,
+    target: Target,
     detections: Mapping[str, DetectionLike],
     calibration: CalibrationLike,
     moved_tol: float = 0.006,
     place_tol: float = 0.009,
 ) -> tuple[WorldModel, Inference]:
     """The memory update after a placement (paper §III-A, §III-B steps 9–10)."""
-    return _reconcile(model, placed, detections, calibration, moved_tol, placement, place_tol)
+    return _reconcile(model, placed, detections, calibration, moved_tol, target, place_tol)
 
 
 def refresh(
@@ -218,7 +218,7 @@ def _reconcile(
     detections: Mapping[str, DetectionLike],
     calibration: CalibrationLike,
     moved_tol: float,
-    placement: Placement | None,
+    target: Target | None,
     place_tol: float,
 ) -> tuple[WorldModel, Inference]:
     unknown = sorted(set(detections) - set(model.blocks))
@@ -226,7 +226,7 @@ def _reconcile(
         raise WorldModelError(
             f"detections of unknown blocks {unknown}; known: {sorted(model.blocks)}"
         )
-    target = placement.target if placement is not None else None
+    base = target.below if target is not None else None
     # rules 1-2: which blocks stayed put; a stack stays only up to its first moved block
     kept: dict[str, BlockBelief] = {}
     for stack in model.stacks():
@@ -234,7 +234,7 @@ def _reconcile(
             if colour == placed:
                 break
             above = stack[level + 1] if level + 1 < len(stack) else None
-            covered = (above is not None and above != placed) or colour == target
+            covered = (above is not None and above != placed) or colour == base
             belief = model.blocks[colour]
             if not _unmoved(belief, covered, detections.get(colour), calibration, moved_tol):
                 break
@@ -251,7 +251,7 @@ def _reconcile(
         if detection is not None and colour in kept and colour not in covered:
             x, y = _table_xy(calibration, detection, belief.height)
             belief = dataclasses.replace(belief, x=float(x), y=float(y))
-            belief = dataclasses.replace(belief, yaw=image_yaw(detection.angle_deg))
+            belief = dataclasses.replace(belief, yaw=_yaw(calibration, detection, belief.height))
         new[colour] = dataclasses.replace(belief, visible=detection is not None)
     # rule 4: a block neither seen nor covered is missing; its old belief is kept
     missing = [c for c in model.blocks if c not in detections and c not in covered]
@@ -259,9 +259,9 @@ def _reconcile(
         new[colour] = dataclasses.replace(model.blocks[colour], visible=False)
     result = WorldModel({c: new[c] for c in model.blocks})
     remaining = 0
-    if target is not None:
-        remaining = sum(1 for c in model.stack_of(target) if c in kept)
-    return result, _infer(result, placed, placement, place_tol, moved, tuple(missing), remaining)
+    if base is not None:
+        remaining = sum(1 for c in model.stack_of(base) if c in kept)
+    return result, _infer(result, placed, target, place_tol, moved, tuple(missing), remaining)
 
 
 def _landed(
@@ -273,38 +273,76 @@ def _landed(
     """Rule 3: the block rests on the highest free block beneath its centre, else the floor.
 
     A cube resting on another has its centre over the other's face (else it tips), so
-    "beneath" is: within `REST_RADIUS` of the lower block's centre.
+    "beneath" is: the centre lies inside the lower block's square (within `REST_TOL`).
     """
-    yaw = image_yaw(detection.angle_deg)
     covered = {b.below for b in beliefs.values()}
     candidates = sorted(
         (b for b in beliefs.values() if b.colour not in covered), key=lambda b: -b.height
     )
     for support in candidates:
         x, y = _table_xy(calibration, detection, support.height + 1)
-        if math.hypot(x - support.x, y - support.y) < REST_RADIUS:
+        if _over_face(support, x, y):
+            yaw = _yaw(calibration, detection, support.height + 1)
             return BlockBelief(
                 colour, float(x), float(y), yaw, support.height + 1, support.colour, True
             )
     x, y = _table_xy(calibration, detection, 1)
-    return BlockBelief(colour, float(x), float(y), yaw, 1, None, True)
+    return BlockBelief(colour, float(x), float(y), _yaw(calibration, detection, 1), 1, None, True)
+
+
+def _over_face(block: BlockBelief, x: float, y: float) -> bool:
+    """Whether (x, y) lies over the block's top face (in the block's own frame)."""
+    c, s = math.cos(block.yaw), math.sin(block.yaw)
+    dx, dy = x - block.x, y - block.y
+    along, across = c * dx + s * dy, -s * dx + c * dy
+    return max(abs(along), abs(across)) < BLOCK_SIZE / 2 + REST_TOL
 
 
 def _infer(
     model: WorldModel,
     placed: str | None,
-    placement: Placement | None,
+    target: Target | None,
     place_tol: float,
     moved: Sequence[str],
     missing: tuple[str, ...],
     remaining: int,
 ) -> Inference:
     moved_others = tuple(c for c in moved if c != placed)
-    if placed is None or placement is None:
+    if placed is None or target is None:
         return Inference(True, 0, 0, moved_others, missing)
     belief = model.blocks[placed]
-    at_point = math.hypot(belief.x - placement.x, belief.y - placement.y) <= place_tol
-    stable = belief.height == placement.state + 1 and belief.below == placement.target and at_point
+    at_point = math.hypot(belief.x - target.x, belief.y - target.y) <= place_tol
+    stable = belief.height == target.state + 1 and belief.below == target.below and at_point
     # after a fall, s' is what is left of the target stack (k of SPEC §1), at least 1
-    next_state = placement.state + 1 if stable else max(1, remaining)
+    next_state = target.state + 1 if stable else max(1, remaining)
     return Inference(stable, next_state, belief.height, moved_others, missing)
+
+
+def footprint(
+    belief: BlockBelief, z: float, calibration: CalibrationLike, shape: tuple[int, int] = IMAGE_HW
+) -> np.ndarray:
+    """The block's square footprint, seen at height z, as a bool image mask."""
+    half = BLOCK_SIZE / 2
+    c, s = math.cos(belief.yaw), math.sin(belief.yaw)
+    corners = np.array([[-half, -half], [half, -half], [half, half], [-half, half]])
+    xy = corners @ np.array([[c, s], [-s, c]]) + [belief.x, belief.y]
+    uv = calibration.table_to_pixel(np.column_stack([xy, np.full(4, z)]))
+    mask = np.zeros(shape, dtype=np.uint8)
+    cv2.fillConvexPoly(mask, np.rint(uv).astype(np.int32), 1)
+    return mask.astype(bool)
+
+
+def surfaces(
+    model: WorldModel, calibration: CalibrationLike, shape: tuple[int, int] = IMAGE_HW
+) -> list[Surface]:
+    """The stacks as attention sees them (paper §III-A "Attention", Fig. 3(d)).
+
+    `top` is the top block's footprint at its top face; `support` is the intersection of the
+    footprints of all the stack's blocks, each projected at the stack's top surface.
+    """
+    result = []
+    for stack in model.stacks():
+        z = len(stack) * BLOCK_SIZE
+        prints = [footprint(model.blocks[c], z, calibration, shape) for c in stack]
+        result.append(Surface(len(stack), prints[-1], np.logical_and.reduce(prints)))
+    return result

@@ -35,6 +35,11 @@ COLOURS: dict[str, tuple[float, float, float]] = {
 BOARD_SQUARE = 0.02  # metres, the calibration checkerboard's squares
 BOARD_SQUARES = (8, 6)  # squares along x and y: 7×5 inner corners
 BOARD_HIDDEN = (0.0, 0.0, -1.0)  # below the table, out of view
+# The fingers, in the gripper frame (its origin at the held block's centre): half-sizes,
+# their centres' offset along the gripper's x axis, and their height above the origin.
+FINGER = (0.003, 0.012, 0.012)
+FINGER_X = BLOCK_SIZE / 2 + 0.004
+FINGER_Z = 0.008  # bottom 4 mm below the block's centre, 8.5 mm above its bottom face
 SIM_WORKSPACE = Workspace(x=(-0.25, 0.25), y=(-0.35, 0.2), z=(0.0, 0.35))
 WELD = 'solref="0.004 1" solimp="0.99 0.999 0.001"'  # a stiff weld: the block barely lags
 
@@ -110,7 +115,7 @@ def scene_xml(config: SimConfig) -> str:
         if (i + j) % 2 == 0
     ]
     board_half = (nx * BOARD_SQUARE / 2 + 0.02, ny * BOARD_SQUARE / 2 + 0.02)
-    finger = 'type="box" size="0.003 0.012 0.02" rgba="0.3 0.3 0.32 1" material="matte"'
+    finger = f'type="box" size="{FINGER[0]} {FINGER[1]} {FINGER[2]}" rgba="0.3 0.3 0.32 1"'
     return f"""
 <mujoco model="jaxcur_blockworld">
   <compiler angle="radian"/>
@@ -134,8 +139,8 @@ def scene_xml(config: SimConfig) -> str:
     <body name="gripper" mocap="true" pos="0 -0.35 0.3">
       <geom name="wrist" type="box" size="0.015 0.015 0.01" pos="0 0 0.035"
             rgba="0.3 0.3 0.32 1" material="matte" contype="0" conaffinity="0"/>
-      <geom name="finger_l" pos="{-half - 0.004} 0 0.005" {finger}/>
-      <geom name="finger_r" pos="{half + 0.004} 0 0.005" {finger}/>
+      <geom name="finger_l" pos="{-FINGER_X} 0 {FINGER_Z}" {finger} material="matte"/>
+      <geom name="finger_r" pos="{FINGER_X} 0 {FINGER_Z}" {finger} material="matte"/>
     </body>
     <body name="board" mocap="true" pos="{" ".join(map(str, BOARD_HIDDEN))}">
       <geom type="box" size="{board_half[0]} {board_half[1]} 0.001" pos="0 0 0"

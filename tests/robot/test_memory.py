@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 
 from jaxcur.robot.memory import (
-    Placement,
+    Target,
     WorldModel,
     WorldModelError,
     initial_model,
     refresh,
+    surfaces,
     update,
 )
 from jaxcur.robot.sim import BLOCK_SIZE
@@ -26,6 +27,9 @@ class Pinhole:
         uv = np.asarray(uv, dtype=float)
         scale = (CAMERA_Z - z) / CAMERA_Z / FOCAL
         return np.stack([(uv[..., 0] - 320) * scale, (240 - uv[..., 1]) * scale], axis=-1)
+
+    def image_angle_to_yaw(self, uv, angle_deg, z):
+        return np.radians(-angle_deg) % (np.pi / 2)  # image v points opposite to table y
 
     def table_to_pixel(self, xyz):
         xyz = np.asarray(xyz, dtype=float)
@@ -75,9 +79,9 @@ def _stack_three():
     bx, by = START["blue"]
     frame = {"red": seen("red", bx, by, 2), "green": seen("green", *START["green"], 1)}
     frame["yellow"] = seen("yellow", *START["yellow"], 1)
-    model, first = update(model, "red", Placement(bx, by, 1, "blue"), frame, CAL)
+    model, first = update(model, "red", Target(bx, by, 1, "blue"), frame, CAL)
     frame = {"green": seen("green", bx, by + 0.002, 3), "yellow": frame["yellow"]}
-    model, second = update(model, "green", Placement(bx, by, 2, "red"), frame, CAL)
+    model, second = update(model, "green", Target(bx, by, 2, "red"), frame, CAL)
     return model, first, second
 
 
@@ -101,7 +105,7 @@ def test_a_topple_is_falling_and_what_remains_sets_the_next_state():
         "green": seen("green", bx, by - 0.045, 1, angle=20.0),
         "red": seen("red", bx, by, 2),
     }
-    model, outcome = update(model, "yellow", Placement(bx, by, 3, "green"), frame, CAL)
+    model, outcome = update(model, "yellow", Target(bx, by, 3, "green"), frame, CAL)
     assert not outcome.stable and outcome.next_state == 2
     assert outcome.moved == ("green",)
     assert model.heights() == {"red": 2, "green": 1, "blue": 1, "yellow": 1}
@@ -115,7 +119,7 @@ def test_a_sliver_of_the_block_beneath_does_not_move_it():
     frame = {c: seen(c, *START[c], 1) for c in ("green", "yellow")}
     frame["red"] = seen("red", bx + 0.008, by, 2)
     frame["blue"] = seen("blue", bx - 0.0085, by, 1)
-    model, outcome = update(model, "red", Placement(bx + 0.008, by, 1, "blue"), frame, CAL)
+    model, outcome = update(model, "red", Target(bx + 0.008, by, 1, "blue"), frame, CAL)
     assert outcome.stable and outcome.moved == ()
     assert model.blocks["blue"].x == pytest.approx(bx, abs=1e-9)
     assert model.blocks["red"].height == 2
@@ -126,7 +130,7 @@ def test_a_block_landing_off_the_point_is_falling():
     bx, by = START["blue"]
     frame = {c: seen(c, *START[c], 1) for c in ("green", "yellow", "blue")}
     frame["red"] = seen("red", bx + 0.03, by, 1)
-    model, outcome = update(model, "red", Placement(bx + 0.014, by, 1, "blue"), frame, CAL)
+    model, outcome = update(model, "red", Target(bx + 0.014, by, 1, "blue"), frame, CAL)
     assert not outcome.stable and outcome.next_state == 1
     assert model.heights() == dict.fromkeys(COLOURS, 1)
 
@@ -136,7 +140,7 @@ def test_a_falling_block_can_land_on_a_neighbour():
     gx, gy = START["green"]
     frame = {c: seen(c, *START[c], 1) for c in ("blue", "yellow")}
     frame["red"] = seen("red", gx + 0.003, gy, 2)  # green is hidden under red now
-    model, outcome = update(model, "red", Placement(*START["blue"], 1, "blue"), frame, CAL)
+    model, outcome = update(model, "red", Target(*START["blue"], 1, "blue"), frame, CAL)
     assert not outcome.stable
     assert model.blocks["red"].height == 2 and model.blocks["red"].below == "green"
 
@@ -146,7 +150,7 @@ def test_picking_from_a_stack_uncovers_the_block_below():
     bx, by = START["blue"]
     frame = {"red": seen("red", bx, by, 2), "yellow": seen("yellow", *START["yellow"], 1)}
     frame["green"] = seen("green", -0.15, 0.08, 1)
-    model, outcome = update(model, "green", Placement(-0.15, 0.08, 0, None), frame, CAL)
+    model, outcome = update(model, "green", Target(-0.15, 0.08, 0, None), frame, CAL)
     assert outcome.stable and outcome.next_state == 1
     assert model.heights() == {"red": 2, "green": 1, "blue": 1, "yellow": 1}
     assert model.blocks["red"].visible
@@ -178,3 +182,21 @@ def test_unknown_colour_is_an_error():
 def test_json_round_trip():
     model, _, _ = _stack_three()
     assert WorldModel.from_dict(model.to_dict()) == model
+
+
+def test_surfaces_intersect_the_footprints_through_a_stack():
+    model = start_model()
+    bx, by = START["blue"]
+    frame = {c: seen(c, *START[c], 1) for c in ("green", "yellow")}
+    frame["red"] = seen("red", bx + 0.01, by, 2)
+    model, _ = update(model, "red", Target(bx + 0.01, by, 1, "blue"), frame, CAL)
+    by_height = {s.height: s for s in surfaces(model, CAL)}
+    assert sorted(s.height for s in surfaces(model, CAL)) == [1, 1, 2]
+    stack = by_height[2]
+    # 25 mm faces at 2 blocks' height span 25 * 1.2 / (1.2 - 0.05) ≈ 26 px; 10 mm overlap lost
+    assert 24 <= stack.top.any(axis=0).sum() <= 28
+    assert 13 <= stack.support.any(axis=0).sum() <= 17
+    assert not (stack.support & ~stack.top).any()
+    cols = np.flatnonzero(stack.support.any(axis=0))
+    u_blue_right = CAL.table_to_pixel(np.array([bx + BLOCK_SIZE / 2, by, 2 * BLOCK_SIZE]))[0]
+    assert abs(cols.max() - u_blue_right) <= 1

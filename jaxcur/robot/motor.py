@@ -1,0 +1,74 @@
+"""Motor: pick and place from calibrated positions and memory heights (paper §III-A "Motor").
+
+The primitives of §III-B step 7 (reach, grasp, move up, move down, release, move out of
+view) composed into a pick and a place. Positions come from the calibrated camera and the
+world model; the place is gentle, releasing the block `release_gap` above the highest
+surface at the point, with a fixed orientation (the paper fixed it too), then the arm moves
+out of the camera's view.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from jaxcur.config import ConfigError
+from jaxcur.robot.seams import Arm
+from jaxcur.robot.sim import BLOCK_SIZE
+
+
+@dataclasses.dataclass(frozen=True)
+class MotorConfig:
+    """Heights of the pick-and-place moves, in table metres."""
+
+    travel_height: float = 0.12  # gripper height for moves between pick and place
+    release_gap: float = 0.001  # the block's bottom this far above the surface at release
+    place_yaw: float = 0.0  # the fixed orientation blocks are placed with, radians
+
+    def __post_init__(self) -> None:
+        if not BLOCK_SIZE * 4 <= self.travel_height <= 0.3:
+            raise ConfigError(
+                f"motor.travel_height={self.travel_height!r}: expected metres in "
+                f"[{BLOCK_SIZE * 4}, 0.3] (above a 3-stack carrying a block)"
+            )
+        if not 0.0 <= self.release_gap <= 0.01:
+            raise ConfigError(
+                f"motor.release_gap={self.release_gap!r}: expected metres in [0, 0.01]"
+            )
+
+
+def grasp_yaw(block_yaw: float) -> float:
+    """The gripper yaw closest to 0 that lines the fingers up with the cube's faces."""
+    quarter = math.pi / 2
+    return (block_yaw + quarter / 2) % quarter - quarter / 2
+
+
+def pick(
+    arm: Arm, x: float, y: float, top_z: float, yaw: float, config: MotorConfig = MotorConfig()
+) -> bool:
+    """Reach above the block whose top face is at `top_z`, move down to its centre, grasp,
+    move up; returns whether the block is held."""
+    arm.reach(x, y, config.travel_height, yaw)
+    arm.move_down(top_z - BLOCK_SIZE / 2)
+    held = arm.grasp()
+    if not held:
+        arm.release()
+    arm.move_up(config.travel_height)
+    return held
+
+
+def place(
+    arm: Arm,
+    x: float,
+    y: float,
+    surface_z: float,
+    yaw: float,
+    config: MotorConfig = MotorConfig(),
+) -> None:
+    """Reach above (x, y), lower the block gently onto the surface at `surface_z`, release,
+    and move out of the camera's view."""
+    arm.reach(x, y, config.travel_height, yaw)
+    arm.move_down(surface_z + BLOCK_SIZE / 2 + config.release_gap)
+    arm.release()
+    arm.move_up(config.travel_height)
+    arm.move_out_of_view()

@@ -1,0 +1,549 @@
+"""The curious play loop: the paper's 12-step procedure (§III-B) on a robot.
+
+One interaction: (1) snapshot, (2) perception, (3) memory update, (4) the value system ranks
+the available (state, action) pairs, (5) attention finds a placement point for the best pair
+the scene admits, (6) a block outside that field is picked at random, (7) the motor
+primitives move it, (8) the predictor predicts, (9–10) the outcome is perceived and
+inferred, (11) the predictor, transition model and values are updated. The agent is the
+batch engine's (`jaxcur.agent.make_agent`), one agent, unbatched, each function jitted once.
+
+After every interaction one row is appended to `interactions.parquet` and the learner, the
+world model and (on the stand-in) the physics state are checkpointed atomically to
+`checkpoint.npz` (arrays and JSON text; loaded without pickle). Every random draw of an
+interaction comes from (seed, interaction), so a resumed run repeats exactly what the
+uninterrupted run would have done.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import cv2
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pandas as pd
+
+from jaxcur.agent import AgentState, make_agent
+from jaxcur.config import N_ACTIONS, AgentConfig, ConfigError, agent_params
+from jaxcur.experiment import tables
+from jaxcur.results import atomic_path, write_atomic
+from jaxcur.robot import attention, memory, motor, perception
+from jaxcur.robot.calibration import Calibration
+from jaxcur.robot.faults import FaultConfig, FaultInjector
+from jaxcur.robot.memory import Inference, Target, WorldModel
+from jaxcur.robot.motor import MotorConfig
+from jaxcur.robot.overlay import draw_overlay
+from jaxcur.robot.safety import SafetyConfig, SafetyMonitor
+from jaxcur.robot.seams import Arm, Camera, CameraError
+from jaxcur.robot.sim import BLOCK_SIZE, Sim
+
+METHODS = ("curiosity", "optimistic", "random")
+LOG_NAME = "interactions.parquet"
+CHECKPOINT_NAME = "checkpoint.npz"
+START_STREAM = 2**32 - 1  # the random stream of the start-up snapshot (interactions use k)
+
+
+@dataclasses.dataclass(frozen=True)
+class PlayConfig:
+    """One play run (paper §IV-B: four blocks, towers of at most three)."""
+
+    interactions: int = 150
+    seed: int = 0
+    method: str = "curiosity"
+    agent: AgentConfig = dataclasses.field(default_factory=AgentConfig)
+    max_height: int = 3
+    retries: int = 3  # re-perceive / re-grasp attempts before a clean stop
+    play_area: tuple[float, float] = (0.14, 0.1)  # |x|, |y| limits of floor placements, m
+    motor: MotorConfig = dataclasses.field(default_factory=MotorConfig)
+    safety: SafetyConfig = dataclasses.field(default_factory=SafetyConfig)
+    perception: perception.PerceptionConfig = dataclasses.field(
+        default_factory=perception.PerceptionConfig
+    )
+    faults: FaultConfig = dataclasses.field(default_factory=FaultConfig)
+
+    def __post_init__(self) -> None:
+        for key, minimum in (("interactions", 1), ("seed", 0), ("retries", 0)):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+                raise ConfigError(f"{key}={value!r}: expected an integer >= {minimum}")
+        if self.method not in METHODS:
+            raise ConfigError(f"method={self.method!r}: expected one of {list(METHODS)}")
+        if self.max_height != 3:
+            raise ConfigError(
+                f"max_height={self.max_height!r}: the stand-in's four blocks and the paper "
+                "(§IV-B) limit towers to 3"
+            )
+
+
+class PlayStoppedError(RuntimeError):
+    """The loop stopped cleanly (state saved) because a fault could not be handled."""
+
+
+@dataclasses.dataclass
+class Rig:
+    """The robot the loop drives: the seams, the calibration, and sim-only extras."""
+
+    camera: Camera
+    arm: Arm
+    calibration: Calibration
+    colours: tuple[str, ...]
+    sim: Sim | None = None
+    injector: FaultInjector | None = None
+
+    def reseed(self, seed: int, step: int) -> None:
+        """Gives the stand-in's noise sources the interaction's own streams."""
+        for i, part in enumerate((self.camera, self.arm)):
+            if hasattr(part, "rng"):
+                part.rng = np.random.default_rng([seed, step, 1 + i])
+
+    def physics_state(self) -> np.ndarray:
+        """The stand-in's full physics state (empty on real hardware)."""
+        if self.sim is None:
+            return np.zeros(0)
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        state = np.empty(mujoco.mj_stateSize(self.sim.model, spec))
+        mujoco.mj_getState(self.sim.model, self.sim.data, state, spec)
+        return state
+
+    def restore_physics(self, state: np.ndarray) -> None:
+        """Puts the stand-in back into a saved physics state."""
+        if self.sim is not None and state.size:
+            spec = mujoco.mjtState.mjSTATE_INTEGRATION
+            mujoco.mj_setState(self.sim.model, self.sim.data, state, spec)
+            mujoco.mj_forward(self.sim.model, self.sim.data)
+
+
+def rank_pairs(q: np.ndarray, available: np.ndarray, chosen: tuple[int, int], rng) -> list:
+    """The available pairs, the agent's choice first, then by Q (ties in random order)."""
+    pairs = [(int(s), int(a)) for s, a in zip(*np.nonzero(available), strict=True)]
+    jitter = rng.permutation(len(pairs))
+    order = sorted(range(len(pairs)), key=lambda i: (-float(q[pairs[i]]), jitter[i]))
+    ranked = [pairs[i] for i in order]
+    ranked.remove(chosen)
+    return [chosen, *ranked]
+
+
+class Player:
+    """Runs play on a rig and keeps the run directory: log, checkpoint, frames, video."""
+
+    def __init__(
+        self,
+        config: PlayConfig,
+        rig: Rig,
+        run_dir: str | Path,
+        on_frame: Callable[[np.ndarray], None] | None = None,
+    ) -> None:
+        self.config, self.rig, self.run_dir = config, rig, Path(run_dir)
+        self.on_frame = on_frame
+        self.n_states = config.max_height + 1
+        agent = make_agent(config.max_height, config.agent, config.method)
+        self.params = agent_params(config.agent)
+        self._init = agent.init
+        self._act = jax.jit(agent.act)
+        self._observe = jax.jit(agent.observe)
+        self._tables = jax.jit(tables)
+        self.safety = SafetyMonitor(rig.arm.workspace, config.safety, config.motor)
+        self.rows: list[dict] = []
+        self.step = 0
+        self.agent_state: AgentState | None = None
+        self.model: WorldModel | None = None
+        self._floor = self._floor_mask()
+
+    # ----- the run -----------------------------------------------------------------------
+    def start(self, resume: bool) -> None:
+        """Fresh start (perceive the initial layout), or resume from the checkpoint."""
+        checkpoint = self.run_dir / CHECKPOINT_NAME
+        if resume and checkpoint.exists():
+            self._load(checkpoint)
+            return
+        if checkpoint.exists():
+            raise FileExistsError(
+                f"{self.run_dir} holds a run (checkpoint.npz); pass resume=true to continue it "
+                "or choose another run directory"
+            )
+        self.agent_state = self._init(self.params)
+        self.rig.reseed(self.config.seed, START_STREAM)
+        _, detections = self._perceive([])
+        self.model = memory.initial_model(detections, self.rig.calibration, self.rig.colours)
+        self._save()
+
+    def run(self, progress: Callable[[int, dict], None] | None = None) -> list[dict]:
+        """Plays until `config.interactions` interactions are logged."""
+        while self.step < self.config.interactions:
+            row = self.interact()
+            if progress is not None:
+                progress(self.step, row)
+        return self.rows
+
+    def interact(self) -> dict:
+        """One interaction of §III-B; appends its row and checkpoints."""
+        cfg, k = self.config, self.step
+        started = time.perf_counter()
+        rng = np.random.default_rng([cfg.seed, k])
+        self.rig.reseed(cfg.seed, k)
+        faults: list[dict] = []
+        interventions: list[dict] = []
+        injected = None
+        if self.rig.injector is not None:
+            injected = self.rig.injector.inject(np.random.default_rng([cfg.seed, k, 3]))
+        host = _Clock()
+        frame, model = self._look(self.model, faults, host)  # steps 1-3
+        with host:  # step 4: the value system ranks the available pairs
+            available = np.zeros((self.n_states, N_ACTIONS), dtype=bool)
+            available[model.available_states(cfg.max_height)] = True
+            noise = jax.random.uniform(
+                jax.random.fold_in(jax.random.key(cfg.seed), k), (self.n_states * N_ACTIONS,)
+            )
+            agent_state, decision = self._act(
+                noise, self.agent_state, jnp.asarray(available), self.params
+            )
+            chosen = (int(decision.state), int(decision.action))
+            ranked = rank_pairs(np.asarray(decision.q), available, chosen, rng)
+            planned = self._tables(agent_state)
+            progress = np.asarray(planned.learning_progress)
+        with host:  # steps 5-6: attention, the block to pick, the safety monitor
+            choice = self._choose(model, ranked, rng, interventions)
+        if choice is None:
+            raise self._stop("no placement the scene admits passed the safety monitor")
+        placement, target, picked, pick_verdict, place_verdict = choice
+        s, a = placement.state, placement.action
+        prediction = float(np.asarray(planned.p_stable)[s, a])  # step 8
+        overlay = draw_overlay(
+            frame,
+            list(self._last_detections.values()),
+            placement,
+            attention_surfaces(model, self.rig),
+            label=f"{k}: place {picked} s={s} a={a} P(stable)={prediction:.2f}",
+        )
+        self._emit(overlay)
+        self._pick(model, picked, pick_verdict, faults)  # step 7
+        motor.place(
+            self.rig.arm,
+            place_verdict.x,
+            place_verdict.y,
+            s * BLOCK_SIZE,
+            place_verdict.yaw,
+            cfg.motor,
+        )
+        frame, new_model, inference = self._outcome(model, picked, target, faults, host)
+        stable = inference.stable
+        agent_state = self._observe(  # steps 10-11
+            agent_state,
+            jnp.int32(s),
+            jnp.int32(a),
+            jnp.bool_(stable),
+            jnp.int32(inference.next_state),
+            self.params,
+        )
+        after = self._tables(agent_state)
+        self._emit(
+            draw_overlay(
+                frame,
+                list(self._last_detections.values()),
+                label=(f"{k}: {'stable' if stable else 'falling'} -> s'={inference.next_state}"),
+            )
+        )
+        row = self._row(
+            k,
+            placement,
+            target,
+            picked,
+            prediction,
+            inference,
+            progress,
+            np.asarray(after.p_stable),
+            interventions,
+            faults,
+            injected,
+        )
+        row["host_ms"] = host.ms
+        row["wall_s"] = time.perf_counter() - started
+        self.agent_state, self.model = agent_state, new_model
+        self.rows.append(row)
+        self.step = k + 1
+        self._save()
+        return row
+
+    # ----- steps ---------------------------------------------------------------------------
+    def _perceive(self, faults: list[dict], host: _Clock | None = None) -> tuple[np.ndarray, dict]:
+        """Steps 1-2, retrying a failed frame; `host` times perception (not the camera)."""
+        for attempt in range(self.config.retries + 1):
+            try:
+                frame = self.rig.camera.snapshot()
+            except CameraError as error:
+                faults.append(
+                    {
+                        "kind": "camera_fail",
+                        "handling": "retry",
+                        "attempt": attempt,
+                        "error": str(error),
+                    }
+                )
+                continue
+            with host or _Clock():
+                detections = perception.detect(frame, self.config.perception)
+            if self.rig.injector is not None:
+                detections = self.rig.injector.filter(detections)
+            self._last_detections = detections
+            return frame, detections
+        raise self._stop("the camera gave no frame", faults)
+
+    def _look(self, model: WorldModel, faults: list[dict], host: _Clock):
+        """Steps 1-3 before acting: re-perceive while a block is missing."""
+        for attempt in range(self.config.retries + 1):
+            frame, detections = self._perceive(faults, host)
+            with host:
+                new, inference = memory.refresh(model, detections, self.rig.calibration)
+            if not inference.missing:
+                break
+            faults.append(
+                {
+                    "kind": "perception_miss",
+                    "handling": "re-perceive",
+                    "blocks": list(inference.missing),
+                    "attempt": attempt,
+                }
+            )
+        else:
+            raise self._stop(f"blocks {list(inference.missing)} stay unseen", faults)
+        if inference.moved:
+            faults.append(
+                {"kind": "block_moved", "handling": "re-localised", "blocks": list(inference.moved)}
+            )
+        return frame, new
+
+    def _outcome(self, model, picked, target, faults, host):
+        """Steps 9-10: perceive and infer the outcome; re-perceive while a block is missing."""
+        for attempt in range(self.config.retries + 1):
+            frame, detections = self._perceive(faults, host)
+            with host:
+                new, inference = memory.update(
+                    model, picked, target, detections, self.rig.calibration
+                )
+            if not inference.missing:
+                return frame, new, inference
+            faults.append(
+                {
+                    "kind": "perception_miss",
+                    "handling": "re-perceive",
+                    "blocks": list(inference.missing),
+                    "attempt": attempt,
+                }
+            )
+        raise self._stop(f"after placing, blocks {list(inference.missing)} stay unseen", faults)
+
+    def _choose(self, model, ranked, rng, interventions):
+        """Steps 5-6: the best admitted pair whose pick and place pass the monitor."""
+        surfaces = attention_surfaces(model, self.rig)
+        pairs = list(ranked)
+        while pairs:
+            placement = attention.search(pairs, surfaces, self._floor)
+            if placement is None:
+                return None
+            pairs = pairs[placement.rank + 1 :]
+            s = placement.state
+            x, y = self.rig.calibration.pixel_to_table(
+                np.asarray(placement.point, dtype=float), s * BLOCK_SIZE
+            )
+            below = _stack_under(model, self.rig, placement.point, s)
+            target = Target(float(x), float(y), s, below)
+            for picked in self._pick_candidates(model, placement, below, rng):
+                pick_verdict = self.safety.check_pick(model, picked)
+                interventions.extend(pick_verdict.interventions)
+                if not pick_verdict.allowed:
+                    continue
+                place_verdict = self.safety.check_place(model, target.x, target.y, s, picked)
+                interventions.extend(place_verdict.interventions)
+                if place_verdict.allowed:
+                    return placement, target, picked, pick_verdict, place_verdict
+                break  # the place is vetoed whichever block is carried
+        return None
+
+    def _pick_candidates(self, model, placement, below, rng) -> list[str]:
+        """Top blocks outside the placement's field and not of the target stack, shuffled."""
+        target_stack = model.stack_of(below) if below is not None else []
+        u, v = placement.point
+        half = attention.FIELD // 2 + attention.SHIFT
+        candidates = []
+        for colour in model.tops():
+            if colour in target_stack:
+                continue
+            block = model.blocks[colour]
+            mask = memory.footprint(block, block.top_z, self.rig.calibration)
+            if mask[max(v - half, 0) : v + half, max(u - half, 0) : u + half].any():
+                continue  # it shows in the field: moving it would change (s, a)
+            candidates.append(colour)
+        return [candidates[i] for i in rng.permutation(len(candidates))]
+
+    def _pick(self, model, picked, verdict, faults) -> None:
+        block = model.blocks[picked]
+        for attempt in range(self.config.retries + 1):
+            if motor.pick(
+                self.rig.arm, verdict.x, verdict.y, block.top_z, verdict.yaw, self.config.motor
+            ):
+                return
+            faults.append(
+                {"kind": "grasp_slip", "handling": "retry", "block": picked, "attempt": attempt}
+            )
+        self.rig.arm.move_out_of_view()
+        raise self._stop(f"could not grasp {picked}", faults)
+
+    # ----- bookkeeping -------------------------------------------------------------------
+    def _floor_mask(self) -> np.ndarray:
+        """Pixels where a floor placement may be centred: the play area on the table."""
+        ax, ay = self.config.play_area
+        corners = np.array([[-ax, -ay, 0.0], [ax, -ay, 0.0], [ax, ay, 0.0], [-ax, ay, 0.0]])
+        uv = self.rig.calibration.table_to_pixel(corners)
+        mask = np.zeros(attention.IMAGE_HW, dtype=np.uint8)
+        cv2.fillConvexPoly(mask, np.rint(uv).astype(np.int32), 1)
+        return mask.astype(bool)
+
+    def _emit(self, frame: np.ndarray) -> None:
+        if self.on_frame is not None:
+            self.on_frame(frame)
+
+    def _stop(self, why: str, faults: list[dict] | None = None) -> PlayStoppedError:
+        self._save()
+        detail = f"; faults: {json.dumps(faults)}" if faults else ""
+        return PlayStoppedError(
+            f"interaction {self.step}: {why}. The state is saved; fix the scene and rerun "
+            f"with resume=true{detail}"
+        )
+
+    def _row(
+        self,
+        k,
+        placement,
+        target,
+        picked,
+        prediction,
+        inference: Inference,
+        progress,
+        p_stable,
+        interventions,
+        faults,
+        injected,
+    ) -> dict:
+        row: dict[str, Any] = {
+            "step": k,
+            "state": placement.state,
+            "action": placement.action,
+            "rank": placement.rank,
+            "u": float(placement.point[0]),
+            "v": float(placement.point[1]),
+            "x": target.x,
+            "y": target.y,
+            "picked": picked,
+            "below": target.below,
+            "prediction": prediction,
+            "stable": bool(inference.stable),
+            "next_state": int(inference.next_state),
+        }
+        for h in range(self.config.max_height):
+            for a in range(N_ACTIONS):
+                row[f"lp_h{h}_a{a}"] = float(progress[h, a])
+        for h in range(self.config.max_height):
+            for a in range(N_ACTIONS):
+                row[f"p_h{h}_a{a}"] = float(p_stable[h, a])
+        row["interventions"] = json.dumps(interventions)
+        row["n_interventions"] = len(interventions)
+        row["faults"] = json.dumps(faults)
+        row["n_faults"] = len(faults)
+        row["injected"] = json.dumps(injected)
+        return row
+
+    def _save(self) -> None:
+        """Log first, then the checkpoint: a crash between the two is undone on resume."""
+        if self.rows:
+            write_atomic(
+                self.run_dir / LOG_NAME,
+                lambda tmp: _log_frame(self.rows).to_parquet(tmp, index=False),
+            )
+        leaves = jax.tree.leaves(self.agent_state)
+        meta = {"step": self.step, "model": self.model.to_dict(), "n_leaves": len(leaves)}
+        arrays = {f"agent_{i}": np.asarray(leaf) for i, leaf in enumerate(leaves)}
+        arrays["physics"] = self.rig.physics_state()
+        arrays["meta"] = np.array(json.dumps(meta))
+        with atomic_path(self.run_dir / CHECKPOINT_NAME) as tmp, open(tmp, "wb") as handle:
+            np.savez(handle, **arrays)
+
+    def _load(self, path: Path) -> None:
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+            template = self._init(self.params)
+            treedef = jax.tree.structure(template)
+            leaves = [jnp.asarray(data[f"agent_{i}"]) for i in range(meta["n_leaves"])]
+            physics = np.array(data["physics"])
+        self.agent_state = jax.tree.unflatten(treedef, leaves)
+        self.model = WorldModel.from_dict(meta["model"])
+        self.step = int(meta["step"])
+        self.rig.restore_physics(physics)
+        log = self.run_dir / LOG_NAME
+        rows = pd.read_parquet(log).to_dict("records") if log.exists() else []
+        self.rows = [_plain(r) for r in rows[: self.step]]  # drop a row the checkpoint lacks
+
+
+class _Clock:
+    """Accumulates host compute time over `with` blocks."""
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+
+    def __enter__(self) -> _Clock:
+        self._t = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.seconds += time.perf_counter() - self._t
+
+    @property
+    def ms(self) -> float:
+        return 1000.0 * self.seconds
+
+
+def _plain(row: Mapping) -> dict:
+    """A parquet row back to Python scalars (None for nulls)."""
+    out = {}
+    for key, value in row.items():
+        if isinstance(value, np.generic):
+            value = value.item()
+        if isinstance(value, float) and math.isnan(value) and key == "below":
+            value = None
+        out[key] = value
+    return out
+
+
+def _log_frame(rows: list[dict]) -> pd.DataFrame:
+    frame = pd.DataFrame(rows)
+    frame["below"] = frame["below"].astype("string")
+    return frame
+
+
+def attention_surfaces(model: WorldModel, rig: Rig) -> list[attention.Surface]:
+    """The stacks as attention sees them."""
+    return memory.surfaces(model, rig.calibration)
+
+
+def _stack_under(model: WorldModel, rig: Rig, point, state: int) -> str | None:
+    """The top block of the height-`state` stack nearest the placement point."""
+    if state == 0:
+        return None
+    u, v = point
+    best, best_d = None, math.inf
+    for stack in model.stacks():
+        if len(stack) != state:
+            continue
+        top = model.blocks[stack[-1]]
+        pu, pv = rig.calibration.table_to_pixel(np.array([top.x, top.y, top.top_z]))
+        d = math.hypot(pu - u, pv - v)
+        if d < best_d:
+            best, best_d = stack[-1], d
+    return best

@@ -1,0 +1,54 @@
+"""Building the rigs the play loop drives: the MuJoCo stand-in, or a Katana and a camera."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from jaxcur.config import ConfigError
+from jaxcur.robot.calibration import Calibration, calibrate_sim
+from jaxcur.robot.faults import FaultInjector
+from jaxcur.robot.play import PlayConfig, Rig
+from jaxcur.robot.sim import Sim, SimArm, SimCamera, SimConfig
+
+SIM_KEYS = ("placement_noise", "image_noise", "light_jitter", "settle_time")
+
+
+def sim_rig(robot: Mapping[str, Any], config: PlayConfig, run_dir: str | Path) -> Rig:
+    """The stand-in at the paper's start (§IV-B: blocks equally spaced, all on the floor),
+    calibrated from rendered board views (saved to, and on resume read from,
+    `calibration.json`)."""
+    extra = sorted(set(robot) - {"kind", *SIM_KEYS})
+    if extra:
+        raise ConfigError(f"unknown config key 'robot.{extra[0]}': allowed {list(SIM_KEYS)}")
+    sim = Sim(SimConfig(**{k: robot[k] for k in SIM_KEYS if k in robot}), seed=config.seed)
+    camera, arm = SimCamera(sim, seed=config.seed), SimArm(sim, seed=config.seed)
+    Path(run_dir).mkdir(parents=True, exist_ok=True)
+    path = Path(run_dir) / "calibration.json"
+    if path.exists():
+        calibration = Calibration.from_json(path)
+    else:
+        calibration = calibrate_sim(sim)
+        calibration.to_json(path)
+    injector = FaultInjector(config.faults, sim, camera, arm) if config.faults.rate > 0 else None
+    return Rig(camera, arm, calibration, sim.colours, sim=sim, injector=injector)
+
+
+def katana_rig(robot: Mapping[str, Any]) -> Rig:
+    """A real Katana through KNI and an OpenCV camera, with a calibration from file."""
+    from jaxcur.robot.katana import KatanaArm, KatanaConfig
+    from jaxcur.robot.opencv_camera import OpenCVCamera
+
+    path = robot.get("calibration")
+    if not path or not Path(path).exists():
+        raise ConfigError(
+            f"robot.calibration={path!r}: expected the path of a calibration.json made with "
+            "jaxcur.robot.calibration.calibrate (see README, Robot)"
+        )
+    camera_cfg = dict(robot.get("camera") or {})
+    camera = OpenCVCamera(camera_cfg.get("source", 0), warmup=int(camera_cfg.get("warmup", 0)))
+    arm = KatanaArm(KatanaConfig.from_dict(robot.get("katana") or {}))
+    arm.connect()
+    colours = tuple(robot.get("colours") or ("red", "green", "blue", "yellow"))
+    return Rig(camera, arm, Calibration.from_json(path), colours)

@@ -1,0 +1,147 @@
+"""The play loop on the stand-in: a short run, exact resume, faults, and the entry point."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from jaxcur.config import ConfigError
+from jaxcur.robot.faults import FaultConfig
+from jaxcur.robot.play import CHECKPOINT_NAME, LOG_NAME, PlayConfig, Player, rank_pairs
+from jaxcur.robot.rigs import sim_rig
+
+ROOT = Path(__file__).resolve().parents[2]
+VOLATILE = ["wall_s", "host_ms"]  # timings differ run to run; everything else must not
+
+
+def play(run_dir, interactions, resume=False, **kwargs):
+    config = PlayConfig(interactions=interactions, seed=kwargs.pop("seed", 1), **kwargs)
+    rig = sim_rig({"kind": "sim"}, config, run_dir)
+    player = Player(config, rig, run_dir)
+    player.start(resume=resume)
+    player.run()
+    rig.sim.close()
+    return player
+
+
+def test_rank_pairs_puts_the_choice_first_then_q_order():
+    q = np.zeros((4, 6))
+    q[1, 2], q[0, 3] = 0.5, 0.9
+    available = np.zeros((4, 6), dtype=bool)
+    available[[0, 1]] = True
+    ranked = rank_pairs(q, available, (1, 2), np.random.default_rng(0))
+    assert ranked[:2] == [(1, 2), (0, 3)] and len(ranked) == 12 and len(set(ranked)) == 12
+
+
+def test_a_short_run_logs_every_interaction(tmp_path):
+    player = play(tmp_path, 4)
+    log = pd.read_parquet(tmp_path / LOG_NAME)
+    assert list(log["step"]) == [0, 1, 2, 3]
+    assert set(log["state"]) <= {0, 1, 2} and log["action"].between(0, 5).all()
+    assert log["prediction"].between(0, 1).all()
+    assert {f"lp_h{h}_a{a}" for h in range(3) for a in range(6)} <= set(log.columns)
+    assert sum(len(s) for s in player.model.stacks()) == 4
+
+
+def test_memory_tracks_the_true_heights_during_play(tmp_path):
+    config = PlayConfig(interactions=8, seed=2)
+    rig = sim_rig({"kind": "sim"}, config, tmp_path)
+    player = Player(config, rig, tmp_path)
+    player.start(resume=False)
+    for _ in range(8):
+        player.interact()
+        for colour, pose in rig.sim.block_poses().items():
+            true_height = round(pose.position[2] / 0.025 + 0.5)
+            assert player.model.blocks[colour].height == true_height, (player.step, colour)
+    rig.sim.close()
+
+
+def test_resume_repeats_the_uninterrupted_run(tmp_path):
+    whole = play(tmp_path / "whole", 6)
+    play(tmp_path / "split", 3)
+    resumed = play(tmp_path / "split", 6, resume=True)
+    a = pd.read_parquet(tmp_path / "whole" / LOG_NAME).drop(columns=VOLATILE)
+    b = pd.read_parquet(tmp_path / "split" / LOG_NAME).drop(columns=VOLATILE)
+    pd.testing.assert_frame_equal(a, b)
+    for x, y in zip(
+        np.asarray(whole.agent_state.predictors.a_inv),
+        np.asarray(resumed.agent_state.predictors.a_inv),
+        strict=True,
+    ):
+        np.testing.assert_array_equal(x, y)
+    assert whole.model == resumed.model
+
+
+def test_a_crash_after_the_log_write_loses_only_that_interaction(tmp_path):
+    play(tmp_path, 3)
+    log = pd.read_parquet(tmp_path / LOG_NAME)
+    # as if the process died after writing row 3 but before checkpointing it
+    extra = log.iloc[[-1]].assign(step=3)
+    pd.concat([log, extra]).to_parquet(tmp_path / LOG_NAME, index=False)
+    player = play(tmp_path, 4, resume=True)
+    assert [r["step"] for r in player.rows] == [0, 1, 2, 3]
+
+
+def test_a_fresh_start_refuses_an_existing_run(tmp_path):
+    play(tmp_path, 1)
+    with pytest.raises(FileExistsError, match="resume=true"):
+        play(tmp_path, 2)
+    assert (tmp_path / CHECKPOINT_NAME).exists()
+
+
+def test_injected_faults_are_all_logged_and_handled(tmp_path):
+    play(tmp_path, 12, faults=FaultConfig(rate=0.5), seed=4)
+    log = pd.read_parquet(tmp_path / LOG_NAME)
+    assert len(log) == 12
+    injected = [json.loads(t) for t in log["injected"]]
+    detected = [json.loads(t) for t in log["faults"]]
+    expect = {
+        "grasp_slip": "grasp_slip",
+        "camera_fail": "camera_fail",
+        "perception_miss": "perception_miss",
+        "block_knocked": "block_moved",
+    }
+    kinds = set()
+    for armed, seen in zip(injected, detected, strict=True):
+        if armed is None or armed.get("skipped"):
+            continue
+        kinds.add(armed["kind"])
+        assert any(f["kind"] == expect[armed["kind"]] for f in seen), (armed, seen)
+        assert all("handling" in f for f in seen)
+    assert len(kinds) >= 3
+
+
+@pytest.mark.parametrize(
+    ("key", "value"), [("interactions", 0), ("method", "greedy"), ("max_height", 4)]
+)
+def test_bad_play_config_names_the_key(key, value):
+    with pytest.raises(ConfigError, match=key):
+        PlayConfig(**{key: value})
+
+
+def test_entry_point_writes_the_run_directory(tmp_path):
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    run = [
+        sys.executable,
+        "experiments/play.py",
+        "interactions=3",
+        "frames=[0,2]",
+        f"hydra.run.dir={tmp_path}",
+        "progress=false",
+    ]
+    done = subprocess.run(run, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    figures = json.loads(done.stdout.strip().splitlines()[-1])
+    assert figures["interactions"] == 3 and figures["host_ms_median"] > 0
+    for name in ("fig6.png", "fig7.png", "play.mp4", "summary.json", LOG_NAME, "calibration.json"):
+        assert (tmp_path / name).exists(), name
+    assert len(list((tmp_path / "frames").glob("*.png"))) == 4  # plan + outcome, 2 steps
+    bad = subprocess.run(
+        [*run[:2], "faults.rate=2"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300
+    )
+    assert bad.returncode == 2 and "faults.rate" in bad.stderr
