@@ -36,8 +36,9 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
 from jaxcur.config import ConfigError
-from jaxcur.robot import scenes
+from jaxcur.robot import attention, memory, scenes
 from jaxcur.robot.calibration import Calibration, calibrate_sim
+from jaxcur.robot.memory import BlockBelief, WorldModel
 from jaxcur.robot.perception import DEFAULT_RULES, Detection, PerceptionConfig, detect
 from jaxcur.robot.scenes import VISIBLE_PIXELS, Layout
 from jaxcur.robot.sim import BLOCK_SIZE, Sim, SimCamera, SimConfig
@@ -124,6 +125,8 @@ class FrameContext:
     perception: PerceptionConfig
     calibration: Calibration
     layout: Layout | None = None
+    model: WorldModel | None = None  # memory's world model before this frame
+    ranked: list = dataclasses.field(default_factory=list)  # the value system's ranking
 
 
 @dataclasses.dataclass
@@ -131,11 +134,36 @@ class FrameResult:
     """The per-frame pipeline's output."""
 
     detections: dict[str, Detection]
+    placement: attention.Placement | None = None
 
 
 def process_frame(image: np.ndarray, context: FrameContext) -> FrameResult:
-    """The per-frame host pipeline, timed as one unit: perception (paper §III-A)."""
-    return FrameResult(detections=detect(image, context.perception))
+    """The per-frame host pipeline, timed as one unit (paper §III-A): perception, the memory
+    update, and attention's biased search for the best-ranked pair the scene admits."""
+    detections = detect(image, context.perception)
+    placement = None
+    if context.model is not None:
+        model, _ = memory.refresh(context.model, detections, context.calibration)
+        surfaces = memory.surfaces(model, context.calibration)
+        placement = attention.search(context.ranked, surfaces)
+    return FrameResult(detections=detections, placement=placement)
+
+
+def world_model(layout: Layout, poses: dict, rng: np.random.Generator):
+    """Memory's model of a scene as play would have built it (each block's pose known from
+    when it was last seen), and a random ranking of the pairs it makes available."""
+    blocks = {}
+    for stack in layout.stacks:
+        for level, colour in enumerate(stack):
+            pose = poses[colour]
+            below = stack[level - 1] if level else None
+            x, y = (float(v) for v in pose.position[:2])
+            blocks[colour] = BlockBelief(
+                colour, x, y, pose.yaw % (np.pi / 2), level + 1, below, level == len(stack) - 1
+            )
+    model = WorldModel(blocks)
+    pairs = [(s, a) for s in model.available_states(attention.MAX_HEIGHT) for a in range(6)]
+    return model, [pairs[i] for i in rng.permutation(len(pairs))]
 
 
 def _layout_text(layout: Layout) -> str:
@@ -159,6 +187,8 @@ def run(config: EvalConfig) -> tuple[pd.DataFrame, dict[str, Any]]:
         for k in range(config.scenes):
             layout = scenes.random_scene(sim, rng)
             context.layout = layout
+            ranking = np.random.default_rng([config.seed, k])
+            context.model, context.ranked = world_model(layout, sim.block_poses(), ranking)
             image = camera.snapshot()
             if k == 0:
                 process_frame(image, context)  # warm-up, untimed: first calls allocate

@@ -97,6 +97,9 @@ class Rig:
     colours: tuple[str, ...]
     sim: Sim | None = None
     injector: FaultInjector | None = None
+    # the teacher puts a block back on the floor at (x, y): a human at a real rig; on the
+    # stand-in, `Sim.set_block`. None: the loop stops and asks for it instead.
+    teacher: Callable[[str, float, float], None] | None = None
 
     def reseed(self, seed: int, step: int) -> None:
         """Gives the stand-in's noise sources the interaction's own streams."""
@@ -196,6 +199,8 @@ class Player:
             injected = self.rig.injector.inject(np.random.default_rng([cfg.seed, k, 3]))
         host = _Clock()
         frame, model = self._look(self.model, faults, host)  # steps 1-3
+        if self._return_strays(model, interventions):
+            frame, model = self._look(model, faults, host)
         with host:  # step 4: the value system ranks the available pairs
             available = np.zeros((self.n_states, N_ACTIONS), dtype=bool)
             available[model.available_states(cfg.max_height)] = True
@@ -211,6 +216,10 @@ class Player:
             progress = np.asarray(planned.learning_progress)
         with host:  # steps 5-6: attention, the block to pick, the safety monitor
             choice = self._choose(model, ranked, rng, interventions)
+        if choice is None and self._clear_jam(model, rng, interventions):
+            frame, model = self._look(model, faults, host)
+            with host:
+                choice = self._choose(model, ranked, rng, interventions)
         if choice is None:
             raise self._stop("no placement the scene admits passed the safety monitor")
         placement, target, picked, pick_verdict, place_verdict = choice
@@ -366,6 +375,66 @@ class Player:
                     return placement, target, picked, pick_verdict, place_verdict
                 break  # the place is vetoed whichever block is carried
         return None
+
+    def _return_strays(self, model: WorldModel, interventions: list[dict]) -> bool:
+        """The teacher's job: blocks that fell out of the play area go back to free floor."""
+        ax, ay = self.config.play_area
+        margin = 0.03
+        strays = [
+            c
+            for c in model.tops()
+            if abs(model.blocks[c].x) > ax + margin or abs(model.blocks[c].y) > ay + margin
+        ]
+        for colour in strays:
+            if self.rig.teacher is None:
+                raise self._stop(f"block {colour} left the play area; put it back on the table")
+            spot = attention.search([(0, 0)], attention_surfaces(model, self.rig), self._floor)
+            if spot is None:
+                raise self._stop(f"block {colour} left the play area and there is no free floor")
+            x, y = self.rig.calibration.pixel_to_table(np.asarray(spot.point, float), 0.0)
+            self.rig.teacher(colour, float(x), float(y))
+            interventions.append(
+                {
+                    "kind": "teacher_return",
+                    "block": colour,
+                    "to": [round(float(x), 4), round(float(y), 4)],
+                }
+            )
+            model = dataclasses.replace(
+                model,
+                blocks={
+                    **model.blocks,
+                    colour: dataclasses.replace(model.blocks[colour], x=float(x), y=float(y)),
+                },
+            )
+        return bool(strays)
+
+    def _clear_jam(self, model: WorldModel, rng, interventions: list[dict]) -> bool:
+        """The teacher's nudge: when every pick is vetoed (blocks jammed together), one
+        vetoed top block is put on free floor. False when there is no teacher."""
+        vetoed = sorted(
+            {
+                i["block"]
+                for i in interventions
+                if i["kind"] == "veto_clearance" and i.get("move") == "pick"
+            }
+        )
+        if self.rig.teacher is None or not vetoed:
+            return False
+        colour = vetoed[int(rng.integers(len(vetoed)))]
+        spot = attention.search([(0, 0)], attention_surfaces(model, self.rig), self._floor)
+        if spot is None:
+            return False
+        x, y = self.rig.calibration.pixel_to_table(np.asarray(spot.point, float), 0.0)
+        self.rig.teacher(colour, float(x), float(y))
+        interventions.append(
+            {
+                "kind": "teacher_nudge",
+                "block": colour,
+                "to": [round(float(x), 4), round(float(y), 4)],
+            }
+        )
+        return True
 
     def _pick_candidates(self, model, placement, below, rng) -> list[str]:
         """Top blocks outside the placement's field and not of the target stack, shuffled."""

@@ -10,7 +10,7 @@ from jaxcur.config import ConfigError
 from jaxcur.robot.calibration import Calibration, calibrate_sim
 from jaxcur.robot.faults import FaultInjector
 from jaxcur.robot.play import PlayConfig, Rig
-from jaxcur.robot.sim import Sim, SimArm, SimCamera, SimConfig
+from jaxcur.robot.sim import BLOCK_SIZE, Sim, SimArm, SimCamera, SimConfig
 
 SIM_KEYS = ("placement_noise", "image_noise", "light_jitter", "settle_time")
 
@@ -32,7 +32,12 @@ def sim_rig(robot: Mapping[str, Any], config: PlayConfig, run_dir: str | Path) -
         calibration = calibrate_sim(sim)
         calibration.to_json(path)
     injector = FaultInjector(config.faults, sim, camera, arm) if config.faults.rate > 0 else None
-    return Rig(camera, arm, calibration, sim.colours, sim=sim, injector=injector)
+
+    def teacher(colour: str, x: float, y: float) -> None:
+        sim.set_block(colour, x, y, BLOCK_SIZE / 2)
+        sim.settle()
+
+    return Rig(camera, arm, calibration, sim.colours, sim=sim, injector=injector, teacher=teacher)
 
 
 def katana_rig(robot: Mapping[str, Any]) -> Rig:

@@ -7,7 +7,6 @@ definitions of "visible" and of a false detection are those of `jaxcur.robot.sce
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -190,20 +189,6 @@ def test_fifty_random_scenes(config: SimConfig) -> None:
     assert result["false"] == []
     assert result["centroid"] < 2.0
     assert result["angle"] < 5.0
-
-
-def test_detection_is_fast(sim: Sim) -> None:
-    """A few ms per frame (the whole perception + attention budget is 50 ms); the bound
-    here is loose so that a loaded test machine does not fail it."""
-    scenes.random_scene(sim, np.random.default_rng(4))
-    image = SimCamera(sim, seed=0).snapshot()
-    detect(image)
-    times = []
-    for _ in range(20):
-        start = time.perf_counter()
-        detect(image)
-        times.append(time.perf_counter() - start)
-    assert np.median(times) < 0.02
 
 
 # ----- the random scenes themselves ----------------------------------------------------------

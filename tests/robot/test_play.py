@@ -49,15 +49,20 @@ def test_a_short_run_logs_every_interaction(tmp_path):
 
 
 def test_memory_tracks_the_true_heights_during_play(tmp_path):
-    config = PlayConfig(interactions=8, seed=2)
+    config = PlayConfig(interactions=12, seed=2)
     rig = sim_rig({"kind": "sim"}, config, tmp_path)
     player = Player(config, rig, tmp_path)
     player.start(resume=False)
-    for _ in range(8):
-        player.interact()
-        for colour, pose in rig.sim.block_poses().items():
-            true_height = round(pose.position[2] / 0.025 + 0.5)
-            assert player.model.blocks[colour].height == true_height, (player.step, colour)
+    states = set()
+    for _ in range(12):
+        row = player.interact()
+        truth = {c: round(p.position[2] / 0.025 + 0.5) for c, p in rig.sim.block_poses().items()}
+        assert player.model.heights() == truth, player.step  # occluded blocks included
+        # the inferred outcome is the physical one: the placed block ended one level up
+        assert row["stable"] == (truth[row["picked"]] == row["state"] + 1), player.step
+        states.add((row["state"], row["stable"]))
+    # placements on the floor, stacks that stood and ones that fell
+    assert {(0, True), (1, True)} <= states and any(not stable for _, stable in states)
     rig.sim.close()
 
 
