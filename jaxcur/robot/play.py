@@ -233,7 +233,7 @@ class Player:
             label=f"{k}: place {picked} s={s} a={a} P(stable)={prediction:.2f}",
         )
         self._emit(overlay)
-        self._pick(model, picked, pick_verdict, faults)  # step 7
+        model = self._pick(model, picked, pick_verdict, faults)  # step 7
         motor.place(
             self.rig.arm,
             place_verdict.x,
@@ -452,13 +452,31 @@ class Player:
             candidates.append(colour)
         return [candidates[i] for i in rng.permutation(len(candidates))]
 
-    def _pick(self, model, picked, verdict, faults) -> None:
+    def _pick(self, model: WorldModel, picked: str, verdict, faults) -> WorldModel:
+        """Step 7's pick, retried after a slip. After two misses at the believed height it
+        probes the floor: a block memory believes stacked may have come down unseen, and a
+        grasp there corrects the model. Returns the (possibly corrected) model."""
         block = model.blocks[picked]
-        for attempt in range(self.config.retries + 1):
+        heights = [block.height] * min(2, self.config.retries + 1)
+        heights += [1] * (self.config.retries + 1 - len(heights))
+        for attempt, height in enumerate(heights):
+            top_z = height * BLOCK_SIZE
             if motor.pick(
-                self.rig.arm, verdict.x, verdict.y, block.top_z, verdict.yaw, self.config.motor
+                self.rig.arm, verdict.x, verdict.y, top_z, verdict.yaw, self.config.motor
             ):
-                return
+                if height == block.height:
+                    return model
+                faults.append(
+                    {
+                        "kind": "height_belief",
+                        "handling": "corrected by grasp",
+                        "block": picked,
+                        "believed": block.height,
+                        "found": height,
+                    }
+                )
+                fixed = dataclasses.replace(block, height=height, below=None)
+                return dataclasses.replace(model, blocks={**model.blocks, picked: fixed})
             faults.append(
                 {"kind": "grasp_slip", "handling": "retry", "block": picked, "attempt": attempt}
             )
