@@ -34,6 +34,7 @@ import numpy as np
 from jaxcur.robot.attention import IMAGE_HW, Surface
 from jaxcur.robot.sim import BLOCK_SIZE
 
+SLIVER = 0.6  # a detection under this share of a whole face is a partly covered block
 REST_TOL = 0.001  # metres: slack on "the centre lies over the lower block's face"
 
 
@@ -43,6 +44,7 @@ class DetectionLike(Protocol):
     colour: str
     centroid: tuple[float, float]
     angle_deg: float
+    area: int
 
 
 class CalibrationLike(Protocol):
@@ -197,6 +199,16 @@ def refresh(
     return _reconcile(model, None, detections, calibration, moved_tol, None, 0.0)
 
 
+def _face_area(belief: BlockBelief, calibration: CalibrationLike) -> float:
+    """Pixels a whole top face of this block covers, at its height."""
+    half = BLOCK_SIZE / 2
+    corners = np.array([[-half, -half], [half, -half], [half, half], [-half, half]])
+    centre = np.array([belief.x, belief.y])
+    xyz = np.column_stack([corners + centre, np.full(4, belief.top_z)])
+    u, v = np.asarray(calibration.table_to_pixel(xyz), dtype=float).T
+    return 0.5 * abs(float(np.dot(u, np.roll(v, 1)) - np.dot(v, np.roll(u, 1))))
+
+
 def _unmoved(
     belief: BlockBelief,
     covered: bool,
@@ -208,8 +220,10 @@ def _unmoved(
         return True
     xy = _table_xy(calibration, detection, belief.height)
     distance = float(np.hypot(xy[0] - belief.x, xy[1] - belief.y))
-    # a covered block shows at most a sliver of its face, anywhere inside its footprint
-    return distance <= (BLOCK_SIZE / 2 if covered else moved_tol)
+    # a covered block shows at most a sliver of its face, anywhere inside its footprint; so
+    # does one a falling block has just landed on
+    sliver = detection.area < SLIVER * _face_area(belief, calibration)
+    return distance <= (BLOCK_SIZE / 2 if covered or sliver else moved_tol)
 
 
 def _reconcile(

@@ -100,6 +100,9 @@ class Rig:
     # the teacher puts a block back on the floor at (x, y): a human at a real rig; on the
     # stand-in, `Sim.set_block`. None: the loop stops and asks for it instead.
     teacher: Callable[[str, float, float], None] | None = None
+    # the world-side teacher's tidying after a placement settles (blocks left leaning or
+    # thrown out of the play area are laid flat on free floor); returns its interventions
+    tidy: Callable[[], list[dict]] | None = None
 
     def reseed(self, seed: int, step: int) -> None:
         """Gives the stand-in's noise sources the interaction's own streams."""
@@ -201,9 +204,8 @@ class Player:
         frame, model = self._look(self.model, faults, host)  # steps 1-3
         if self._return_strays(model, interventions):
             frame, model = self._look(model, faults, host)
-        with host:  # step 4: the value system ranks the available pairs
-            available = np.zeros((self.n_states, N_ACTIONS), dtype=bool)
-            available[model.available_states(cfg.max_height)] = True
+        with host:  # step 4: the value system ranks the pairs the scene admits (§III-A)
+            available = self._available(model)
             noise = jax.random.uniform(
                 jax.random.fold_in(jax.random.key(cfg.seed), k), (self.n_states * N_ACTIONS,)
             )
@@ -242,6 +244,8 @@ class Player:
             place_verdict.yaw,
             cfg.motor,
         )
+        if self.rig.tidy is not None:
+            interventions.extend(self.rig.tidy())
         frame, new_model, inference = self._outcome(model, picked, target, faults, host)
         stable = inference.stable
         agent_state = self._observe(  # steps 10-11
@@ -348,6 +352,18 @@ class Player:
                 }
             )
         raise self._stop(f"after placing, blocks {list(inference.missing)} stay unseen", faults)
+
+    def _available(self, model: WorldModel) -> np.ndarray:
+        """The available transitions: every (state, action) the attention module finds
+        somewhere in the scene ("maps the current situation to a set of the possible
+        transitions", §III-A), so the agent never wants a pair the blocks cannot give."""
+        available = np.zeros((self.n_states, N_ACTIONS), dtype=bool)
+        for s, a in attention.admitted_pairs(attention_surfaces(model, self.rig), self._floor):
+            if s < self.config.max_height:
+                available[s, a] = True
+        if not available.any():
+            raise self._stop("the scene admits no placement (no free floor in the play area)")
+        return available
 
     def _choose(self, model, ranked, rng, interventions):
         """Steps 5-6: the best admitted pair whose pick and place pass the monitor."""

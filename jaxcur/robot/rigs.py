@@ -6,6 +6,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from jaxcur.config import ConfigError
 from jaxcur.robot.calibration import Calibration, calibrate_sim
 from jaxcur.robot.faults import FaultInjector
@@ -37,7 +39,55 @@ def sim_rig(robot: Mapping[str, Any], config: PlayConfig, run_dir: str | Path) -
         sim.set_block(colour, x, y, BLOCK_SIZE / 2)
         sim.settle()
 
-    return Rig(camera, arm, calibration, sim.colours, sim=sim, injector=injector, teacher=teacher)
+    return Rig(
+        camera,
+        arm,
+        calibration,
+        sim.colours,
+        sim=sim,
+        injector=injector,
+        teacher=teacher,
+        tidy=lambda: tidy(sim, config.play_area),
+    )
+
+
+def tidy(sim: Sim, play_area: tuple[float, float], margin: float = 0.05) -> list[dict]:
+    """The stand-in's teacher, on the world's side (the pipeline never calls into the truth):
+    a block left leaning on an edge, or thrown out of the play area, is laid flat on free
+    floor nearby, as the paper's human teacher would. Returns the interventions."""
+    ax, ay = play_area
+    events = []
+    for colour in sim.colours:
+        pose = sim.block_pose(colour)
+        x, y, _ = pose.position
+        out = abs(x) > ax + margin or abs(y) > ay + margin
+        if pose.upright and not out:
+            continue
+        fx, fy = _free_spot(sim, colour, float(np.clip(x, -ax, ax)), float(np.clip(y, -ay, ay)))
+        sim.set_block(colour, fx, fy, BLOCK_SIZE / 2)
+        why = "out of the play area" if out else "not lying flat"
+        events.append(
+            {
+                "kind": "teacher_tidy",
+                "block": colour,
+                "why": why,
+                "to": [round(fx, 4), round(fy, 4)],
+            }
+        )
+    if events:
+        sim.settle()
+    return events
+
+
+def _free_spot(sim: Sim, colour: str, x: float, y: float) -> tuple[float, float]:
+    """The point nearest (x, y), on a spiral, at least 1.6 blocks from every other block."""
+    others = [sim.block_pose(c).position[:2] for c in sim.colours if c != colour]
+    for i in range(400):
+        r, angle = 0.002 * i, 0.5 * i
+        px, py = x + r * np.cos(angle), y + r * np.sin(angle)
+        if all(np.hypot(px - ox, py - oy) > 1.6 * BLOCK_SIZE for ox, oy in others):
+            return float(px), float(py)
+    return x, y
 
 
 def katana_rig(robot: Mapping[str, Any]) -> Rig:

@@ -42,6 +42,7 @@ class Seen:
     colour: str
     centroid: tuple
     angle_deg: float = 0.0
+    area: int = 676  # a whole 25 mm face, 26 px a side
 
 
 CAL = Pinhole()
@@ -49,10 +50,10 @@ COLOURS = ("red", "green", "blue", "yellow")
 START = {"red": (-0.1, 0.0), "green": (-0.03, 0.0), "blue": (0.04, 0.0), "yellow": (0.11, 0.0)}
 
 
-def seen(colour, x, y, height, angle=0.0):
+def seen(colour, x, y, height, angle=0.0, area=676):
     """The detection of a block whose top face is centred at (x, y) at `height`."""
     u, v = CAL.table_to_pixel(np.array([x, y, height * BLOCK_SIZE]))
-    return Seen(colour, (float(u), float(v)), angle)
+    return Seen(colour, (float(u), float(v)), angle, area)
 
 
 def start_model():
@@ -200,3 +201,16 @@ def test_surfaces_intersect_the_footprints_through_a_stack():
     cols = np.flatnonzero(stack.support.any(axis=0))
     u_blue_right = CAL.table_to_pixel(np.array([bx + BLOCK_SIZE / 2, by, 2 * BLOCK_SIZE]))[0]
     assert abs(cols.max() - u_blue_right) <= 1
+
+
+def test_a_falling_block_landing_on_a_neighbour_leaves_it_a_sliver():
+    model = start_model()
+    gx, gy = START["green"]
+    # red falls onto green, 8 mm off its centre: an 8 mm strip of green still shows
+    frame = {c: seen(c, *START[c], 1) for c in ("blue", "yellow")}
+    frame["red"] = seen("red", gx + 0.008, gy, 2)
+    frame["green"] = seen("green", gx - 0.0085, gy, 1, area=200)
+    model, outcome = update(model, "red", Target(*START["blue"], 1, "blue"), frame, CAL)
+    assert not outcome.stable and outcome.moved == ()
+    assert model.blocks["red"].below == "green"
+    assert model.blocks["green"].x == pytest.approx(gx, abs=1e-9)
