@@ -7,7 +7,7 @@ ARGS ?=
 # MuJoCo renders headless through Mesa's software EGL.
 export MUJOCO_GL ?= egl
 
-.PHONY: install run bench test test-slow lint format clean
+.PHONY: install run bench bench-robot test test-slow lint format clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,6 +22,10 @@ run: install  ## the default Fig. 5 job: 3 methods x 500 seeds x 2000 steps
 
 bench: install  ## throughput of the engine, printed as a table and a JSON line
 	$(BIN)/python experiments/bench.py $(ARGS)
+
+bench-robot: install  ## host compute per frame and per interaction, and the sim's wall time
+	$(BIN)/python experiments/perception_eval.py
+	$(BIN)/python experiments/play.py interactions=50 video=false progress=false
 
 test: install  ## the fast suite (heavy cases are marked slow)
 	$(BIN)/python -m pytest -q $(ARGS)

@@ -162,6 +162,8 @@ class Player:
         self.agent_state: AgentState | None = None
         self.model: WorldModel | None = None
         self._floor = self._floor_mask()
+        self._surfaces_of: WorldModel | None = None
+        self._surfaces_cache: list[attention.Surface] = []
 
     # ----- the run -----------------------------------------------------------------------
     def start(self, resume: bool) -> None:
@@ -231,7 +233,7 @@ class Player:
             frame,
             list(self._last_detections.values()),
             placement,
-            attention_surfaces(model, self.rig),
+            self._surfaces(model),
             label=f"{k}: place {picked} s={s} a={a} P(stable)={prediction:.2f}",
         )
         self._emit(overlay)
@@ -353,12 +355,21 @@ class Player:
             )
         raise self._stop(f"after placing, blocks {list(inference.missing)} stay unseen", faults)
 
+    def _surfaces(self, model: WorldModel) -> list[attention.Surface]:
+        """The stacks as attention sees them, computed once per world model."""
+        if self._surfaces_of is not model:
+            self._surfaces_of, self._surfaces_cache = (
+                model,
+                memory.surfaces(model, self.rig.calibration),
+            )
+        return self._surfaces_cache
+
     def _available(self, model: WorldModel) -> np.ndarray:
         """The available transitions: every (state, action) the attention module finds
         somewhere in the scene ("maps the current situation to a set of the possible
         transitions", §III-A), so the agent never wants a pair the blocks cannot give."""
         available = np.zeros((self.n_states, N_ACTIONS), dtype=bool)
-        for s, a in attention.admitted_pairs(attention_surfaces(model, self.rig), self._floor):
+        for s, a in attention.admitted_pairs(self._surfaces(model), self._floor):
             if s < self.config.max_height:
                 available[s, a] = True
         if not available.any():
@@ -367,7 +378,7 @@ class Player:
 
     def _choose(self, model, ranked, rng, interventions):
         """Steps 5-6: the best admitted pair whose pick and place pass the monitor."""
-        surfaces = attention_surfaces(model, self.rig)
+        surfaces = self._surfaces(model)
         pairs = list(ranked)
         while pairs:
             placement = attention.search(pairs, surfaces, self._floor)
@@ -404,7 +415,7 @@ class Player:
         for colour in strays:
             if self.rig.teacher is None:
                 raise self._stop(f"block {colour} left the play area; put it back on the table")
-            spot = attention.search([(0, 0)], attention_surfaces(model, self.rig), self._floor)
+            spot = attention.search([(0, 0)], self._surfaces(model), self._floor)
             if spot is None:
                 raise self._stop(f"block {colour} left the play area and there is no free floor")
             x, y = self.rig.calibration.pixel_to_table(np.asarray(spot.point, float), 0.0)
@@ -438,7 +449,7 @@ class Player:
         if self.rig.teacher is None or not vetoed:
             return False
         colour = vetoed[int(rng.integers(len(vetoed)))]
-        spot = attention.search([(0, 0)], attention_surfaces(model, self.rig), self._floor)
+        spot = attention.search([(0, 0)], self._surfaces(model), self._floor)
         if spot is None:
             return False
         x, y = self.rig.calibration.pixel_to_table(np.asarray(spot.point, float), 0.0)
@@ -628,11 +639,6 @@ def _log_frame(rows: list[dict]) -> pd.DataFrame:
     frame = pd.DataFrame(rows)
     frame["below"] = frame["below"].astype("string")
     return frame
-
-
-def attention_surfaces(model: WorldModel, rig: Rig) -> list[attention.Surface]:
-    """The stacks as attention sees them."""
-    return memory.surfaces(model, rig.calibration)
 
 
 def _stack_under(model: WorldModel, rig: Rig, point, state: int) -> str | None:

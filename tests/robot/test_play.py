@@ -150,3 +150,82 @@ def test_entry_point_writes_the_run_directory(tmp_path):
         [*run[:2], "faults.rate=2"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300
     )
     assert bad.returncode == 2 and "faults.rate" in bad.stderr
+
+
+def test_the_teacher_lays_leaning_and_thrown_blocks_flat(tmp_path):
+    from jaxcur.robot.rigs import tidy
+    from jaxcur.robot.sim import BLOCK_SIZE, Sim
+
+    sim = Sim()
+    try:
+        sim.set_block("red", 0.0, 0.0, BLOCK_SIZE / 2)
+        sim.data.qpos[sim._qpos_slice("red")][3:] = [0.924, 0.383, 0.0, 0.0]  # 45° about x
+        sim.set_block("blue", 0.3, 0.0, BLOCK_SIZE / 2)  # far outside the play area
+        sim.settle(0.2)
+        events = tidy(sim, (0.14, 0.1))
+        assert sorted(e["block"] for e in events) == ["blue", "red"]
+        for colour in ("red", "blue"):
+            pose = sim.block_pose(colour)
+            assert pose.upright and abs(pose.position[0]) <= 0.14
+        assert tidy(sim, (0.14, 0.1)) == []
+    finally:
+        sim.close()
+
+
+@pytest.mark.slow
+def test_a_killed_run_resumes_to_the_uninterrupted_log(tmp_path):
+    import signal
+    import time
+
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+
+    def command(where, *extra):
+        return [
+            sys.executable,
+            "experiments/play.py",
+            "interactions=8",
+            "video=false",
+            "frames=[]",
+            "progress=false",
+            f"hydra.run.dir={where}",
+            *extra,
+        ]
+
+    whole = subprocess.run(
+        command(tmp_path / "whole"), cwd=ROOT, env=env, capture_output=True, timeout=600
+    )
+    assert whole.returncode == 0, whole.stderr[-2000:]
+    run = subprocess.Popen(
+        command(tmp_path / "killed"),
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    log = tmp_path / "killed" / LOG_NAME
+    deadline = time.time() + 300
+    while time.time() < deadline and run.poll() is None:
+        if log.exists() and len(pd.read_parquet(log)) >= 3:
+            break
+        time.sleep(0.05)
+    run.send_signal(signal.SIGKILL)  # mid-interaction, most likely
+    run.wait()
+    assert len(pd.read_parquet(log)) < 8
+    resumed = subprocess.run(
+        command(tmp_path / "killed", "resume=true"),
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        timeout=600,
+    )
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    a = pd.read_parquet(tmp_path / "whole" / LOG_NAME).drop(columns=VOLATILE)
+    b = pd.read_parquet(log).drop(columns=VOLATILE)
+    pd.testing.assert_frame_equal(a, b)
+    with (
+        np.load(tmp_path / "whole" / CHECKPOINT_NAME) as x,
+        np.load(tmp_path / "killed" / CHECKPOINT_NAME) as y,
+    ):
+        assert x.files == y.files
+        for key in x.files:  # the learner, the world model and the physics
+            np.testing.assert_array_equal(x[key], y[key])
