@@ -38,7 +38,7 @@ from omegaconf import DictConfig, OmegaConf
 from jaxcur.config import ConfigError
 from jaxcur.robot import attention, memory, scenes
 from jaxcur.robot.calibration import Calibration, calibrate_sim
-from jaxcur.robot.memory import BlockBelief, WorldModel
+from jaxcur.robot.memory import WorldModel
 from jaxcur.robot.perception import DEFAULT_RULES, Detection, PerceptionConfig, detect
 from jaxcur.robot.scenes import VISIBLE_PIXELS, Layout
 from jaxcur.robot.sim import BLOCK_SIZE, Sim, SimCamera, SimConfig
@@ -149,23 +149,6 @@ def process_frame(image: np.ndarray, context: FrameContext) -> FrameResult:
     return FrameResult(detections=detections, placement=placement)
 
 
-def world_model(layout: Layout, poses: dict, rng: np.random.Generator):
-    """Memory's model of a scene as play would have built it (each block's pose known from
-    when it was last seen), and a random ranking of the pairs it makes available."""
-    blocks = {}
-    for stack in layout.stacks:
-        for level, colour in enumerate(stack):
-            pose = poses[colour]
-            below = stack[level - 1] if level else None
-            x, y = (float(v) for v in pose.position[:2])
-            blocks[colour] = BlockBelief(
-                colour, x, y, pose.yaw % (np.pi / 2), level + 1, below, level == len(stack) - 1
-            )
-    model = WorldModel(blocks)
-    pairs = [(s, a) for s in model.available_states(attention.MAX_HEIGHT) for a in range(6)]
-    return model, [pairs[i] for i in rng.permutation(len(pairs))]
-
-
 def _layout_text(layout: Layout) -> str:
     parts = ["<".join(s) for s in layout.stacks if len(s) > 1]
     parts += ["+".join(t) for t in layout.touching]
@@ -188,7 +171,8 @@ def run(config: EvalConfig) -> tuple[pd.DataFrame, dict[str, Any]]:
             layout = scenes.random_scene(sim, rng)
             context.layout = layout
             ranking = np.random.default_rng([config.seed, k])
-            context.model, context.ranked = world_model(layout, sim.block_poses(), ranking)
+            context.model = scenes.layout_model(layout, sim.block_poses())
+            context.ranked = scenes.random_ranking(context.model, ranking)
             image = camera.snapshot()
             if k == 0:
                 process_frame(image, context)  # warm-up, untimed: first calls allocate

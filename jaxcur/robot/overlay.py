@@ -50,7 +50,9 @@ class Detection(Protocol):
 
 def _text(image: np.ndarray, text: str, origin: tuple[int, int], colour=_TEXT) -> None:
     """Text with a dark outline, readable on any background."""
-    cv2.putText(image, text, origin, _FONT, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
+    u, v = origin
+    for du, dv in ((-1, 0), (1, 0), (0, -1), (0, 1)):  # a thick stroke advances wider
+        cv2.putText(image, text, (u + du, v + dv), _FONT, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
     cv2.putText(image, text, origin, _FONT, 0.45, colour, 1, cv2.LINE_AA)
 
 

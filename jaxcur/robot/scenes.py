@@ -12,17 +12,19 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 
 import numpy as np
 
-from jaxcur.robot.sim import BLOCK_SIZE, Sim
+from jaxcur.robot.attention import MAX_HEIGHT
+from jaxcur.robot.memory import BlockBelief, WorldModel
+from jaxcur.robot.sim import BLOCK_SIZE, BlockPose, Sim
 
 HALF_X, HALF_Y = 0.18, 0.14  # metres: every block centre stays inside |x|, |y| <= these
 MAX_OFFSET = 0.006  # metres, a stacked block's centre from the centre of the one beneath
 MAX_GAP = 0.0005  # metres between touching blocks
 STACK_YAW_JITTER = math.radians(2.0)  # a stacked block's yaw relative to the one beneath
 CLEARANCE = 0.02  # metres between the bounding circles of separate groups
-MAX_HEIGHT = 3  # blocks in the tallest stack
 _HALF_DIAGONAL = BLOCK_SIZE / math.sqrt(2)
 
 
@@ -234,3 +236,24 @@ def score(
             centroid[c] = float(np.hypot(*np.subtract(d.centroid, truth[c][0])))
             angle[c] = angle_error_deg(d.angle_deg, true_angle_deg(yaws[c]))
     return FrameScore(visible, missed, false, centroid, angle)
+
+
+def layout_model(layout: Layout, poses: Mapping[str, BlockPose]) -> WorldModel:
+    """Memory's model of a random scene as play would have built it: each block where it
+    was last seen (here, its true pose), stacked as the layout says."""
+    blocks = {}
+    for stack in layout.stacks:
+        for level, colour in enumerate(stack):
+            x, y = (float(v) for v in poses[colour].position[:2])
+            below = stack[level - 1] if level else None
+            yaw = poses[colour].yaw % (math.pi / 2)
+            blocks[colour] = BlockBelief(
+                colour, x, y, yaw, level + 1, below, level == len(stack) - 1
+            )
+    return WorldModel(blocks)
+
+
+def random_ranking(model: WorldModel, rng: np.random.Generator) -> list[tuple[int, int]]:
+    """Every (state, action) of the model's available states, in random order."""
+    pairs = [(s, a) for s in model.available_states(MAX_HEIGHT) for a in range(6)]
+    return [pairs[i] for i in rng.permutation(len(pairs))]

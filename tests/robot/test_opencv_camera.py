@@ -94,3 +94,35 @@ def test_bad_arguments(video, kwargs, message):
     kwargs = {"source": video, **kwargs}
     with pytest.raises(ValueError, match=message):
         OpenCVCamera(**kwargs)
+
+
+def test_a_video_recorded_from_the_sim_drives_perception(tmp_path):
+    """The camera adapter replays the stand-in's frames, and perception sees the same blocks
+    in them as in the frames themselves (MJPG is lossy: centroids within a pixel)."""
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from jaxcur.robot.perception import detect
+    from jaxcur.robot.report import VideoWriter
+    from jaxcur.robot.scenes import random_scene
+    from jaxcur.robot.sim import Sim, SimCamera
+
+    sim = Sim()
+    try:
+        camera, rng, frames = SimCamera(sim), np.random.default_rng(5), []
+        path = tmp_path / "sim.avi"
+        with VideoWriter(path, fps=2) as writer:
+            for _ in range(3):
+                random_scene(sim, rng)
+                frames.append(camera.snapshot())
+                writer.append(frames[-1])
+    finally:
+        sim.close()
+    with OpenCVCamera(path) as replay:
+        for frame in frames:
+            seen, direct = detect(replay.snapshot()), detect(frame)
+            assert set(seen) == set(direct) and direct
+            for colour, d in direct.items():
+                assert np.hypot(*np.subtract(seen[colour].centroid, d.centroid)) < 1.0
+        with pytest.raises(CameraError):
+            replay.snapshot()

@@ -229,3 +229,9 @@ def test_a_killed_run_resumes_to_the_uninterrupted_log(tmp_path):
         assert x.files == y.files
         for key in x.files:  # the learner, the world model and the physics
             np.testing.assert_array_equal(x[key], y[key])
+
+
+def test_katana_without_a_calibration_is_a_config_error(tmp_path):
+    run = [sys.executable, "experiments/play.py", "robot=katana", f"hydra.run.dir={tmp_path}"]
+    done = subprocess.run(run, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2 and "robot.calibration" in done.stderr
