@@ -26,7 +26,10 @@ from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import cv2
 import hydra
+import numpy as np
+import pandas as pd
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
@@ -91,7 +94,7 @@ class _Video:
     def __init__(self, run_dir: Path, enabled: bool) -> None:
         self.dir, self.enabled, self.writer = run_dir / "video", enabled, None
 
-    def frame(self, step: int, image) -> None:
+    def frame(self, step: int, image: np.ndarray) -> None:
         if not self.enabled:
             return
         if self.writer is None:
@@ -109,8 +112,6 @@ class _Video:
 
     def join(self, out: Path) -> int:
         """Concatenates the segments into `out`; returns the number of frames."""
-        import cv2
-
         parts = sorted(self.dir.glob("*.mp4")) if self.dir.exists() else []
         if not parts:
             return 0
@@ -147,11 +148,9 @@ def main(cfg: DictConfig) -> None:
     frames_dir = run_dir / "frames"
     wanted = set(cfg.frames)
 
-    def on_frame(image) -> None:
+    def on_frame(image: np.ndarray) -> None:
         video.frame(player.step, image)
         if player.step in wanted:
-            import cv2
-
             frames_dir.mkdir(exist_ok=True)
             n = len(list(frames_dir.glob(f"{player.step:04d}_*.png")))
             name = frames_dir / f"{player.step:04d}_{n}.png"
@@ -189,8 +188,6 @@ def main(cfg: DictConfig) -> None:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)
     video.close()
-    import pandas as pd
-
     frame = pd.read_parquet(run_dir / "interactions.parquet")
     injected = [json.loads(text) for text in frame["injected"]]
     counts: dict[str, int] = {}

@@ -39,6 +39,7 @@ import numpy as np
 
 from jaxcur.robot.perception import check_image
 from jaxcur.robot.seams import IMAGE_SHAPE, Camera
+from jaxcur.robot.sim import board_corners
 
 PATTERN = (7, 5)  # inner corners of the stand-in's 8x6-square board: 7 along x, 5 along y
 FORMAT = "jaxcur.calibration/1"
@@ -310,8 +311,6 @@ def calibrate_sim(
     blocks off the table, lays the board flat at each of `positions` on a surface at each of
     `heights` (metres), takes a snapshot each time, hides the board, puts the blocks back
     and calls `calibrate`. `camera` defaults to a noiseless view of `sim`."""
-    from jaxcur.robot.sim import board_corners
-
     snapshot = camera.snapshot if camera is not None else sim.render
     qpos, qvel = sim.data.qpos.copy(), sim.data.qvel.copy()
     views = []

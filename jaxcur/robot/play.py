@@ -127,7 +127,9 @@ class Rig:
             mujoco.mj_forward(self.sim.model, self.sim.data)
 
 
-def rank_pairs(q: np.ndarray, available: np.ndarray, chosen: tuple[int, int], rng) -> list:
+def rank_pairs(
+    q: np.ndarray, available: np.ndarray, chosen: tuple[int, int], rng: np.random.Generator
+) -> list[tuple[int, int]]:
     """The available pairs, the agent's choice first, then by Q (ties in random order)."""
     pairs = [(int(s), int(a)) for s, a in zip(*np.nonzero(available), strict=True)]
     jitter = rng.permutation(len(pairs))

@@ -11,6 +11,8 @@ import numpy as np
 from jaxcur.config import ConfigError
 from jaxcur.robot.calibration import Calibration, calibrate_sim
 from jaxcur.robot.faults import FaultInjector
+from jaxcur.robot.katana import KatanaArm, KatanaConfig
+from jaxcur.robot.opencv_camera import OpenCVCamera
 from jaxcur.robot.play import PlayConfig, Rig
 from jaxcur.robot.sim import BLOCK_SIZE, Sim, SimArm, SimCamera, SimConfig
 
@@ -92,9 +94,6 @@ def _free_spot(sim: Sim, colour: str, x: float, y: float) -> tuple[float, float]
 
 def katana_rig(robot: Mapping[str, Any]) -> Rig:
     """A real Katana through KNI and an OpenCV camera, with a calibration from file."""
-    from jaxcur.robot.katana import KatanaArm, KatanaConfig
-    from jaxcur.robot.opencv_camera import OpenCVCamera
-
     path = robot.get("calibration")
     if not path or not Path(path).exists():
         raise ConfigError(
