@@ -36,10 +36,12 @@ from omegaconf import DictConfig, OmegaConf
 from jaxcur.config import AgentConfig, ConfigError
 from jaxcur.robot.faults import FaultConfig
 from jaxcur.robot.motor import MotorConfig
+from jaxcur.robot.opencv_camera import OpenCVCamera
 from jaxcur.robot.play import PlayConfig, Player, PlayStoppedError
 from jaxcur.robot.report import VideoWriter, write_report
 from jaxcur.robot.rigs import katana_rig, sim_rig
 from jaxcur.robot.safety import SafetyConfig
+from jaxcur.robot.seams import CameraError
 
 log = logging.getLogger("play")
 TOP_KEYS = {
@@ -117,13 +119,12 @@ class _Video:
             return 0
         with VideoWriter(out) as writer:
             for part in parts:
-                capture = cv2.VideoCapture(str(part))
-                while True:
-                    ok, bgr = capture.read()
-                    if not ok:
-                        break
-                    writer.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
-                capture.release()
+                with OpenCVCamera(part) as segment:
+                    while True:
+                        try:
+                            writer.append(segment.snapshot())
+                        except CameraError:  # the segment's end
+                            break
             return writer.frames_written
 
 

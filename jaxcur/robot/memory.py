@@ -259,16 +259,16 @@ def _reconcile(
     for colour in sorted((c for c in moved if c in detections), key=lambda c: c != placed):
         new[colour] = _landed(colour, detections[colour], new, calibration)
     # refine the pose of every uncovered block seen on top; mark what is seen
-    covered = {b.below for b in new.values()}
+    supporting = {b.below for b in new.values()}
     for colour, belief in new.items():
         detection = detections.get(colour)
-        if detection is not None and colour in kept and colour not in covered:
+        if detection is not None and colour in kept and colour not in supporting:
             x, y = _table_xy(calibration, detection, belief.height)
-            belief = dataclasses.replace(belief, x=float(x), y=float(y))
-            belief = dataclasses.replace(belief, yaw=_yaw(calibration, detection, belief.height))
+            yaw = _yaw(calibration, detection, belief.height)
+            belief = dataclasses.replace(belief, x=float(x), y=float(y), yaw=yaw)
         new[colour] = dataclasses.replace(belief, visible=detection is not None)
     # rule 4: a block neither seen nor covered is missing; its old belief is kept
-    missing = [c for c in model.blocks if c not in detections and c not in covered]
+    missing = [c for c in model.blocks if c not in detections and c not in supporting]
     for colour in missing:
         new[colour] = dataclasses.replace(model.blocks[colour], visible=False)
     result = WorldModel({c: new[c] for c in model.blocks})

@@ -417,25 +417,11 @@ class Player:
         for colour in strays:
             if self.rig.teacher is None:
                 raise self._stop(f"block {colour} left the play area; put it back on the table")
-            spot = attention.search([(0, 0)], self._surfaces(model), self._floor)
+            spot = self._teacher_put(model, colour, "teacher_return", interventions)
             if spot is None:
                 raise self._stop(f"block {colour} left the play area and there is no free floor")
-            x, y = self.rig.calibration.pixel_to_table(np.asarray(spot.point, float), 0.0)
-            self.rig.teacher(colour, float(x), float(y))
-            interventions.append(
-                {
-                    "kind": "teacher_return",
-                    "block": colour,
-                    "to": [round(float(x), 4), round(float(y), 4)],
-                }
-            )
-            model = dataclasses.replace(
-                model,
-                blocks={
-                    **model.blocks,
-                    colour: dataclasses.replace(model.blocks[colour], x=float(x), y=float(y)),
-                },
-            )
+            moved = dataclasses.replace(model.blocks[colour], x=spot[0], y=spot[1])
+            model = dataclasses.replace(model, blocks={**model.blocks, colour: moved})
         return bool(strays)
 
     def _clear_jam(self, model: WorldModel, rng, interventions: list[dict]) -> bool:
@@ -451,19 +437,23 @@ class Player:
         if self.rig.teacher is None or not vetoed:
             return False
         colour = vetoed[int(rng.integers(len(vetoed)))]
+        return self._teacher_put(model, colour, "teacher_nudge", interventions) is not None
+
+    def _teacher_put(
+        self, model: WorldModel, colour: str, kind: str, interventions: list[dict]
+    ) -> tuple[float, float] | None:
+        """Has the teacher put `colour` on the free floor spot attention finds first (a
+        (0, 0) placement); logs it. None, and nothing moved, if there is no free floor."""
         spot = attention.search([(0, 0)], self._surfaces(model), self._floor)
         if spot is None:
-            return False
-        x, y = self.rig.calibration.pixel_to_table(np.asarray(spot.point, float), 0.0)
-        self.rig.teacher(colour, float(x), float(y))
-        interventions.append(
-            {
-                "kind": "teacher_nudge",
-                "block": colour,
-                "to": [round(float(x), 4), round(float(y), 4)],
-            }
+            return None
+        x, y = (
+            float(v)
+            for v in self.rig.calibration.pixel_to_table(np.asarray(spot.point, float), 0.0)
         )
-        return True
+        self.rig.teacher(colour, x, y)
+        interventions.append({"kind": kind, "block": colour, "to": [round(x, 4), round(y, 4)]})
+        return x, y
 
     def _pick_candidates(self, model, placement, below, rng) -> list[str]:
         """Top blocks outside the placement's field and not of the target stack, shuffled."""
