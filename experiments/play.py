@@ -29,7 +29,6 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import cv2
 import hydra
 import numpy as np
-import pandas as pd
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
@@ -37,7 +36,7 @@ from jaxcur.config import AgentConfig, ConfigError
 from jaxcur.robot.faults import FaultConfig
 from jaxcur.robot.motor import MotorConfig
 from jaxcur.robot.opencv_camera import OpenCVCamera
-from jaxcur.robot.play import PlayConfig, Player, PlayStoppedError
+from jaxcur.robot.play import PlayConfig, Player, PlayStoppedError, read_log
 from jaxcur.robot.report import VideoWriter, write_report
 from jaxcur.robot.rigs import katana_rig, sim_rig
 from jaxcur.robot.safety import SafetyConfig
@@ -189,7 +188,7 @@ def main(cfg: DictConfig) -> None:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)
     video.close()
-    frame = pd.read_parquet(run_dir / "interactions.parquet")
+    frame = read_log(run_dir)
     injected = [json.loads(text) for text in frame["injected"]]
     counts: dict[str, int] = {}
     for event in injected:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import io
 import itertools
 import json
 import os
@@ -55,6 +56,17 @@ def write_atomic(path: str | os.PathLike, write: Callable[[Path], Any]) -> None:
     """Calls `write(tmp_path)` and renames the result onto `path`."""
     with atomic_path(path) as tmp:
         write(tmp)
+
+
+def read_parquet(path: str | os.PathLike, columns: list[str] | None = None) -> pd.DataFrame:
+    """Reads a parquet file that a running job may be replacing (see `atomic_path`).
+
+    `pandas.read_parquet(path)` looks up the file's size and then opens it; a rename in
+    between gives it the old size with the new bytes ("Page was smaller than expected").
+    Reading the bytes through one open file keeps them one version.
+    """
+    with open(path, "rb") as handle:
+        return pd.read_parquet(io.BytesIO(handle.read()), columns=columns)
 
 
 def write_json(path: str | os.PathLike, data: Any) -> None:
@@ -274,7 +286,7 @@ def _kind(value: Any) -> str:
 def run_summary(run_dir: Path) -> pd.DataFrame:
     """One row per (method, seed) of a run: final values and areas under its curves."""
     columns = ["method", "seed", "step", *CURVE_METRICS]
-    metrics = pd.read_parquet(Path(run_dir) / "metrics.parquet", columns=columns)
+    metrics = read_parquet(Path(run_dir) / "metrics.parquet", columns=columns)
     metrics["method"] = metrics["method"].astype(str)
     metrics = metrics.sort_values(["method", "seed", "step"], kind="stable")
     rows = []

@@ -34,7 +34,7 @@ import pandas as pd
 from jaxcur.agent import AgentState, make_agent
 from jaxcur.config import N_ACTIONS, AgentConfig, ConfigError, agent_params
 from jaxcur.experiment import tables
-from jaxcur.results import atomic_path, write_atomic
+from jaxcur.results import atomic_path, read_parquet, write_atomic
 from jaxcur.robot import attention, memory, motor, perception
 from jaxcur.robot.calibration import Calibration
 from jaxcur.robot.faults import FaultConfig, FaultInjector
@@ -593,8 +593,13 @@ class Player:
         self.step = int(meta["step"])
         self.rig.restore_physics(physics)
         log = self.run_dir / LOG_NAME
-        rows = pd.read_parquet(log).to_dict("records") if log.exists() else []
+        rows = read_log(self.run_dir).to_dict("records") if log.exists() else []
         self.rows = [_plain(r) for r in rows[: self.step]]  # drop a row the checkpoint lacks
+
+
+def read_log(run_dir: str | Path) -> pd.DataFrame:
+    """The interaction log of a run; safe to call while the run is writing it."""
+    return read_parquet(Path(run_dir) / LOG_NAME)
 
 
 class _Clock:

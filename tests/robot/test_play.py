@@ -12,7 +12,14 @@ import pytest
 
 from jaxcur.config import ConfigError
 from jaxcur.robot.faults import FaultConfig
-from jaxcur.robot.play import CHECKPOINT_NAME, LOG_NAME, PlayConfig, Player, rank_pairs
+from jaxcur.robot.play import (
+    CHECKPOINT_NAME,
+    LOG_NAME,
+    PlayConfig,
+    Player,
+    rank_pairs,
+    read_log,
+)
 from jaxcur.robot.rigs import sim_rig
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -205,7 +212,7 @@ def test_a_killed_run_resumes_to_the_uninterrupted_log(tmp_path):
     log = tmp_path / "killed" / LOG_NAME
     deadline = time.time() + 300
     while time.time() < deadline and run.poll() is None:
-        if log.exists() and len(pd.read_parquet(log)) >= 3:
+        if log.exists() and len(read_log(log.parent)) >= 3:
             break
         time.sleep(0.05)
     run.send_signal(signal.SIGKILL)  # mid-interaction, most likely
