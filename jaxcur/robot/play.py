@@ -221,11 +221,11 @@ class Player:
             planned = self._tables(agent_state)
             progress = np.asarray(planned.learning_progress)
         with host:  # steps 5-6: attention, the block to pick, the safety monitor
-            choice = self._choose(model, ranked, rng, interventions)
-        if choice is None and self._clear_jam(model, rng, interventions):
+            choice, jammed = self._choose(model, ranked, rng, interventions)
+        if jammed and self._clear_jam(model, jammed, rng, interventions):
             frame, model = self._look(model, faults, host)
             with host:
-                choice = self._choose(model, ranked, rng, interventions)
+                choice, _ = self._choose(model, ranked, rng, interventions)
         if choice is None:
             raise self._stop("no placement the scene admits passed the safety monitor")
         placement, target, picked, pick_verdict, place_verdict = choice
@@ -313,8 +313,9 @@ class Player:
             return frame, detections
         raise self._stop("the camera gave no frame", faults)
 
-    def _look(self, model: WorldModel, faults: list[dict], host: _Clock):
+    def _look(self, model: WorldModel, faults: list[dict], host: _Clock | None = None):
         """Steps 1-3 before acting: re-perceive while a block is missing."""
+        host = host or _Clock()
         for attempt in range(self.config.retries + 1):
             frame, detections = self._perceive(faults, host)
             with host:
@@ -379,31 +380,44 @@ class Player:
         return available
 
     def _choose(self, model, ranked, rng, interventions):
-        """Steps 5-6: the best admitted pair whose pick and place pass the monitor."""
+        """Steps 5-6: the best admitted pair whose pick and place pass the monitor.
+
+        Returns (choice or None, jammed). `jammed` lists the blocks whose picks were vetoed
+        for clearance when the agent's own choice (`ranked[0]`) had a placement but no
+        block could be picked for it; when no pair passes at all, every block whose pick
+        was vetoed; empty otherwise. The placement's `rank` is its index in `ranked`.
+        """
         surfaces = self._surfaces(model)
-        pairs = list(ranked)
-        while pairs:
-            placement = attention.search(pairs, surfaces, self._floor)
-            if placement is None:
-                return None
-            pairs = pairs[placement.rank + 1 :]
+        start, jammed, every = 0, [], []
+        while start < len(ranked):
+            found = attention.search(ranked[start:], surfaces, self._floor)
+            if found is None:
+                break
+            placement = dataclasses.replace(found, rank=start + found.rank)
+            start = placement.rank + 1
             s = placement.state
             x, y = self.rig.calibration.pixel_to_table(
                 np.asarray(placement.point, dtype=float), s * BLOCK_SIZE
             )
             below = _stack_under(model, self.rig, placement.point, s)
             target = Target(float(x), float(y), s, below)
+            vetoed = []
             for picked in self._pick_candidates(model, placement, below, rng):
                 pick_verdict = self.safety.check_pick(model, picked)
                 interventions.extend(pick_verdict.interventions)
                 if not pick_verdict.allowed:
+                    vetoed.append(picked)
+                    every.append(picked)
                     continue
                 place_verdict = self.safety.check_place(model, target.x, target.y, s, picked)
                 interventions.extend(place_verdict.interventions)
                 if place_verdict.allowed:
-                    return placement, target, picked, pick_verdict, place_verdict
-                break  # the place is vetoed whichever block is carried
-        return None
+                    return (placement, target, picked, pick_verdict, place_verdict), jammed
+                vetoed = []  # the place is vetoed whichever block is carried: no jam
+                break
+            if placement.rank == 0:
+                jammed = vetoed
+        return None, jammed or every
 
     def _return_strays(self, model: WorldModel, interventions: list[dict]) -> bool:
         """The teacher's job: blocks that fell out of the play area go back to free floor."""
@@ -424,18 +438,16 @@ class Player:
             model = dataclasses.replace(model, blocks={**model.blocks, colour: moved})
         return bool(strays)
 
-    def _clear_jam(self, model: WorldModel, rng, interventions: list[dict]) -> bool:
-        """The teacher's nudge: when every pick is vetoed (blocks jammed together), one
-        vetoed top block is put on free floor. False when there is no teacher."""
-        vetoed = sorted(
-            {
-                i["block"]
-                for i in interventions
-                if i["kind"] == "veto_clearance" and i.get("move") == "pick"
-            }
-        )
-        if self.rig.teacher is None or not vetoed:
+    def _clear_jam(
+        self, model: WorldModel, jammed: list[str], rng, interventions: list[dict]
+    ) -> bool:
+        """The teacher's nudge (the paper's teacher moved blocks the arm could not grasp):
+        when the agent's choice has a placement but every block it could pick is jammed
+        against a neighbour, one of those blocks is put on free floor. False when there is
+        no teacher (the choice then falls through to the next-ranked pair)."""
+        if self.rig.teacher is None or not jammed:
             return False
+        vetoed = sorted(set(jammed))
         colour = vetoed[int(rng.integers(len(vetoed)))]
         return self._teacher_put(model, colour, "teacher_nudge", interventions) is not None
 

@@ -1,5 +1,6 @@
 """The play loop on the stand-in: a short run, exact resume, faults, and the entry point."""
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -242,3 +243,55 @@ def test_katana_without_a_calibration_is_a_config_error(tmp_path):
     run = [sys.executable, "experiments/play.py", "robot=katana", f"hydra.run.dir={tmp_path}"]
     done = subprocess.run(run, cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert done.returncode == 2 and "robot.calibration" in done.stderr
+
+
+def test_a_jammed_choice_has_the_teacher_free_a_block_for_it(tmp_path):
+    """The agent's own pair has a placement but every block it could pick is vetoed: the
+    choice falls through to the next pair, and the teacher frees one jammed block so the
+    agent's pair goes ahead (not the loop of always taking the runner-up)."""
+    config = PlayConfig(interactions=1, seed=0)
+    rig = sim_rig({"kind": "sim"}, config, tmp_path)
+    player = Player(config, rig, tmp_path)
+    player.start(resume=False)
+    model, rng, ranked = player.model, np.random.default_rng(0), [(1, 5), (0, 0)]
+    first, _ = player._choose(model, ranked, rng, [])
+    base = first[1].below  # the block the agent's pair goes on, picking any other one
+    jammed = set(model.tops()) - {base}
+    check_pick, teacher = player.safety.check_pick, rig.teacher
+
+    def jam(world, colour):  # the monitor, with the jammed blocks' picks vetoed
+        verdict = check_pick(world, colour)
+        if colour not in jammed:
+            return verdict
+        veto = {"kind": "veto_clearance", "move": "pick", "block": colour}
+        return dataclasses.replace(
+            verdict, allowed=False, interventions=(*verdict.interventions, veto)
+        )
+
+    def freeing_teacher(colour, x, y):
+        jammed.discard(colour)
+        teacher(colour, x, y)
+
+    player.safety.check_pick, rig.teacher = jam, freeing_teacher
+    interventions = []
+    choice, blocked = player._choose(model, ranked, rng, interventions)
+    assert choice[0].rank == 1 and choice[2] == base  # the runner-up, picking the base
+    assert sorted(blocked) == sorted(set(model.tops()) - {base})
+    assert player._clear_jam(model, blocked, rng, interventions)
+    (nudge,) = [i for i in interventions if i["kind"] == "teacher_nudge"]
+    assert nudge["block"] in blocked and nudge["block"] not in jammed
+    _, model = player._look(model, [])
+    choice, blocked = player._choose(model, ranked, rng, [])
+    assert choice[0].rank == 0 and (choice[0].state, choice[0].action) == (1, 5)
+    assert choice[2] not in jammed and blocked == []  # the freed block or the old base
+    rig.sim.close()
+
+
+def test_without_a_teacher_a_jammed_choice_falls_through(tmp_path):
+    config = PlayConfig(interactions=1, seed=0)
+    rig = sim_rig({"kind": "sim"}, config, tmp_path)
+    rig.teacher = None
+    player = Player(config, rig, tmp_path)
+    player.start(resume=False)
+    assert not player._clear_jam(player.model, ["red"], np.random.default_rng(0), [])
+    rig.sim.close()
