@@ -37,7 +37,7 @@ from jaxcur.robot.faults import FaultConfig
 from jaxcur.robot.motor import MotorConfig
 from jaxcur.robot.opencv_camera import OpenCVCamera
 from jaxcur.robot.play import PlayConfig, Player, PlayStoppedError, read_log
-from jaxcur.robot.report import VideoWriter, write_report
+from jaxcur.robot.report import VideoWriter, injected_counts, write_report
 from jaxcur.robot.rigs import katana_rig, sim_rig
 from jaxcur.robot.safety import SafetyConfig
 from jaxcur.robot.seams import CameraError
@@ -189,12 +189,7 @@ def main(cfg: DictConfig) -> None:
         sys.exit(2)
     video.close()
     frame = read_log(run_dir)
-    injected = [json.loads(text) for text in frame["injected"]]
-    counts: dict[str, int] = {}
-    for event in injected:
-        if event is not None:
-            counts[event["kind"]] = counts.get(event["kind"], 0) + 1
-    summary = write_report(run_dir, frame, config.seed, faults_injected=counts)
+    summary = write_report(run_dir, frame, config.seed, faults_injected=injected_counts(frame))
     if cfg.video:
         video.join(run_dir / "play.mp4")
     figures = {

@@ -230,6 +230,19 @@ def _by(events: list[dict[str, Any]], field: str) -> dict[str, int]:
     return dict(sorted(Counter(str(event[field]) for event in events).items()))
 
 
+def injected_counts(log: pd.DataFrame) -> dict[str, int]:
+    """The faults the injector armed (the log's `injected` column), as counts by kind.
+
+    A knock that found no clear spot is logged with `skipped` and left out: nothing moved.
+    """
+    counts: Counter[str] = Counter()
+    for text in _table(log, ["injected"])["injected"]:
+        event = json.loads(text) if isinstance(text, str) else None
+        if event is not None and not event.get("skipped"):
+            counts[str(event["kind"])] += 1
+    return dict(sorted(counts.items()))
+
+
 def summary(log: pd.DataFrame, faults_injected: Mapping[str, int] | None = None) -> dict[str, Any]:
     """The run's `summary.json`: outcomes, interventions, faults, timings and `stage_summary`.
 

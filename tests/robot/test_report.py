@@ -13,6 +13,7 @@ from matplotlib.figure import Figure
 
 from jaxcur.robot.report import (
     VideoWriter,
+    injected_counts,
     progress_figure,
     stage_summary,
     stages_figure,
@@ -172,6 +173,20 @@ def test_stage_summary_of_an_empty_log():
     assert stages["first_step_height_ge1"] is None
     assert stages["learning_progress"]["2"]["first_fifth"] is None
     json.dumps(stages, allow_nan=False)
+
+
+def test_injected_counts_leave_out_skipped_knocks():
+    events = [
+        {"kind": "block_knocked", "block": "red", "to": [0.0, 0.1]},
+        None,
+        {"kind": "block_knocked", "block": "blue", "skipped": True},
+        {"kind": "camera_fail"},
+        {"kind": "block_knocked", "block": "green", "to": [0.1, 0.0]},
+    ]
+    log = pd.DataFrame({"step": [4, 0, 1, 2, 3], "injected": [json.dumps(e) for e in events]})
+    assert injected_counts(log) == {"block_knocked": 2, "camera_fail": 1}
+    with pytest.raises(ValueError, match="injected"):
+        injected_counts(log.drop(columns="injected"))
 
 
 def test_summary_counts_and_serialises(log):
