@@ -63,7 +63,7 @@ def _draw_detection(image: np.ndarray, detection: Detection) -> None:
     u, v = (round(c) for c in detection.centroid)
     cv2.circle(image, (u, v), 3, colour, -1, cv2.LINE_AA)
     angle = np.deg2rad(detection.angle_deg)
-    tip = (round(u + 12 * np.cos(angle)), round(v + 12 * np.sin(angle)))
+    tip = (round(u + 12 * np.cos(angle)), round(v - 12 * np.sin(angle)))  # ccw on screen
     cv2.line(image, (u, v), tip, colour, 1, cv2.LINE_AA)
     _text(image, f"{detection.colour} {detection.angle_deg:.0f}", (u + 6, v - 6), colour)
 

@@ -89,3 +89,14 @@ def test_label_is_drawn_at_the_top():
     image = frame()
     diff = changed(draw_overlay(image, label="hello"), image)
     assert diff[:30, :100].any() and not diff[60:].any()
+
+
+def test_the_heading_line_runs_along_the_detected_edge():
+    # angle_deg is counter-clockwise on screen (+u towards -v), as perception measures it
+    image = np.zeros((*IMAGE_HW, 3), dtype=np.uint8)
+    u, v, angle = 320.0, 240.0, np.deg2rad(30.0)
+    detection = FakeDetection("red", (u, v), 30.0, np.full((4, 2), [u, v]))
+    out = changed(draw_overlay(image, [detection]), image)
+    along = (round(u + 9 * np.cos(angle)), round(v - 9 * np.sin(angle)))
+    mirrored = (round(u + 9 * np.cos(angle)), round(v + 9 * np.sin(angle)))
+    assert out[along[1], along[0]] and not out[mirrored[1], mirrored[0]]
