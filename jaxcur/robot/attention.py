@@ -314,8 +314,13 @@ def _near_hulls(ext: _RowExtents, todo: np.ndarray, field: int) -> np.ndarray:
     return grown[1 : height + 1, 1 : width + 1] > 0
 
 
-class _Scene:
-    """Per-call cache of the attention maps, computed once and shared by all wanted pairs.
+class Scene:
+    """The attention maps of one scene, computed once and shared by every wanted pair.
+
+    Built from the stacks (`surfaces`, from the memory module), an optional [H, W] bool
+    `floor_mask` of allowed centre points for state 0, and the grid spacing `step` (px) of
+    candidate points; `search` and `admitted_pairs` answer from it, so a caller that asks
+    both of one scene (the play loop) computes the maps once.
 
     Candidates lie on the grid `us` x `vs`. Everything about stacks is computed in a region of
     interest (ROI): the bounding box of all stack pixels grown by a field and a shift, outside
@@ -324,7 +329,7 @@ class _Scene:
     """
 
     def __init__(
-        self, surfaces: Sequence[Surface], floor_mask: np.ndarray | None, step: int
+        self, surfaces: Sequence[Surface], floor_mask: np.ndarray | None = None, step: int = 1
     ) -> None:
         if step < 1:
             raise ValueError(f"step={step}: expected >= 1")
@@ -435,6 +440,57 @@ class _Scene:
     def admits(self, state: int) -> bool:
         return state == 0 or (state in self.support and state < MAX_HEIGHT)
 
+    def search(self, ranked_pairs: Iterable[tuple[int, int]]) -> Placement | None:
+        """The biased search of §III-A: the first wanted (state, action) the scene admits.
+
+        Candidates are the grid points (every `step` px) whose field, shifted fields included,
+        lies inside the image. For a state s > 0 they are the points whose field shows a stack of
+        height s (and none higher), ordered by how near their signed distance to the height-s
+        support edge is to where the wanted action is likely: deepest first for 5 bits, just inside
+        for 4 and 3, on the edge for 2, just outside for 1 and further out for 0. For state 0 they
+        are the free-floor points (no top in the field, inside `floor_mask` if given) nearest the
+        centre of the allowed area first. The state-action of all candidates of one state is
+        evaluated at once and cached, and the search halts at the first pair in `ranked_pairs`
+        with a matching candidate. States >= `MAX_HEIGHT` are never admitted.
+
+        Args:
+            ranked_pairs: (state, action) pairs, most wanted first.
+
+        Returns:
+            The placement, or None if the scene admits none of the pairs.
+        """
+        for rank, (state, action) in enumerate(ranked_pairs):
+            if not self.admits(state):
+                continue
+            if state == 0:
+                point = self.free_point() if action == 0 else None
+                if point is None:
+                    continue
+                return Placement(point, 0, 0, np.zeros(len(BIT_OFFSETS), dtype=bool), rank)
+            points, bits, actions = self.actions(state)
+            hits = np.flatnonzero(actions == action)
+            if hits.size == 0:
+                continue
+            distance = self.signed_distance(state, points[hits])
+            target = _action_target(action)
+            score = -distance if np.isinf(target) else np.abs(distance - target)
+            best = hits[np.lexsort((points[hits, 0], points[hits, 1], score))[0]]
+            point = (int(points[best, 0]), int(points[best, 1]))
+            return Placement(point, state, int(action), bits[best].copy(), rank)
+        return None
+
+    def admitted_pairs(self) -> set[tuple[int, int]]:
+        """Every (state, action) at some grid point of the scene, as `search` sees it (Fig. 4).
+
+        States >= `MAX_HEIGHT` are left out, and state 0 counts only at free-floor points
+        inside the floor mask.
+        """
+        pairs = {(0, 0)} if self.free_point() is not None else set()
+        for h in self.support:
+            if self.admits(h):
+                pairs |= {(h, int(a)) for a in np.unique(self.actions(h)[2])}
+        return pairs
+
 
 def _action_target(action: int) -> float:
     """Signed distance to the support edge where `action` bits are most likely (Fig. 3(e)-(f)).
@@ -451,60 +507,12 @@ def search(
     floor_mask: np.ndarray | None = None,
     step: int = 1,
 ) -> Placement | None:
-    """The biased search of §III-A: the first wanted (state, action) the scene admits.
-
-    Candidates are the grid points (every `step` px) whose field, shifted fields included,
-    lies inside the image. For a state s > 0 they are the points whose field shows a stack of
-    height s (and none higher), ordered by how near their signed distance to the height-s
-    support edge is to where the wanted action is likely: deepest first for 5 bits, just inside
-    for 4 and 3, on the edge for 2, just outside for 1 and further out for 0. For state 0 they
-    are the free-floor points (no top in the field, inside `floor_mask` if given) nearest the
-    centre of the allowed area first. The state-action of all candidates of one state is
-    evaluated at once and cached, and the search halts at the first pair in `ranked_pairs`
-    with a matching candidate. States >= `MAX_HEIGHT` are never admitted.
-
-    Args:
-        ranked_pairs: (state, action) pairs, most wanted first.
-        surfaces: the stacks, from the memory module.
-        floor_mask: optional [H, W] bool of allowed centre points for state 0.
-        step: grid spacing of candidate points in pixels.
-
-    Returns:
-        The placement, or None if the scene admits none of the pairs.
-    """
-    scene = _Scene(surfaces, floor_mask, step)
-    for rank, (state, action) in enumerate(ranked_pairs):
-        if not scene.admits(state):
-            continue
-        if state == 0:
-            point = scene.free_point() if action == 0 else None
-            if point is None:
-                continue
-            return Placement(point, 0, 0, np.zeros(len(BIT_OFFSETS), dtype=bool), rank)
-        points, bits, actions = scene.actions(state)
-        hits = np.flatnonzero(actions == action)
-        if hits.size == 0:
-            continue
-        distance = scene.signed_distance(state, points[hits])
-        target = _action_target(action)
-        score = -distance if np.isinf(target) else np.abs(distance - target)
-        best = hits[np.lexsort((points[hits, 0], points[hits, 1], score))[0]]
-        point = (int(points[best, 0]), int(points[best, 1]))
-        return Placement(point, state, int(action), bits[best].copy(), rank)
-    return None
+    """The biased search of §III-A on a fresh `Scene` (see `Scene.search`)."""
+    return Scene(surfaces, floor_mask, step).search(ranked_pairs)
 
 
 def admitted_pairs(
     surfaces: Sequence[Surface], floor_mask: np.ndarray | None = None, step: int = 1
 ) -> set[tuple[int, int]]:
-    """Every (state, action) at some grid point of the scene, as `search` sees it (Fig. 4).
-
-    Uses the same candidate grid as `search` with the same `step`: states >= `MAX_HEIGHT` are
-    left out, and state 0 counts only at free-floor points inside `floor_mask`.
-    """
-    scene = _Scene(surfaces, floor_mask, step)
-    pairs = {(0, 0)} if scene.free_point() is not None else set()
-    for h in scene.support:
-        if scene.admits(h):
-            pairs |= {(h, int(a)) for a in np.unique(scene.actions(h)[2])}
-    return pairs
+    """Every (state, action) the scene admits, on a fresh `Scene` (see `Scene.admitted_pairs`)."""
+    return Scene(surfaces, floor_mask, step).admitted_pairs()

@@ -164,8 +164,9 @@ class Player:
         self.agent_state: AgentState | None = None
         self.model: WorldModel | None = None
         self._floor = self._floor_mask()
-        self._surfaces_of: WorldModel | None = None
+        self._scene_of: WorldModel | None = None
         self._surfaces_cache: list[attention.Surface] = []
+        self._scene_cache: attention.Scene | None = None
 
     # ----- the run -----------------------------------------------------------------------
     def start(self, resume: bool) -> None:
@@ -360,19 +361,26 @@ class Player:
 
     def _surfaces(self, model: WorldModel) -> list[attention.Surface]:
         """The stacks as attention sees them, computed once per world model."""
-        if self._surfaces_of is not model:
-            self._surfaces_of, self._surfaces_cache = (
-                model,
-                memory.surfaces(model, self.rig.calibration),
-            )
+        self._cache(model)
         return self._surfaces_cache
+
+    def _scene(self, model: WorldModel) -> attention.Scene:
+        """Attention's maps of the scene (for its pairs and its search), once per model."""
+        self._cache(model)
+        return self._scene_cache
+
+    def _cache(self, model: WorldModel) -> None:
+        if self._scene_of is not model:
+            self._surfaces_cache = memory.surfaces(model, self.rig.calibration)
+            self._scene_cache = attention.Scene(self._surfaces_cache, self._floor)
+            self._scene_of = model
 
     def _available(self, model: WorldModel) -> np.ndarray:
         """The available transitions: every (state, action) the attention module finds
         somewhere in the scene ("maps the current situation to a set of the possible
         transitions", §III-A), so the agent never wants a pair the blocks cannot give."""
         available = np.zeros((self.n_states, N_ACTIONS), dtype=bool)
-        for s, a in attention.admitted_pairs(self._surfaces(model), self._floor):
+        for s, a in self._scene(model).admitted_pairs():
             if s < self.config.max_height:
                 available[s, a] = True
         if not available.any():
@@ -387,10 +395,10 @@ class Player:
         block could be picked for it; when no pair passes at all, every block whose pick
         was vetoed; empty otherwise. The placement's `rank` is its index in `ranked`.
         """
-        surfaces = self._surfaces(model)
+        scene = self._scene(model)
         start, jammed, every = 0, [], []
         while start < len(ranked):
-            found = attention.search(ranked[start:], surfaces, self._floor)
+            found = scene.search(ranked[start:])
             if found is None:
                 break
             placement = dataclasses.replace(found, rank=start + found.rank)
@@ -456,7 +464,7 @@ class Player:
     ) -> tuple[float, float] | None:
         """Has the teacher put `colour` on the free floor spot attention finds first (a
         (0, 0) placement); logs it. None, and nothing moved, if there is no free floor."""
-        spot = attention.search([(0, 0)], self._surfaces(model), self._floor)
+        spot = self._scene(model).search([(0, 0)])
         if spot is None:
             return None
         x, y = (

@@ -283,10 +283,28 @@ def test_search_finds_every_admitted_pair(name):
         assert all((c - FIELD // 2 - SHIFT) % STEP == 0 for c in found.point)  # on the grid
 
 
+@pytest.mark.parametrize("name", SCENES)
+def test_one_scene_answers_every_question_as_fresh_ones_do(name):
+    # the play loop asks one Scene for its pairs, then searches it again and again
+    surfaces = SCENES[name]
+    scene = attention.Scene(surfaces, step=STEP)
+    pairs = sorted(admitted_pairs(surfaces, step=STEP))
+    assert sorted(scene.admitted_pairs()) == pairs
+    for ranked in [pairs, pairs[::-1], *([p] for p in pairs), [(1, 0), (0, 0)]]:
+        found, fresh = scene.search(ranked), search(ranked, surfaces, step=STEP)
+        assert (found.point, found.state, found.action, found.rank) == (
+            fresh.point,
+            fresh.state,
+            fresh.action,
+            fresh.rank,
+        )
+        np.testing.assert_array_equal(found.bits, fresh.bits)
+
+
 @pytest.mark.parametrize("name", ["adjacent", "stack3"])
 def test_search_maps_agree_with_state_action_at_every_candidate(name):
     surfaces = SCENES[name]
-    scene = attention._Scene(surfaces, None, 3)
+    scene = attention.Scene(surfaces, None, 3)
     states = 0
     for h in scene.support:
         points, bits, actions = scene.actions(h)
