@@ -35,7 +35,7 @@ import pandas as pd
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
-from jaxcur.config import ConfigError
+from jaxcur.config import ConfigError, _check_int, _fail
 from jaxcur.robot import attention, memory, scenes
 from jaxcur.robot.calibration import Calibration, calibrate_sim
 from jaxcur.robot.memory import WorldModel
@@ -75,10 +75,6 @@ class EvalSchema:
 ConfigStore.instance().store(name="perception_eval_schema", node=EvalSchema)
 
 
-def _fail(key: str, value: Any, allowed: str) -> None:
-    raise ConfigError(f"{key}={value!r} is not allowed: {allowed}")
-
-
 @dataclasses.dataclass(frozen=True)
 class EvalConfig:
     """The evaluation's settings, checked when built."""
@@ -93,9 +89,7 @@ class EvalConfig:
 
     def __post_init__(self) -> None:
         for key, minimum in (("scenes", 1), ("seed", 0), ("visible_pixels", 2)):
-            value = getattr(self, key)
-            if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-                _fail(key, value, f"expected an integer >= {minimum}")
+            _check_int(key, getattr(self, key), minimum)
         if not isinstance(self.noise, bool):
             _fail("noise", self.noise, "expected true or false")
         if not 0 <= self.image_noise <= 128:
@@ -119,12 +113,10 @@ def parse(cfg: DictConfig) -> EvalConfig:
 
 @dataclasses.dataclass
 class FrameContext:
-    """What the per-frame pipeline works with besides the image (grows with the pipeline:
-    attention's world model goes here)."""
+    """What the per-frame pipeline works with besides the image."""
 
     perception: PerceptionConfig
     calibration: Calibration
-    layout: Layout | None = None
     model: WorldModel | None = None  # memory's world model before this frame
     ranked: list = dataclasses.field(default_factory=list)  # the value system's ranking
 
@@ -169,9 +161,9 @@ def run(config: EvalConfig) -> tuple[pd.DataFrame, dict[str, Any]]:
         centroid_max = angle_max = calib_max = 0.0
         for k in range(config.scenes):
             layout = scenes.random_scene(sim, rng)
-            context.layout = layout
+            poses = sim.block_poses()  # the snapshot renders; nothing moves until the next scene
             ranking = np.random.default_rng([config.seed, k])
-            context.model = scenes.layout_model(layout, sim.block_poses())
+            context.model = scenes.layout_model(layout, poses)
             context.ranked = scenes.random_ranking(context.model, ranking)
             image = camera.snapshot()
             if k == 0:
@@ -179,7 +171,6 @@ def run(config: EvalConfig) -> tuple[pd.DataFrame, dict[str, Any]]:
             start = time.perf_counter()
             result = process_frame(image, context)
             times.append((time.perf_counter() - start) * 1000.0)
-            poses = sim.block_poses()
             truth = scenes.visible_truth(sim, 1)
             frame = scenes.score(
                 result.detections,

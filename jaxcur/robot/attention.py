@@ -255,11 +255,17 @@ def hull_features(mask: np.ndarray, points: np.ndarray, field: int = FIELD) -> n
     """`hull_feature` at every row of `points` ([N, 2] integer (u, v)), vectorised; [N] bool."""
     mask = np.asarray(mask, dtype=bool)
     points = np.asarray(points, dtype=np.int64).reshape(-1, 2)
-    ext = _RowExtents(mask)
-    out = np.zeros(len(points), dtype=bool)
-    for start in range(0, len(points), _CHUNK):
-        p = points[start : start + _CHUNK]
-        out[start : start + _CHUNK] = _hull_centres(ext, p[:, 0], p[:, 1], field)
+    return _hull_centres_chunked(_RowExtents(mask), points[:, 0], points[:, 1], field)
+
+
+def _hull_centres_chunked(
+    ext: _RowExtents, us: np.ndarray, vs: np.ndarray, field: int
+) -> np.ndarray:
+    """`_hull_centres` over [N] points in chunks of `_CHUNK`, bounding its [N, field] work."""
+    out = np.zeros(len(us), dtype=bool)
+    for start in range(0, len(us), _CHUNK):
+        sl = slice(start, start + _CHUNK)
+        out[sl] = _hull_centres(ext, us[sl], vs[sl], field)
     return out
 
 
@@ -393,9 +399,7 @@ class Scene:
             if mask.any():
                 ext = _RowExtents(mask)
                 vs, us = np.nonzero(todo & _near_hulls(ext, todo, FIELD))
-                for start in range(0, len(vs), _CHUNK):
-                    sl = slice(start, start + _CHUNK)
-                    centre[vs[sl], us[sl]] = _hull_centres(ext, us[sl], vs[sl], FIELD)
+                centre[vs, us] = _hull_centres_chunked(ext, us, vs, FIELD)
             bits = centre.ravel()[taps]
             self._actions[h] = (np.stack([u, v], axis=1), bits, bits.sum(axis=1))
         return self._actions[h]

@@ -143,7 +143,6 @@ class Inference:
 
     stable: bool
     next_state: int  # the target stack's height after the placement, s' of Eq. (1)
-    placed_height: int
     moved: tuple[str, ...]  # blocks found away from where memory had them
     missing: tuple[str, ...]  # blocks neither seen nor beneath a seen block
 
@@ -222,8 +221,8 @@ def _unmoved(
     distance = float(np.hypot(xy[0] - belief.x, xy[1] - belief.y))
     # a covered block shows at most a sliver of its face, anywhere inside its footprint; so
     # does one a falling block has just landed on
-    sliver = detection.area < SLIVER * _face_area(belief, calibration)
-    return distance <= (BLOCK_SIZE / 2 if covered or sliver else moved_tol)
+    loose = covered or detection.area < SLIVER * _face_area(belief, calibration)
+    return distance <= (BLOCK_SIZE / 2 if loose else moved_tol)
 
 
 def _reconcile(
@@ -323,13 +322,13 @@ def _infer(
 ) -> Inference:
     moved_others = tuple(c for c in moved if c != placed)
     if placed is None or target is None:
-        return Inference(True, 0, 0, moved_others, missing)
+        return Inference(True, 0, moved_others, missing)
     belief = model.blocks[placed]
     at_point = math.hypot(belief.x - target.x, belief.y - target.y) <= place_tol
     stable = belief.height == target.state + 1 and belief.below == target.below and at_point
     # after a fall, s' is what is left of the target stack (k of SPEC §1), at least 1
     next_state = target.state + 1 if stable else max(1, remaining)
-    return Inference(stable, next_state, belief.height, moved_others, missing)
+    return Inference(stable, next_state, moved_others, missing)
 
 
 def footprint(

@@ -30,14 +30,10 @@ from typing import Any
 import cv2
 import numpy as np
 
-from jaxcur.config import ConfigError
+from jaxcur.config import ConfigError, _fail
 from jaxcur.robot.seams import IMAGE_SHAPE
 
 CHANNELS = ("L", "a", "b")
-
-
-def _fail(key: str, value: Any, allowed: str) -> None:
-    raise ConfigError(f"{key}={value!r} is not allowed: {allowed}")
 
 
 def _is_int(value: Any) -> bool:

@@ -16,6 +16,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from jaxcur.config import N_ACTIONS
 from jaxcur.robot.attention import MAX_HEIGHT
 from jaxcur.robot.memory import BlockBelief, WorldModel
 from jaxcur.robot.sim import BLOCK_SIZE, BlockPose, Sim
@@ -170,12 +171,10 @@ def _at_rest(sim: Sim, colour: str, target: tuple[float, float, float]) -> bool:
     return pose.upright and moved < 0.002
 
 
-def visible_truth(
-    sim: Sim, min_pixels: int = 1, segmentation: np.ndarray | None = None
-) -> dict[str, tuple[tuple[float, float], int]]:
+def visible_truth(sim: Sim, min_pixels: int = 1) -> dict[str, tuple[tuple[float, float], int]]:
     """Ground truth from the sim's segmentation: colour -> ((u, v) centroid of the block's
     visible top-face pixels, their number), for blocks showing at least `min_pixels`."""
-    seg = sim.segmentation() if segmentation is None else segmentation
+    seg = sim.segmentation()
     truth = {}
     for i, colour in enumerate(sim.colours):
         rows, cols = np.nonzero(seg == i)
@@ -255,5 +254,5 @@ def layout_model(layout: Layout, poses: Mapping[str, BlockPose]) -> WorldModel:
 
 def random_ranking(model: WorldModel, rng: np.random.Generator) -> list[tuple[int, int]]:
     """Every (state, action) of the model's available states, in random order."""
-    pairs = [(s, a) for s in model.available_states(MAX_HEIGHT) for a in range(6)]
+    pairs = [(s, a) for s in model.available_states(MAX_HEIGHT) for a in range(N_ACTIONS)]
     return [pairs[i] for i in rng.permutation(len(pairs))]
