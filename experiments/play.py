@@ -19,8 +19,8 @@ from __future__ import annotations
 import json
 import logging
 import os
-import statistics
 import sys
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +32,8 @@ import numpy as np
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from jaxcur.config import AgentConfig, ConfigError
+from jaxcur import results
+from jaxcur.config import AgentConfig, ConfigError, _build
 from jaxcur.robot.faults import FaultConfig
 from jaxcur.robot.motor import MotorConfig
 from jaxcur.robot.opencv_camera import OpenCVCamera
@@ -61,10 +62,10 @@ TOP_KEYS = {
 SEGMENT = 10  # interactions per video segment: a crash loses at most this much video
 
 
-def _typed(cls, raw: Any, prefix: str):
-    raw = dict(raw)
+def _typed(cls: type, raw: Any, prefix: str) -> Any:
+    """`jaxcur.config._build`, with a value of the wrong type (a TypeError) as a ConfigError."""
     try:
-        return cls(**raw)
+        return _build(cls, raw, prefix)
     except TypeError as error:
         raise ConfigError(f"{prefix}: {error}") from None
 
@@ -75,8 +76,9 @@ def play_config(cfg: DictConfig) -> PlayConfig:
     unknown = sorted(set(raw) - TOP_KEYS)
     if unknown:
         raise ConfigError(f"unknown config key {unknown[0]!r}: allowed {sorted(TOP_KEYS)}")
-    faults = dict(raw["faults"])
-    faults["kinds"] = tuple(faults.get("kinds", ()))
+    faults = raw["faults"]
+    if isinstance(faults, Mapping):
+        faults = {**faults, "kinds": tuple(faults.get("kinds", ()))}
     return PlayConfig(
         interactions=raw["interactions"],
         seed=raw["seed"],
@@ -157,7 +159,8 @@ def main(cfg: DictConfig) -> None:
             cv2.imwrite(str(name), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
 
     player = Player(config, rig, run_dir, on_frame=on_frame)
-    (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
+    text = OmegaConf.to_yaml(cfg)
+    results.write_atomic(run_dir / "config.yaml", lambda tmp: tmp.write_text(text))
 
     def progress(step: int, row: dict) -> None:
         video.interaction_done(step)
@@ -194,11 +197,11 @@ def main(cfg: DictConfig) -> None:
         video.join(run_dir / "play.mp4")
     figures = {
         "interactions": len(frame),
-        "host_ms_median": statistics.median(frame["host_ms"]),
-        "wall_s_median": statistics.median(frame["wall_s"]),
+        "host_ms_median": summary["host_ms_median"],
+        "wall_s_median": summary["wall_s_median"],
         "stable_rate": summary.get("stable_rate"),
-        "faults": int(frame["n_faults"].sum()),
-        "interventions": int(frame["n_interventions"].sum()),
+        "faults": summary["faults"]["total"],
+        "interventions": summary["interventions"]["total"],
     }
     print(json.dumps(figures))
 

@@ -28,15 +28,25 @@ def _fail(key: str, value: Any, allowed: str) -> None:
     raise ConfigError(f"{key}={value!r} is not allowed: {allowed}")
 
 
+def _is_int(value: Any) -> bool:
+    """Whether `value` is an int (a bool is not)."""
+    return not isinstance(value, bool) and isinstance(value, int)
+
+
+def _is_real(value: Any) -> bool:
+    """Whether `value` is a finite int or float (a bool is not)."""
+    return not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
+
+
 def _check_int(key: str, value: Any, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int):
+    if not _is_int(value):
         _fail(key, value, f"expected an integer >= {minimum}")
     if value < minimum:
         _fail(key, value, f"expected an integer >= {minimum}")
 
 
 def _check_real(key: str, value: Any) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+    if not _is_real(value):
         _fail(key, value, "expected a finite number")
 
 

@@ -20,7 +20,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from jaxcur.config import ConfigError
-from jaxcur.robot.sim import BLOCK_SIZE, Sim, SimArm, SimCamera
+from jaxcur.robot.sim import BLOCK_SIZE, Sim, SimArm, SimCamera, spaced
 
 FAULT_KINDS = ("grasp_slip", "block_knocked", "perception_miss", "camera_fail")
 
@@ -44,11 +44,23 @@ class FaultConfig:
 
 
 class FaultInjector:
-    """Arms the configured faults on the stand-in's camera, arm and world."""
+    """Arms the configured faults on the stand-in's camera, arm and world.
 
-    def __init__(self, config: FaultConfig, sim: Sim, camera: SimCamera, arm: SimArm) -> None:
+    A knocked block lands within `play_area` (|x|, |y| limits, metres; `PlayConfig.play_area`).
+    """
+
+    def __init__(
+        self,
+        config: FaultConfig,
+        sim: Sim,
+        camera: SimCamera,
+        arm: SimArm,
+        *,
+        play_area: tuple[float, float] = (0.14, 0.1),
+    ) -> None:
         self.config = config
         self.sim, self.camera, self.arm = sim, camera, arm
+        self.play_area = play_area
         self.drop_next: str | None = None  # perception_miss: the colour lost next frame
 
     def inject(self, rng: np.random.Generator) -> dict | None:
@@ -71,11 +83,12 @@ class FaultInjector:
         tops = [c for c in self.sim.colours if self._is_top(c)]
         colour = str(rng.choice(tops))
         position = self.sim.block_pose(colour).position
+        ax, ay = self.play_area
         for _ in range(50):
             angle = rng.uniform(0, 2 * math.pi)
             distance = rng.uniform(0.03, 0.05)
-            x = float(np.clip(position[0] + distance * math.cos(angle), -0.14, 0.14))
-            y = float(np.clip(position[1] + distance * math.sin(angle), -0.1, 0.1))
+            x = float(np.clip(position[0] + distance * math.cos(angle), -ax, ax))
+            y = float(np.clip(position[1] + distance * math.sin(angle), -ay, ay))
             if self._clear(colour, x, y):
                 break
         else:
@@ -95,7 +108,7 @@ class FaultInjector:
 
     def _clear(self, colour: str, x: float, y: float) -> bool:
         others = [self.sim.block_pose(c).position for c in self.sim.colours if c != colour]
-        return all(np.hypot(p[0] - x, p[1] - y) > 1.8 * BLOCK_SIZE for p in others)
+        return spaced(x, y, others, 1.8)
 
     def filter(self, detections: Mapping) -> dict:
         """Applies an armed `perception_miss` to one frame's detections."""

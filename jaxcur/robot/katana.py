@@ -52,8 +52,9 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Protocol
 
-from jaxcur.config import ConfigError
-from jaxcur.robot.seams import ArmError, Workspace
+from jaxcur.config import ConfigError, _check_real, _is_int, _is_real
+from jaxcur.config import _fail as _config_fail
+from jaxcur.robot.seams import DEFAULT_WORKSPACE, ArmError, Workspace
 
 KNI_SUCCESS = 1  # kni_wrapper.h: enum {ERR_NONE = 0, ERR_SUCCESS = 1}
 STATUS_NAMES = {  # kni_wrapper.h and KNI/cdlCOMExceptions.h
@@ -229,20 +230,10 @@ def arm_to_table(
 
 # --- configuration ---------------------------------------------------------------------
 
-# The stand-in's box; measure the real one (table metres) for each set-up.
-DEFAULT_WORKSPACE = Workspace(x=(-0.25, 0.25), y=(-0.35, 0.2), z=(0.0, 0.35))
-
 
 def _fail(key: str, value: Any, allowed: str) -> None:
-    raise ConfigError(f"katana.{key}={value!r} is not allowed: {allowed}")
-
-
-def _is_real(value: Any) -> bool:
-    return not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
-
-
-def _is_int(value: Any) -> bool:
-    return not isinstance(value, bool) and isinstance(value, int)
+    """Raises `ConfigError` for the key `katana.{key}`."""
+    _config_fail(f"katana.{key}", value, allowed)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -261,7 +252,7 @@ class KatanaConfig:
     config_file: str = "katana6M180.cfg"  # KNI's configfiles450/ or configfiles300/
     ip_address: str = "192.168.1.1"  # the Katana's factory address; port 5566 is fixed
     base: BasePose = BasePose()
-    workspace: Workspace = DEFAULT_WORKSPACE
+    workspace: Workspace = DEFAULT_WORKSPACE  # the stand-in's box: measure the real one
     park: tuple[float, float, float, float] = (0.0, -0.35, 0.35, 0.0)
     velocity: int = 50
     acceleration: int = 1
@@ -285,8 +276,7 @@ class KatanaConfig:
         if not isinstance(self.base, BasePose):
             _fail("base", self.base, "expected a BasePose (x, y, z in metres, yaw in radians)")
         for key in ("x", "y", "z", "yaw"):
-            if not _is_real(getattr(self.base, key)):
-                _fail(f"base.{key}", getattr(self.base, key), "expected a finite number")
+            _check_real(f"katana.base.{key}", getattr(self.base, key))
         if not isinstance(self.workspace, Workspace):
             _fail("workspace", self.workspace, "expected a Workspace")
         if len(self.park) != 4 or not all(_is_real(v) for v in self.park):
@@ -395,7 +385,6 @@ class KatanaArm:
         self._sleep = sleep
         self._connected = False
         self._pose: tuple[float, float, float, float] | None = None  # table x, y, z, yaw
-        self.holding = False  # the last grasp's verdict, cleared by release
 
     # -- connection --
 
@@ -407,6 +396,7 @@ class KatanaArm:
             os.fsencode(cfg.config_file),
             cfg.ip_address.encode(),
             shown={"configFile": cfg.config_file, "ipaddress": cfg.ip_address},
+            require_connection=False,
         )
         self._connected = True
         if cfg.calibrate:
@@ -422,7 +412,6 @@ class KatanaArm:
             )
         self._call("openGripper")
         self._wait_gripper()
-        self.holding = False
         self._pose = self.position()
 
     def close(self) -> None:
@@ -482,18 +471,14 @@ class KatanaArm:
 
     def grasp(self) -> bool:
         """closeGripper, wait for the fingers to stop; True if they stopped on a block."""
-        self._require_connection()
         self._call("closeGripper")
         stopped = self._wait_gripper()
-        self.holding = abs(stopped - self.config.gripper_closed_encoder) > self.config.grasp_margin
-        return self.holding
+        return abs(stopped - self.config.gripper_closed_encoder) > self.config.grasp_margin
 
     def release(self) -> None:
         """openGripper and wait until the fingers have stopped opening."""
-        self._require_connection()
         self._call("openGripper")
         self._wait_gripper()
-        self.holding = False
 
     def move_out_of_view(self) -> None:
         """Up to the park height (linear), then PTP to `config.park`."""
@@ -518,7 +503,7 @@ class KatanaArm:
         shown: Mapping[str, Any] | None = None,
         require_connection: bool = True,
     ) -> None:
-        if require_connection and name != "initKatana":
+        if require_connection:
             self._require_connection()
         status = int(getattr(self.lib, name)(*args))
         if status != KNI_SUCCESS:

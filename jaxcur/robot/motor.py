@@ -43,13 +43,23 @@ def grasp_yaw(block_yaw: float) -> float:
     return (block_yaw + quarter / 2) % quarter - quarter / 2
 
 
+def grasp_z(top_z: float) -> float:
+    """The gripper height that grasps a block whose top face is at `top_z`: its centre."""
+    return top_z - BLOCK_SIZE / 2
+
+
+def release_z(surface_z: float, config: MotorConfig) -> float:
+    """The gripper height that releases a block `config.release_gap` above `surface_z`."""
+    return surface_z + BLOCK_SIZE / 2 + config.release_gap
+
+
 def pick(
     arm: Arm, x: float, y: float, top_z: float, yaw: float, config: MotorConfig = MotorConfig()
 ) -> bool:
     """Reach above the block whose top face is at `top_z`, move down to its centre, grasp,
     move up; returns whether the block is held."""
     arm.reach(x, y, config.travel_height, yaw)
-    arm.move_down(top_z - BLOCK_SIZE / 2)
+    arm.move_down(grasp_z(top_z))
     held = arm.grasp()
     if not held:
         arm.release()
@@ -68,7 +78,7 @@ def place(
     """Reach above (x, y), lower the block gently onto the surface at `surface_z`, release,
     and move out of the camera's view."""
     arm.reach(x, y, config.travel_height, yaw)
-    arm.move_down(surface_z + BLOCK_SIZE / 2 + config.release_gap)
+    arm.move_down(release_z(surface_z, config))
     arm.release()
     arm.move_up(config.travel_height)
     arm.move_out_of_view()

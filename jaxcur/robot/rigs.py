@@ -14,7 +14,7 @@ from jaxcur.robot.faults import FaultInjector
 from jaxcur.robot.katana import KatanaArm, KatanaConfig
 from jaxcur.robot.opencv_camera import OpenCVCamera
 from jaxcur.robot.play import PlayConfig, Rig
-from jaxcur.robot.sim import BLOCK_SIZE, Sim, SimArm, SimCamera, SimConfig
+from jaxcur.robot.sim import BLOCK_SIZE, COLOURS, Sim, SimArm, SimCamera, SimConfig, spaced
 
 SIM_KEYS = ("placement_noise", "image_noise", "light_jitter", "settle_time")
 
@@ -35,7 +35,11 @@ def sim_rig(robot: Mapping[str, Any], config: PlayConfig, run_dir: str | Path) -
     else:
         calibration = calibrate_sim(sim)
         calibration.to_json(path)
-    injector = FaultInjector(config.faults, sim, camera, arm) if config.faults.rate > 0 else None
+    injector = (
+        FaultInjector(config.faults, sim, camera, arm, play_area=config.play_area)
+        if config.faults.rate > 0
+        else None
+    )
 
     def teacher(colour: str, x: float, y: float) -> None:
         sim.set_block(colour, x, y, BLOCK_SIZE / 2)
@@ -87,7 +91,7 @@ def _free_spot(sim: Sim, colour: str, x: float, y: float) -> tuple[float, float]
     for i in range(400):
         r, angle = 0.002 * i, 0.5 * i
         px, py = x + r * np.cos(angle), y + r * np.sin(angle)
-        if all(np.hypot(px - ox, py - oy) > 1.6 * BLOCK_SIZE for ox, oy in others):
+        if spaced(px, py, others, 1.6):
             return float(px), float(py)
     return x, y
 
@@ -104,5 +108,5 @@ def katana_rig(robot: Mapping[str, Any]) -> Rig:
     camera = OpenCVCamera(camera_cfg.get("source", 0), warmup=int(camera_cfg.get("warmup", 0)))
     arm = KatanaArm(KatanaConfig.from_dict(robot.get("katana") or {}))
     arm.connect()
-    colours = tuple(robot.get("colours") or ("red", "green", "blue", "yellow"))
+    colours = tuple(robot.get("colours") or COLOURS)
     return Rig(camera, arm, Calibration.from_json(path), colours)

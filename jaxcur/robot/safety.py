@@ -19,7 +19,7 @@ import numpy as np
 
 from jaxcur.config import ConfigError
 from jaxcur.robot.memory import BlockBelief, WorldModel
-from jaxcur.robot.motor import MotorConfig, grasp_yaw
+from jaxcur.robot.motor import MotorConfig, grasp_yaw, grasp_z, release_z
 from jaxcur.robot.seams import Workspace
 from jaxcur.robot.sim import BLOCK_SIZE, FINGER, FINGER_X, FINGER_Z
 
@@ -115,7 +115,7 @@ class SafetyMonitor:
     def check_pick(self, model: WorldModel, colour: str) -> Verdict:
         """The pick of `colour` (a top block): fingers down to its centre."""
         block = model.blocks[colour]
-        z = block.top_z - BLOCK_SIZE / 2
+        z = grasp_z(block.top_z)
         bottom = z + FINGER_Z - FINGER[2]
         others = [b for c, b in model.blocks.items() if c != colour]
         log: list[dict] = []
@@ -160,7 +160,7 @@ class SafetyMonitor:
     def check_place(self, model: WorldModel, x: float, y: float, state: int, held: str) -> Verdict:
         """The place at (x, y) on a surface of height `state` (blocks): fingers and the held
         block down to the release height."""
-        z = state * BLOCK_SIZE + BLOCK_SIZE / 2 + self.motor.release_gap
+        z = release_z(state * BLOCK_SIZE, self.motor)
         bottom = z + FINGER_Z - FINGER[2]
         others = [b for c, b in model.blocks.items() if c != held]
         if not self._in_workspace(x, y, z):

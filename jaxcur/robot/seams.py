@@ -57,6 +57,10 @@ class Workspace:
             )
 
 
+# The MuJoCo stand-in's reachable box, and the Katana's default: measure the real one.
+DEFAULT_WORKSPACE = Workspace(x=(-0.25, 0.25), y=(-0.35, 0.2), z=(0.0, 0.35))
+
+
 @runtime_checkable
 class Camera(Protocol):
     """The overhead camera (paper §III-B step 1)."""

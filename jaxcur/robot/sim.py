@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 import mujoco
 import numpy as np
 
 from jaxcur.config import ConfigError
-from jaxcur.robot.seams import IMAGE_SHAPE, ArmError, CameraError, Workspace
+from jaxcur.robot.seams import DEFAULT_WORKSPACE, IMAGE_SHAPE, ArmError, CameraError, Workspace
 
 BLOCK_SIZE = 0.025  # metres, the paper's wooden cubes (§IV-B)
 COLOURS: dict[str, tuple[float, float, float]] = {
@@ -40,7 +40,7 @@ BOARD_HIDDEN = (0.0, 0.0, -1.0)  # below the table, out of view
 FINGER = (0.003, 0.012, 0.012)
 FINGER_X = BLOCK_SIZE / 2 + 0.004
 FINGER_Z = 0.008  # bottom 4 mm below the block's centre, 8.5 mm above its bottom face
-SIM_WORKSPACE = Workspace(x=(-0.25, 0.25), y=(-0.35, 0.2), z=(0.0, 0.35))
+SIM_WORKSPACE = DEFAULT_WORKSPACE
 WELD = 'solref="0.004 1" solimp="0.99 0.999 0.001"'  # a stiff weld: the block barely lags
 
 
@@ -161,6 +161,12 @@ def board_corners(x: float, y: float, z: float) -> np.ndarray:
     gx, gy = np.meshgrid(cx, cy)
     surface = z + 0.0014  # the squares' top face above the board's origin
     return np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, surface)], axis=1)
+
+
+def spaced(x: float, y: float, others: Iterable[Sequence[float]], blocks: float) -> bool:
+    """Whether (x, y) lies more than `blocks` block sizes from each point of `others` (x, y
+    first), measured on the table."""
+    return all(np.hypot(p[0] - x, p[1] - y) > blocks * BLOCK_SIZE for p in others)
 
 
 def _yaw_quat(yaw: float) -> np.ndarray:
