@@ -149,7 +149,7 @@ def _layout_text(layout: Layout) -> str:
 
 def run(config: EvalConfig) -> tuple[pd.DataFrame, dict[str, Any]]:
     """Calibrates, renders and scores every scene; returns the table and the summary."""
-    sim = Sim(config.sim, seed=config.seed)
+    sim = Sim(config.sim)
     camera = SimCamera(sim, seed=config.seed + 1)
     rng = np.random.default_rng(config.seed)
     try:

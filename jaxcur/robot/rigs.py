@@ -26,7 +26,7 @@ def sim_rig(robot: Mapping[str, Any], config: PlayConfig, run_dir: str | Path) -
     extra = sorted(set(robot) - {"kind", *SIM_KEYS})
     if extra:
         raise ConfigError(f"unknown config key 'robot.{extra[0]}': allowed {list(SIM_KEYS)}")
-    sim = Sim(SimConfig(**{k: robot[k] for k in SIM_KEYS if k in robot}), seed=config.seed)
+    sim = Sim(SimConfig(**{k: robot[k] for k in SIM_KEYS if k in robot}))
     camera, arm = SimCamera(sim, seed=config.seed), SimArm(sim, seed=config.seed)
     Path(run_dir).mkdir(parents=True, exist_ok=True)
     path = Path(run_dir) / "calibration.json"

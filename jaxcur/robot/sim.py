@@ -190,11 +190,10 @@ class BlockPose:
 class Sim:
     """The physics world: owns the MuJoCo model and data; tests read its ground truth."""
 
-    def __init__(self, config: SimConfig | None = None, seed: int = 0) -> None:
+    def __init__(self, config: SimConfig | None = None) -> None:
         self.config = config or SimConfig()
         self.model = mujoco.MjModel.from_xml_string(scene_xml(self.config))
         self.data = mujoco.MjData(self.model)
-        self.rng = np.random.default_rng(seed)
         self.colours = tuple(self.config.colours)
         self._block_ids = [self.model.body(n).id for n in self.colours]
         self._top_geoms = np.array([self.model.geom(f"{n}_top").id for n in self.colours])

@@ -33,7 +33,7 @@ def park(sim: Sim) -> None:
 def rig(request: pytest.FixtureRequest) -> tuple[Sim, SimCamera, Calibration]:
     noisy = request.param == "noise"
     config = SimConfig(image_noise=8.0, light_jitter=0.3) if noisy else SimConfig()
-    sim = Sim(config, seed=0)
+    sim = Sim(config)
     camera = SimCamera(sim, seed=1)
     yield sim, camera, calibrate_sim(sim, camera)
     sim.close()
@@ -129,7 +129,7 @@ def test_json_round_trip(rig: tuple, tmp_path) -> None:
 
 
 def test_calibrate_sim_leaves_the_scene_as_it_was() -> None:
-    sim = Sim(SimConfig(), seed=0)
+    sim = Sim(SimConfig())
     sim.set_block("red", 0.05, 0.02, BLOCK_SIZE / 2, 0.3)
     before = {c: p.position.copy() for c, p in sim.block_poses().items()}
     image = sim.render()
@@ -142,7 +142,7 @@ def test_calibrate_sim_leaves_the_scene_as_it_was() -> None:
 
 
 def test_a_view_without_the_board_is_named() -> None:
-    sim = Sim(SimConfig(), seed=0)
+    sim = Sim(SimConfig())
     park(sim)
     sim.show_board(0.0, 0.0, 0.001)
     with_board = (sim.render(), board_corners(0.0, 0.0, 0.001))

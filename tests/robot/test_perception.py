@@ -22,7 +22,7 @@ OFF_VIEW = 0.45  # metres: x beyond the camera's view (which ends near |x| = 0.3
 
 @pytest.fixture(scope="module")
 def sim() -> Sim:
-    world = Sim(SimConfig(), seed=0)
+    world = Sim(SimConfig())
     yield world
     world.close()
 
@@ -121,7 +121,7 @@ def test_nothing_is_detected_on_the_empty_table_or_the_checkerboard(sim: Sim) ->
 
 @pytest.mark.parametrize("light", [0.7, 1.0, 1.3])
 def test_every_colour_under_light_changes_and_noise(light: float) -> None:
-    world = Sim(SimConfig(image_noise=8.0), seed=1)
+    world = Sim(SimConfig(image_noise=8.0))
     try:
         for i, colour in enumerate(world.colours):  # a row, corner to corner of the view
             x, y = -0.17 + 0.113 * i, 0.13 - 0.087 * i
@@ -155,7 +155,7 @@ def test_a_sliver_under_a_block_is_not_detected_below_min_area(sim: Sim) -> None
 # ----- random scenes (the issue's acceptance test) -------------------------------------------
 def run_scenes(config: SimConfig, n: int, seed: int) -> dict:
     """Renders n random scenes and scores perception on each; returns the worst numbers."""
-    world = Sim(config, seed=seed)
+    world = Sim(config)
     camera = SimCamera(world, seed=seed + 1)
     rng = np.random.default_rng(seed)
     out = {"visible": 0, "missed": [], "false": [], "centroid": 0.0, "angle": 0.0}
@@ -235,7 +235,7 @@ def test_random_scenes_are_as_described(sim: Sim) -> None:
 def test_random_scene_is_reproducible() -> None:
     out = []
     for _ in range(2):
-        world = Sim(SimConfig(), seed=0)
+        world = Sim(SimConfig())
         layout = scenes.random_scene(world, np.random.default_rng(3))
         out.append((layout, {c: p.position for c, p in world.block_poses().items()}))
         world.close()
