@@ -331,14 +331,24 @@ def _infer(
     return Inference(stable, next_state, moved_others, missing)
 
 
+def rectangle(cx: float, cy: float, hx: float, hy: float, yaw: float) -> np.ndarray:
+    """(4, 2) corners, in order, of the rectangle of half-sides (hx, hy) centred at (cx, cy)
+    and turned by `yaw` (table metres)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    local = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+    return local @ np.array([[c, s], [-s, c]]) + [cx, cy]
+
+
+def block_footprint(block: BlockBelief) -> np.ndarray:
+    """The block's square footprint on the table: (4, 2) corners in metres."""
+    return rectangle(block.x, block.y, BLOCK_SIZE / 2, BLOCK_SIZE / 2, block.yaw)
+
+
 def footprint(
     belief: BlockBelief, z: float, calibration: CalibrationLike, shape: tuple[int, int] = IMAGE_HW
 ) -> np.ndarray:
     """The block's square footprint, seen at height z, as a bool image mask."""
-    half = BLOCK_SIZE / 2
-    c, s = math.cos(belief.yaw), math.sin(belief.yaw)
-    corners = np.array([[-half, -half], [half, -half], [half, half], [-half, half]])
-    xy = corners @ np.array([[c, s], [-s, c]]) + [belief.x, belief.y]
+    xy = block_footprint(belief)
     uv = calibration.table_to_pixel(np.column_stack([xy, np.full(4, z)]))
     mask = np.zeros(shape, dtype=np.uint8)
     cv2.fillConvexPoly(mask, np.rint(uv).astype(np.int32), 1)

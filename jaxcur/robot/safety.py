@@ -18,7 +18,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from jaxcur.config import ConfigError
-from jaxcur.robot.memory import BlockBelief, WorldModel
+from jaxcur.robot.memory import BlockBelief, WorldModel, block_footprint, rectangle
 from jaxcur.robot.motor import MotorConfig, grasp_yaw, grasp_z, release_z
 from jaxcur.robot.seams import Workspace
 from jaxcur.robot.sim import BLOCK_SIZE, FINGER, FINGER_X, FINGER_Z
@@ -49,12 +49,6 @@ class Verdict:
     interventions: tuple[dict, ...]
 
 
-def _corners(cx: float, cy: float, hx: float, hy: float, yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    local = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
-    return local @ np.array([[c, s], [-s, c]]) + [cx, cy]
-
-
 def overlap(a: np.ndarray, b: np.ndarray) -> bool:
     """Whether two convex polygons (K x 2 corners, in order) intersect: separating axes."""
     for poly in (a, b):
@@ -70,7 +64,7 @@ def fingers(x: float, y: float, yaw: float, margin: float) -> list[np.ndarray]:
     """The two fingers' footprints with the gripper at (x, y) and yaw."""
     c, s = math.cos(yaw), math.sin(yaw)
     return [
-        _corners(
+        rectangle(
             x + side * FINGER_X * c,
             y + side * FINGER_X * s,
             FINGER[0] + margin,
@@ -79,11 +73,6 @@ def fingers(x: float, y: float, yaw: float, margin: float) -> list[np.ndarray]:
         )
         for side in (-1.0, 1.0)
     ]
-
-
-def block_footprint(block: BlockBelief) -> np.ndarray:
-    """The block's square footprint on the table."""
-    return _corners(block.x, block.y, BLOCK_SIZE / 2, BLOCK_SIZE / 2, block.yaw)
 
 
 class SafetyMonitor:
@@ -165,7 +154,7 @@ class SafetyMonitor:
         others = [b for c, b in model.blocks.items() if c != held]
         if not self._in_workspace(x, y, z):
             return Verdict(False, x, y, 0.0, ({"kind": "veto_workspace", "move": "place"},))
-        held_print = _corners(x, y, BLOCK_SIZE / 2, BLOCK_SIZE / 2, self.motor.place_yaw)
+        held_print = rectangle(x, y, BLOCK_SIZE / 2, BLOCK_SIZE / 2, self.motor.place_yaw)
         block_bottom = z - BLOCK_SIZE / 2
         blocked = sorted(
             b.colour
