@@ -54,13 +54,13 @@ def main(argv: list[str] | None = None) -> int:
     if not finished:
         return fail(f"{root} holds no finished run (no directory with {results.DONE} under it)")
     try:
-        table = results.sweep_table(root)
+        table = results.sweep_table(root, finished)
     except ValueError as error:
         return fail(str(error))
     if table.empty:
         return fail(f"the finished runs under {root} hold no rows in their metrics.parquet")
-    methods = [str(m) for m in pd.unique(table["method"].astype(str))]
-    method = args.method or ("curiosity" if "curiosity" in methods else methods[0])
+    methods = plots.method_order(table["method"])
+    method = args.method or plots.default_method(methods)
     if method not in methods:
         return fail(f"no finished run of {root} has method {method!r}; methods: {methods}")
     path = root / "sweep.parquet"
@@ -68,8 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"wrote {path} ({len(table)} rows)")
 
     def save(figure, path: Path) -> None:
-        results.write_atomic(path, lambda tmp: figure.savefig(tmp, format="png", dpi=120))
-        plots.plt.close(figure)
+        plots.save_png(figure, path)
         print(f"wrote {path}")
 
     swept = plots.swept_keys(table)

@@ -36,9 +36,8 @@ def parse(cfg: DictConfig) -> dict:
     for method in raw["methods"]:
         if method not in METHODS:
             raise ConfigError(f"methods={method!r} is not allowed: expected one of {list(METHODS)}")
-    for key in ("seeds",):
-        if not raw[key] or any(not isinstance(n, int) or n < 1 for n in raw[key]):
-            raise ConfigError(f"{key}={raw[key]!r} is not allowed: expected integers >= 1")
+    if not raw["seeds"] or any(not isinstance(n, int) or n < 1 for n in raw["seeds"]):
+        raise ConfigError(f"seeds={raw['seeds']!r} is not allowed: expected integers >= 1")
     for key in ("steps", "repeats", "reference_steps"):
         if not isinstance(raw[key], int) or raw[key] < 1:
             raise ConfigError(f"{key}={raw[key]!r} is not allowed: expected an integer >= 1")

@@ -25,9 +25,7 @@ set in the environment that names the device count wins over `cores`.
 from __future__ import annotations
 
 import logging
-import os
 import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
@@ -82,13 +80,6 @@ class Fig5Schema:
 ConfigStore.instance().store(name="fig5_schema", node=Fig5Schema)
 
 
-# Single-threaded Eigen kernels (matmuls, convolutions) inside XLA:CPU. XLA has no flag for
-# the size of its intra-op thread pool; the CPU device count (use_host_cores) bounds how many
-# device programs run at once. An unknown flag in XLA_FLAGS aborts the process, so any flag
-# added here must be checked against the installed jaxlib (tests/test_sweeps.py runs it).
-THREAD_FLAGS = ("--xla_cpu_multi_thread_eigen=false",)
-
-
 def parse(cfg: DictConfig) -> tuple[ExperimentConfig, bool, int | None]:
     """The typed config, the progress flag and the core count; raises ConfigError on any
     bad value."""
@@ -106,13 +97,9 @@ def use_cores(cores: int | None) -> None:
     """Limits this process to `cores` CPU devices and single-threaded XLA kernels (None: one
     device per core, XLA's default threading). Call it before any JAX computation; once JAX
     has started (a later job of a sweep run in the same process) it has no effect."""
-    use_host_cores(cores)
+    use_host_cores(cores, single_thread=cores is not None)
     if cores is None:
         return
-    flags = os.environ.get("XLA_FLAGS", "").split()
-    names = {flag.split("=")[0] for flag in flags}
-    flags += [flag for flag in THREAD_FLAGS if flag.split("=")[0] not in names]
-    os.environ["XLA_FLAGS"] = " ".join(flags)
     if len(jax.devices()) != cores:
         log.warning(
             "cores=%d asked, but this process has %d CPU devices (set by XLA_FLAGS or an "
@@ -130,13 +117,10 @@ def run(
     A directory that already holds the finished run of this config is left as it is, so a
     sweep started again with the same command redoes only the runs that did not finish.
     """
-    if results.is_complete(out_dir, config):
+    start = results.begin_run(out_dir, config)
+    if start is None:
         log.info("%s already holds this finished run; skipping it", out_dir)
         return pd.read_csv(out_dir / "curves.csv")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    text = results.config_text(config)
-    results.write_atomic(out_dir / "config.yaml", lambda tmp: tmp.write_text(text))
-    start = time.perf_counter()
     frames, curves, traces = [], [], []
     for method in config.methods:
         log.info("%s: %d seeds x %d steps", method, config.seeds, config.steps)
@@ -167,14 +151,8 @@ def run(
         trace = pd.concat(traces, ignore_index=True)
         trace["method"] = pd.Categorical(trace["method"], categories=list(config.methods))
         results.write_atomic(out_dir / "trace.parquet", lambda tmp: trace.to_parquet(tmp))
-    figure = plots.fig5(curve_table)
-    results.write_atomic(
-        out_dir / "fig5.png", lambda tmp: figure.savefig(tmp, format="png", dpi=120)
-    )
-    meta = results.run_metadata(config, time.perf_counter() - start)
-    meta["overrides"] = overrides or []
-    results.write_json(out_dir / "meta.json", meta)
-    results.mark_complete(out_dir, {"wall_time_s": meta["wall_time_s"]})
+    plots.save_png(plots.fig5(curve_table), out_dir / "fig5.png")
+    results.finish_run(out_dir, config, start, overrides=overrides or [])
     log.info("wrote %s", out_dir)
     return curve_table
 

@@ -82,11 +82,10 @@ def main(argv: list[str] | None = None) -> int:
         return fail(str(error))
 
     # Imported here, not at the top: matplotlib loads slowly, and usage errors stay instant.
-    from jaxcur import plots, results
+    from jaxcur import plots
 
     def save(figure, path: Path) -> None:
-        results.write_atomic(path, lambda tmp: figure.savefig(tmp, format="png", dpi=120))
-        plots.plt.close(figure)
+        plots.save_png(figure, path)
         print(f"wrote {path}")
 
     try:
@@ -106,8 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         return fail(f"cannot read {trace_path}: {error}")
     if trace.empty:
         return fail(f"{trace_path} has no rows; to record a trace, {TRACE_NOTE}")
-    traced = [str(m) for m in pd.unique(trace["method"].astype(str))]
-    method = args.method or ("curiosity" if "curiosity" in traced else traced[0])
+    method = args.method or plots.default_method(plots.method_order(trace["method"]))
     seed = args.seed
     if seed is None:
         seeds = trace.loc[trace["method"].astype(str) == method, "seed"]

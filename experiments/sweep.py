@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import logging
 import sys
-import time
 from pathlib import Path
 
 import hydra
@@ -43,25 +42,20 @@ def main(cfg: DictConfig) -> None:
     use_host_cores()
     out_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
-        if results.is_complete(out_dir, config):
-            log.info("%s already holds this finished sweep; skipping it", out_dir)
-            return
+        start = results.begin_run(out_dir, config)
     except FileExistsError as error:
         log.error("%s", error)
         sys.exit(2)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    text = results.config_text(config)
-    results.write_atomic(out_dir / "config.yaml", lambda tmp: tmp.write_text(text))
-    start = time.perf_counter()
+    if start is None:
+        log.info("%s already holds this finished sweep; skipping it", out_dir)
+        return
     log.info("%d grid points x %d seeds x %d steps", len(points), config.seeds, config.steps)
     table = pd.concat(
         [sweep.run_grid(config, method, points, progress) for method in config.methods],
         ignore_index=True,
     )
     results.write_atomic(out_dir / "sweep.parquet", lambda tmp: table.to_parquet(tmp))
-    meta = results.run_metadata(config, time.perf_counter() - start) | {"grid": grid}
-    results.write_json(out_dir / "meta.json", meta)
-    results.mark_complete(out_dir, {"wall_time_s": meta["wall_time_s"]})
+    results.finish_run(out_dir, config, start, grid=grid)
     summary = table.groupby(["method", *sweep.SWEPT], dropna=False)["final_distance"].mean()
     log.info("mean final distance:\n%s", summary.to_string())
     log.info("wrote %s", out_dir)

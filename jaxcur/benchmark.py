@@ -36,7 +36,7 @@ def measure(case: Case) -> dict[str, Any]:
     import jax
 
     from jaxcur.config import ExperimentConfig, agent_params
-    from jaxcur.experiment import batched, make_run, seed_keys
+    from jaxcur.experiment import batched, make_run, pad_seeds, seed_keys
 
     config = ExperimentConfig(
         methods=(case.method,), seeds=case.seeds, steps=case.steps, dtype=case.dtype
@@ -45,9 +45,8 @@ def measure(case: Case) -> dict[str, Any]:
         params = agent_params(config.agent, case.dtype)
         init, advance = batched(make_run(config, case.method), case.steps)
         n_devices = len(seed_devices())
-        n_seeds = case.seeds + (-case.seeds % n_devices)
-        params = jax.tree.map(lambda p: jax.numpy.broadcast_to(p, (n_seeds,)), params)
-        carry, _ = jax.block_until_ready(init(seed_keys(config.seed, n_seeds), params))
+        seed_ids, params = pad_seeds(np.arange(case.seeds), params, n_devices)
+        carry, _ = jax.block_until_ready(init(seed_keys(config.seed, seed_ids), params))
         start = time.perf_counter()
         compiled = advance.lower(carry, params).compile()
         compile_s = time.perf_counter() - start

@@ -13,16 +13,27 @@ import os
 import jax
 
 FLAG = "--xla_force_host_platform_device_count"
+# Single-threaded Eigen kernels (matmuls, convolutions) inside XLA:CPU. XLA has no flag for
+# the size of its intra-op thread pool; the CPU device count bounds how many device programs
+# run at once. An unknown flag in XLA_FLAGS aborts the process, so any flag added here must
+# be checked against the installed jaxlib (tests/test_sweeps.py runs it).
+THREAD_FLAGS = ("--xla_cpu_multi_thread_eigen=false",)
 
 
-def use_host_cores(count: int | None = None) -> None:
+def use_host_cores(count: int | None = None, single_thread: bool = False) -> None:
     """Makes `count` CPU devices (default: one per core) unless XLA_FLAGS already says how
-    many. Call it before any JAX computation; later it has no effect on this process."""
+    many, and with `single_thread` adds THREAD_FLAGS to XLA_FLAGS (each unless XLA_FLAGS
+    already sets a flag of that name). Call it before any JAX computation; later it has no
+    effect on this process."""
     flags = os.environ.get("XLA_FLAGS", "")
-    if FLAG in flags:
-        return
-    count = os.cpu_count() or 1 if count is None else count
-    os.environ["XLA_FLAGS"] = f"{flags} {FLAG}={count}".strip()
+    if FLAG not in flags:
+        count = os.cpu_count() or 1 if count is None else count
+        os.environ["XLA_FLAGS"] = flags = f"{flags} {FLAG}={count}".strip()
+    if single_thread:
+        split = flags.split()
+        names = {flag.split("=")[0] for flag in split}
+        split += [flag for flag in THREAD_FLAGS if flag.split("=")[0] not in names]
+        os.environ["XLA_FLAGS"] = " ".join(split)
 
 
 def seed_devices() -> list[jax.Device]:

@@ -199,6 +199,28 @@ class BatchResult(NamedTuple):
     tables: Tables | None = None  # with trace: each field [seeds, steps + 1, ...], from step 0
 
 
+def pad_seeds(
+    ids: np.ndarray, params: AgentParams, n_devices: int
+) -> tuple[np.ndarray, AgentParams]:
+    """Pads a batch of seeds to a whole number of shards with extra seeds, to drop at the end.
+
+    Args:
+      ids: the seed indices [seeds].
+      params: each field a scalar or one value per seed.
+      n_devices: the shard count.
+
+    Returns:
+      The ids followed by new ones past the largest, and params with one value per padded
+      seed (the padding repeats the last seed's).
+    """
+    n_pad = -len(ids) % n_devices
+    padded = np.concatenate([ids, ids.max() + 1 + np.arange(n_pad)])
+    params = jax.tree.map(
+        lambda p: jnp.pad(jnp.broadcast_to(p, ids.shape), (0, n_pad), mode="edge"), params
+    )
+    return padded, params
+
+
 def run_batch(
     config: ExperimentConfig,
     method: str,
@@ -228,13 +250,7 @@ def run_batch(
         n_chunks = -(-config.steps // config.chunk)
         chunk = -(-config.steps // n_chunks)  # equal chunks; the last may overrun, masked
         init, advance = batched(experiment, chunk)
-        # Pad the batch to a whole number of shards with extra seeds, dropped at the end.
-        n_devices = len(seed_devices())
-        n_pad = -len(ids) % n_devices
-        padded = np.concatenate([ids, ids.max() + 1 + np.arange(n_pad)])
-        params = jax.tree.map(
-            lambda p: jnp.pad(jnp.broadcast_to(p, ids.shape), (0, n_pad), mode="edge"), params
-        )
+        padded, params = pad_seeds(ids, params, len(seed_devices()))
         carry, initial = init(seed_keys(config.seed, padded), params)
         carry_0 = carry
         chunks = []

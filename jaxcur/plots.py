@@ -6,11 +6,13 @@ import matplotlib
 
 matplotlib.use("Agg")
 
+import os
+
 import matplotlib.pyplot as plt
 import pandas as pd
 from matplotlib.figure import Figure
 
-from jaxcur.results import SWEEP_FIXED
+from jaxcur.results import SWEEP_FIXED, write_atomic
 
 METHOD_STYLE = {
     "random": {"color": "tab:gray", "label": "random"},
@@ -21,6 +23,14 @@ PANELS = (
     ("distance", r"$\sum_s \|w_s - u_s\|^2$", "Distance to the true model (paper Fig. 5)"),
     ("margin_error", r"$\sum_{s,a} (w_s x_a - \mathrm{clip}(u_s x_a))^2$", "Margin error"),
 )
+
+
+def save_png(fig: Figure, path: str | os.PathLike) -> None:
+    """Writes `fig` to `path` as a PNG at 120 dpi, atomically, then closes it."""
+    try:
+        write_atomic(path, lambda tmp: fig.savefig(tmp, format="png", dpi=120))
+    finally:
+        plt.close(fig)
 
 
 def fig5(curves: pd.DataFrame) -> Figure:
@@ -52,9 +62,15 @@ def fig5(curves: pd.DataFrame) -> Figure:
     return fig
 
 
-def _method_order(methods: pd.Series) -> list[str]:
+def method_order(methods: pd.Series) -> list[str]:
     """The distinct methods as strings, in the order they first appear."""
     return [str(method) for method in pd.unique(methods.astype(str))]
+
+
+def default_method(methods: list[str]) -> str:
+    """The method a figure of one method draws by default: curiosity if present, else the
+    first of `methods` (which must not be empty)."""
+    return "curiosity" if "curiosity" in methods else methods[0]
 
 
 def developmental_stages(metrics: pd.DataFrame, n_blocks: int, window: int = 1) -> pd.DataFrame:
@@ -79,7 +95,7 @@ def developmental_stages(metrics: pd.DataFrame, n_blocks: int, window: int = 1) 
         )
     frames = []
     names = metrics["method"].astype(str)
-    for method in _method_order(metrics["method"]):
+    for method in method_order(metrics["method"]):
         rows = metrics[names == method]
         counts = pd.crosstab(rows["step"].to_numpy(), rows["state"].to_numpy())
         counts = counts.reindex(columns=range(n_blocks), fill_value=0).sort_index()
@@ -105,7 +121,7 @@ def fig6(stages: pd.DataFrame, n_blocks: int) -> Figure:
     missing = [name for name in heights if name not in stages.columns]
     if missing:
         raise ValueError(f"stages lack the height columns {missing} for n_blocks={n_blocks}")
-    methods = _method_order(stages["method"])
+    methods = method_order(stages["method"])
     if not methods:
         raise ValueError("stages has no rows to plot")
     fig, axes = plt.subplots(
@@ -142,7 +158,7 @@ def fig7(trace: pd.DataFrame, method: str, seed: int, heights: tuple[int, ...] =
       method, seed: the traced run to draw.
       heights: one row of panels per height.
     """
-    methods = _method_order(trace["method"])
+    methods = method_order(trace["method"])
     if method not in methods:
         raise ValueError(f"trace has no rows for method {method!r}; traced methods: {methods}")
     rows = trace[trace["method"].astype(str) == method]
@@ -232,7 +248,7 @@ def sweep_means(table: pd.DataFrame, value: str, keys: list[str]) -> pd.DataFram
     frame.insert(0, "method", table["method"].astype(str).to_numpy())
     frame["mean"] = table[value].to_numpy(dtype=float)
     rows = []
-    for method in _method_order(table["method"]):
+    for method in method_order(table["method"]):
         at = frame[frame["method"] == method]
         groups: dict[tuple, list[float]] = {}
         for point, mean in zip(
@@ -261,7 +277,7 @@ def sweep_heatmaps(table: pd.DataFrame, value: str) -> Figure:
     """
     if value not in table.columns or value in SWEEP_FIXED[:3]:
         raise ValueError(f"the sweep table has no value column {value!r}: {list(table.columns)}")
-    methods = _method_order(table["method"])
+    methods = method_order(table["method"])
     if not methods:
         raise ValueError("the sweep table has no rows to plot")
     keys = swept_keys(table) or ["run"]

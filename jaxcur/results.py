@@ -16,6 +16,7 @@ import platform
 import subprocess
 import sys
 import tempfile
+import time
 from collections.abc import Callable, Iterator
 from importlib import metadata
 from pathlib import Path
@@ -200,12 +201,42 @@ def run_metadata(config: ExperimentConfig, wall_time_s: float) -> dict[str, Any]
     }
 
 
+def begin_run(out_dir: Path, config: ExperimentConfig) -> float | None:
+    """Starts a run in `out_dir`: writes its config.yaml and returns the start time
+    (`time.perf_counter()`), or None if `out_dir` already holds this finished run.
+
+    Raises:
+      FileExistsError: it holds a finished run of another config (see `is_complete`).
+    """
+    if is_complete(out_dir, config):
+        return None
+    out_dir.mkdir(parents=True, exist_ok=True)
+    text = config_text(config)
+    write_atomic(out_dir / "config.yaml", lambda tmp: tmp.write_text(text))
+    return time.perf_counter()
+
+
+def finish_run(
+    out_dir: Path, config: ExperimentConfig, start: float, /, **extra: Any
+) -> dict[str, Any]:
+    """Ends a run begun at `start`: writes meta.json (`run_metadata`, then `extra`'s keys),
+    then the completion marker. Call it after every other output is in place.
+
+    Returns:
+      The metadata written to meta.json.
+    """
+    meta = run_metadata(config, time.perf_counter() - start) | extra
+    write_json(out_dir / "meta.json", meta)
+    mark_complete(out_dir, {"wall_time_s": meta["wall_time_s"]})
+    return meta
+
+
 # --- Sweeps: many run directories under one root (Hydra multirun) -----------------------------
 
 
 SWEEP_VALUES = ("final_distance", "final_margin_error", "distance_auc", "margin_error_auc")
 SWEEP_FIXED = ("run", "method", "seed", *SWEEP_VALUES)  # the sweep_table columns besides overrides
-_trapezoid = getattr(np, "trapezoid", None) or np.trapz  # np.trapezoid is NumPy >= 2.0
+trapezoid = getattr(np, "trapezoid", None) or np.trapz  # np.trapezoid is NumPy >= 2.0
 
 
 def _natural_key(path: Path) -> list[tuple[int, int | str]]:
@@ -296,12 +327,12 @@ def run_summary(run_dir: Path) -> pd.DataFrame:
         for name in CURVE_METRICS:
             values = frame[name].to_numpy(np.float64)
             row[f"final_{name}"] = values[-1]
-            row[f"{name}_auc"] = float(_trapezoid(values, steps))
+            row[f"{name}_auc"] = float(trapezoid(values, steps))
         rows.append(row)
     return pd.DataFrame(rows, columns=["method", "seed", *SWEEP_VALUES])
 
 
-def sweep_table(root: Path) -> pd.DataFrame:
+def sweep_table(root: Path, finished: list[Path] | None = None) -> pd.DataFrame:
     """One row per (run, method, seed) of the finished runs under `root`.
 
     Columns: run (its path relative to `root`), one per override key, sorted (e.g. 'agent.alpha',
@@ -311,11 +342,15 @@ def sweep_table(root: Path) -> pd.DataFrame:
     over steps 1..T). Rows sorted by run (naturally), method, seed. Only deterministic
     outputs enter it, so two identical sweeps give equal tables.
 
+    `finished` is the first list `finished_runs(root)` returns, where the caller has it
+    already (default: found here).
+
     Raises:
       ValueError: a finished run's files are missing or unreadable, naming the run.
     """
     root = Path(root)
-    finished, _ = finished_runs(root)
+    if finished is None:
+        finished, _ = finished_runs(root)
     frames, keys = [], []
     for run_dir in finished:
         try:

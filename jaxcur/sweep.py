@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
+from jaxcur import results
 from jaxcur.config import AgentParams, ConfigError, ExperimentConfig, agent_params
 from jaxcur.experiment import run_batch
 
@@ -68,8 +69,11 @@ def run_grid(
     )
     frame["method"] = method
     frame["seed"] = seed_ids.astype(np.int32)
-    frame["final_distance"] = records.distance[:, -1]
-    frame["final_margin_error"] = records.margin_error[:, -1]
-    frame["distance_auc"] = np.trapezoid(records.distance, axis=1)
-    frame["margin_error_auc"] = np.trapezoid(records.margin_error, axis=1)
+    values = {}
+    for name in results.CURVE_METRICS:
+        curve = getattr(records, name)
+        values[f"final_{name}"] = curve[:, -1]
+        values[f"{name}_auc"] = results.trapezoid(curve, axis=1)
+    for key in results.SWEEP_VALUES:
+        frame[key] = values[key]
     return frame

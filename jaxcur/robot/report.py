@@ -290,13 +290,6 @@ def _median(values: pd.Series) -> float | None:
     return None if pd.isna(median) else float(median)
 
 
-def _save_figure(fig: Figure, path: Path) -> None:
-    try:
-        results.write_atomic(path, lambda tmp: fig.savefig(tmp, format="png", dpi=120))
-    finally:
-        plt.close(fig)
-
-
 def write_report(
     run_dir: str | os.PathLike,
     log: pd.DataFrame,
@@ -309,8 +302,8 @@ def write_report(
     """
     run_dir = Path(run_dir)
     report = summary(log, faults_injected)
-    _save_figure(stages_figure(log), run_dir / "fig6.png")
-    _save_figure(progress_figure(log, seed), run_dir / "fig7.png")
+    plots.save_png(stages_figure(log), run_dir / "fig6.png")
+    plots.save_png(progress_figure(log, seed), run_dir / "fig7.png")
     results.write_json(run_dir / "summary.json", report)
     return report
 
