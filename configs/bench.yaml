@@ -1,4 +1,11 @@
 # Throughput of the batch engine (python experiments/bench.py).
+defaults:
+  - bench_schema
+  - override hydra/callbacks: failed_jobs
+  - override hydra/job_logging: console
+  - override hydra/help: engine
+  - _self_
+
 methods: [curiosity, optimistic, random]
 seeds: [1, 64, 256, 1024, 4096]
 steps: 1000
@@ -9,6 +16,7 @@ devices: null       # CPU devices to spread the seeds over; null = one per core
 quick: false        # true: a CI-sized run (curiosity, 64 seeds, 100 steps)
 
 hydra:
+  output_subdir: null  # Hydra's records stay out of the run directory (README: Results store)
   run:
     dir: results/bench/${now:%Y-%m-%d_%H-%M-%S}
   job:

@@ -3,6 +3,9 @@
 # value ranges by jaxcur.config before any work starts.
 defaults:
   - fig5_schema
+  - override hydra/callbacks: failed_jobs
+  - override hydra/job_logging: console
+  - override hydra/help: engine
   - _self_
 
 seeds: 500          # seeds per method; seed i uses fold_in(key(seed), i)
@@ -25,6 +28,7 @@ cores: null         # CPU devices/threads this job may use; null = all cores. Se
                     # jobs share a machine (hydra/launcher=joblib): n_jobs x cores <= cores
 
 hydra:
+  output_subdir: null  # Hydra's records stay out of the run directory (README: Results store)
   run:
     dir: results/fig5/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

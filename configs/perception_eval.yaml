@@ -3,6 +3,9 @@
 # composes; value ranges by EvalConfig / PerceptionConfig before any work starts.
 defaults:
   - perception_eval_schema
+  - override hydra/callbacks: failed_jobs
+  - override hydra/job_logging: console
+  - override hydra/help: engine
   - _self_
 
 scenes: 50            # random arrangements rendered and scored
@@ -20,6 +23,7 @@ perception:
   # jaxcur.robot.perception.DEFAULT_RULES (via the schema), e.g. perception.rules.red.L=[60,255]
 
 hydra:
+  output_subdir: null  # Hydra's records stay out of the run directory (README: Results store)
   run:
     dir: results/perception_eval/${now:%Y-%m-%d_%H-%M-%S}
   job:

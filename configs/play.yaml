@@ -2,6 +2,8 @@
 # robot=sim (default: the MuJoCo stand-in) or robot=katana (a real Katana + camera).
 defaults:
   - robot: sim
+  - override hydra/callbacks: failed_jobs
+  - override hydra/job_logging: console
   - _self_
 
 interactions: 150   # block placements to play
@@ -30,6 +32,7 @@ faults:
   kinds: [grasp_slip, block_knocked, perception_miss, camera_fail]
 
 hydra:
+  output_subdir: null  # Hydra's records stay out of the run directory (README: Results store)
   run:
     dir: results/play/${now:%Y-%m-%d_%H-%M-%S}
   job:

@@ -1,5 +1,11 @@
 # A vectorized sweep (python experiments/sweep.py): every grid point x seeds in one jitted
 # call per method. The grid spans the numeric agent hyperparameters; `agent` holds the rest.
+defaults:
+  - override hydra/callbacks: failed_jobs
+  - override hydra/job_logging: console
+  - override hydra/help: engine
+  - _self_
+
 grid:
   alpha: [0.3, 1.0, 3.0]
   gamma: [0.5, 0.9]
@@ -18,6 +24,7 @@ agent:
 progress: true
 
 hydra:
+  output_subdir: null  # Hydra's records stay out of the run directory (README: Results store)
   run:
     dir: results/sweep/${now:%Y-%m-%d_%H-%M-%S}
   job:

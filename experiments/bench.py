@@ -7,17 +7,21 @@ python experiments/bench.py quick=true              # CI-sized, well under a min
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, Optional
 
 import hydra
+from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from jaxcur import benchmark, results
-from jaxcur.config import DTYPES, METHODS, ConfigError
+from jaxcur.config import DTYPES, METHODS, ConfigError, _check_int, _fail, _is_int, check_bool
 
 log = logging.getLogger("bench")
 QUICK = {
@@ -29,22 +33,62 @@ QUICK = {
 }
 
 
+# Structured config: Hydra checks every override against it at compose time, so a wrong
+# type or a misspelt key (`steps=abc`, `stesp=10`) is rejected there, naming it. Keys added
+# with `+key=value` get past Hydra's check, so `parse` refuses any key not named here, and
+# checks the values' ranges, before any work starts.
+@dataclass
+class BenchSchema:
+    methods: list[str] = field(default_factory=lambda: ["curiosity", "optimistic", "random"])
+    seeds: list[int] = field(default_factory=lambda: [1, 64, 256, 1024, 4096])
+    steps: int = 1000
+    dtype: str = "float32"
+    repeats: int = 3
+    reference_steps: int = 1000
+    devices: Optional[int] = None  # noqa: UP045 (OmegaConf needs typing.Optional)
+    # Any, not bool: OmegaConf's bool turns `yes`, `on` and 1 into true; parse wants exactly
+    # true or false.
+    quick: Any = False
+
+
+ConfigStore.instance().store(name="bench_schema", node=BenchSchema)
+KEYS = tuple(f.name for f in dataclasses.fields(BenchSchema))
+
+
 def parse(cfg: DictConfig) -> dict:
+    """The keyword arguments of `benchmark.run`; raises ConfigError, naming the key, the
+    value and what is allowed, on any bad value."""
     raw = OmegaConf.to_container(cfg, resolve=True)
-    if raw.pop("quick"):
-        raw |= QUICK
-    for method in raw["methods"]:
+    for key in raw:
+        if key not in KEYS:
+            raise ConfigError(f"unknown config key {key!r}: allowed keys are {sorted(KEYS)}")
+    for key in KEYS:
+        if key not in raw:
+            raise ConfigError(f"missing config key {key!r}: allowed keys are {sorted(KEYS)}")
+    quick = raw.pop("quick")
+    check_bool("quick", quick)
+    methods = raw["methods"]
+    if not isinstance(methods, list) or not methods:
+        _fail("methods", methods, f"expected a non-empty list drawn from {list(METHODS)}")
+    for method in methods:
         if method not in METHODS:
-            raise ConfigError(f"methods={method!r} is not allowed: expected one of {list(METHODS)}")
-    if not raw["seeds"] or any(not isinstance(n, int) or n < 1 for n in raw["seeds"]):
-        raise ConfigError(f"seeds={raw['seeds']!r} is not allowed: expected integers >= 1")
+            _fail("methods", method, f"expected each method to be one of {list(METHODS)}")
+    if len(set(methods)) != len(methods):
+        _fail("methods", methods, "expected each method at most once")
+    seeds = raw["seeds"]
+    if not isinstance(seeds, list) or not seeds or any(not _is_int(n) or n < 1 for n in seeds):
+        _fail("seeds", seeds, "expected a non-empty list of integers >= 1")
+    if len(set(seeds)) != len(seeds):
+        _fail("seeds", seeds, "expected each seed count at most once")
     for key in ("steps", "repeats", "reference_steps"):
-        if not isinstance(raw[key], int) or raw[key] < 1:
-            raise ConfigError(f"{key}={raw[key]!r} is not allowed: expected an integer >= 1")
+        _check_int(key, raw[key], 1)
     if raw["dtype"] not in DTYPES:
-        raise ConfigError(f"dtype={raw['dtype']!r} is not allowed: expected one of {list(DTYPES)}")
-    if raw["devices"] is not None and (not isinstance(raw["devices"], int) or raw["devices"] < 1):
-        raise ConfigError(f"devices={raw['devices']!r} is not allowed: null or an integer >= 1")
+        _fail("dtype", raw["dtype"], f"expected one of {list(DTYPES)}")
+    devices = raw["devices"]
+    if devices is not None and (not _is_int(devices) or devices < 1):
+        _fail("devices", devices, "expected null (one per core) or an integer >= 1")
+    if quick:
+        raw |= QUICK
     return raw
 
 

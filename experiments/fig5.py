@@ -4,8 +4,10 @@
     python experiments/fig5.py seeds=50 steps=500 agent.gamma=0.5 hydra.run.dir=/tmp/run
 
 Writes into the run directory: metrics.parquet (one row per method, seed and step),
-curves.csv (mean and 95% interval per method and step), fig5.png, config.yaml and
-meta.json (package versions, git commit, JAX backend, wall time).
+curves.csv (mean and 95% interval per method and step), trace.parquet (the traced seeds'
+tables, Fig. 7), fig5.png, config.yaml, meta.json (package versions, git commit, JAX backend,
+wall time) and, last, DONE.json (the manifest: jaxcur.store). A directory holding another
+run is refused with exit 2 before anything is written; one holding a killed run is cleared.
 
 Sweeps run one job per combination of overrides (`-m`), one after another by default or
 through a launcher: `hydra/launcher=joblib` (parallel processes on this machine),
@@ -24,8 +26,9 @@ set in the environment that names the device count wins over `cores`.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
-import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
@@ -37,10 +40,11 @@ from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from jaxcur import plots, results
+from jaxcur import launch, plots, results, store
 from jaxcur.config import ConfigError, ExperimentConfig
 from jaxcur.devices import use_host_cores
 from jaxcur.experiment import run_batch
+from jaxcur.numerics import NumericsError
 
 log = logging.getLogger("fig5")
 
@@ -109,6 +113,11 @@ def use_cores(cores: int | None) -> None:
         )
 
 
+def identity(config: ExperimentConfig) -> dict:
+    """The run's identity: its whole typed config (progress and cores only show or place it)."""
+    return store.identity("fig5", dataclasses.asdict(config))
+
+
 def run(
     config: ExperimentConfig, out_dir: Path, progress: bool = True, overrides: list | None = None
 ) -> pd.DataFrame:
@@ -116,9 +125,15 @@ def run(
 
     A directory that already holds the finished run of this config is left as it is, so a
     sweep started again with the same command redoes only the runs that did not finish.
+
+    Raises:
+      store.RunRefusedError: `out_dir` holds another run (nothing is written).
+      store.CorruptRunError: it holds this run, but its files do not match their manifest.
+      NumericsError: a number went wrong (nothing is marked finished).
     """
-    start = results.begin_run(out_dir, config)
-    if start is None:
+    started = time.perf_counter()
+    writer = store.begin(out_dir, identity(config))
+    if writer is None:
         log.info("%s already holds this finished run; skipping it", out_dir)
         return pd.read_csv(out_dir / "curves.csv")
     frames, curves, traces = [], [], []
@@ -145,14 +160,18 @@ def run(
     metrics = pd.concat(frames, ignore_index=True)
     metrics["method"] = pd.Categorical(metrics["method"], categories=list(config.methods))
     curve_table = pd.concat(curves, ignore_index=True)
-    results.write_atomic(out_dir / "metrics.parquet", lambda tmp: metrics.to_parquet(tmp))
-    results.write_atomic(out_dir / "curves.csv", lambda tmp: curve_table.to_csv(tmp, index=False))
+    writer.write("metrics.parquet", lambda tmp: metrics.to_parquet(tmp))
+    writer.write("curves.csv", lambda tmp: curve_table.to_csv(tmp, index=False))
     if traces:
         trace = pd.concat(traces, ignore_index=True)
         trace["method"] = pd.Categorical(trace["method"], categories=list(config.methods))
-        results.write_atomic(out_dir / "trace.parquet", lambda tmp: trace.to_parquet(tmp))
-    plots.save_png(plots.fig5(curve_table), out_dir / "fig5.png")
-    results.finish_run(out_dir, config, start, overrides=overrides or [])
+        writer.write("trace.parquet", lambda tmp: trace.to_parquet(tmp))
+    plots.save_png(plots.fig5(curve_table), writer.path("fig5.png"))
+    writer.write_text("config.yaml", results.config_text(config))
+    wall_time_s = time.perf_counter() - started
+    meta = results.run_metadata(config, wall_time_s) | {"overrides": overrides or []}
+    writer.write_json("meta.json", meta)
+    writer.finish(wall_time_s=wall_time_s)
     log.info("wrote %s", out_dir)
     return curve_table
 
@@ -160,19 +179,18 @@ def run(
 @hydra.main(version_base="1.3", config_path="../configs", config_name="fig5")
 def main(cfg: DictConfig) -> None:
     logging.getLogger("jax._src.xla_bridge").setLevel(logging.WARNING)  # no TPU-probe noise
-    try:
-        config, progress, cores = parse(cfg)
-    except ConfigError as error:
-        log.error("bad config: %s", error)
-        sys.exit(2)
-    use_cores(cores)  # one CPU device per core (or `cores` of them); the seeds are split over them
-    hydra_config = HydraConfig.get()
-    out_dir = Path(hydra_config.runtime.output_dir)
-    try:
-        run(config, out_dir, progress, list(hydra_config.overrides.task))
-    except FileExistsError as error:
-        log.error("%s", error)
-        sys.exit(2)
+    with launch.job():
+        try:
+            config, progress, cores = parse(cfg)
+        except ConfigError as error:
+            launch.stop(f"bad config: {error}")
+        use_cores(cores)  # one CPU device per core (or `cores` of them); seeds split over them
+        hydra_config = HydraConfig.get()
+        out_dir = Path(hydra_config.runtime.output_dir)
+        try:
+            run(config, out_dir, progress, list(hydra_config.overrides.task))
+        except (store.RunRefusedError, store.CorruptRunError, NumericsError) as error:
+            launch.stop(str(error))
 
 
 if __name__ == "__main__":

@@ -1,24 +1,30 @@
 """Draws the paper's Fig. 6 and Fig. 7 from a run directory written by experiments/fig5.py.
 
-    python experiments/figures.py results/fig5/default
+    python experiments/figures.py results/fig5/<date_time>
     python experiments/figures.py DIR --method curiosity --seed 0 --window 25
 
 Writes DIR/fig6.png (share of placements at each height over steps, one panel a method)
 and, where the run traced some seeds (DIR/trace.parquet), DIR/fig7.png (learning progress
 and predicted P(stable) of every action at heights 1 and 2, for one method and seed).
-Exits 2 on a missing or unreadable input, naming it.
+Draws only from a finished run whose files match its manifest (DONE.json), and enters the
+figures into that manifest. Other run kinds (sweep, play) are skipped with a note. Exits 2
+on an unfinished run, or a missing, changed or unreadable input, naming it.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from functools import partial
 from pathlib import Path
 
-import pandas as pd
 import yaml
 
 TRACE_NOTE = "rerun experiments/fig5.py with trace_seeds=[0]"
+NOT_DRAWN = {
+    "sweep": "a vectorized sweep keeps final values only; nothing to draw (aggregate.py reads it)",
+    "play": "a play run draws its own fig6.png and fig7.png when it finishes",
+}
 
 
 def positive_int(text: str) -> int:
@@ -69,53 +75,59 @@ def main(argv: list[str] | None = None) -> int:
     run_dir: Path = args.dir
     if not run_dir.is_dir():
         return fail(f"run directory {run_dir} does not exist")
-    metrics_path = run_dir / "metrics.parquet"
-    if not metrics_path.is_file():
-        return fail(f"{metrics_path} does not exist: is {run_dir} a run of experiments/fig5.py?")
-    config_path = run_dir / "config.yaml"
-    if not config_path.is_file():
-        return fail(f"{config_path} does not exist")
-    try:
-        n_blocks = n_blocks_of(config_path)
-        metrics = pd.read_parquet(metrics_path, columns=["method", "seed", "step", "state"])
-    except (ValueError, OSError) as error:
-        return fail(str(error))
 
     # Imported here, not at the top: matplotlib loads slowly, and usage errors stay instant.
-    from jaxcur import plots
+    from jaxcur import plots, results, store
 
-    def save(figure, path: Path) -> None:
-        plots.save_png(figure, path)
-        print(f"wrote {path}")
+    try:
+        marker = store.verify(run_dir)
+    except store.CorruptRunError as error:
+        return fail(f"{error}; figures are drawn from finished runs only")
+    if marker["kind"] != "fig5":
+        print(f"note: {run_dir} is a {marker['kind']} run: {NOT_DRAWN.get(marker['kind'], '')}")
+        return 0
+    metrics_path = run_dir / "metrics.parquet"
+    try:
+        n_blocks = n_blocks_of(run_dir / "config.yaml")
+        metrics = results.read_parquet(metrics_path, columns=["method", "seed", "step", "state"])
+    except (ValueError, OSError) as error:
+        return fail(str(error))
+    outputs = {}
 
     try:
         stages = plots.developmental_stages(metrics, n_blocks, window=args.window)
-        figure6 = plots.fig6(stages, n_blocks)
+        outputs["fig6.png"] = plots.fig6(stages, n_blocks)
     except ValueError as error:
         return fail(f"{metrics_path}: {error}")
-    save(figure6, run_dir / "fig6.png")
 
     trace_path = run_dir / "trace.parquet"
-    if not trace_path.is_file():
+    if trace_path.is_file():
+        try:
+            trace = results.read_parquet(trace_path)
+        except (ValueError, OSError) as error:
+            return fail(f"cannot read {trace_path}: {error}")
+        if trace.empty:
+            return fail(f"{trace_path} has no rows; to record a trace, {TRACE_NOTE}")
+        method = args.method or plots.default_method(plots.method_order(trace["method"]))
+        seed = args.seed
+        if seed is None:
+            seeds = trace.loc[trace["method"].astype(str) == method, "seed"]
+            seed = int(seeds.min()) if len(seeds) else 0  # no rows: fig7 names the method
+        try:
+            outputs["fig7.png"] = plots.fig7(trace, method, seed)
+        except ValueError as error:
+            return fail(f"{trace_path}: {error}")
+        print(f"fig7: method {method}, seed {seed}")
+    else:
         print(f"note: no {trace_path}, so no Fig. 7; to record a trace, {TRACE_NOTE}")
-        return 0
-    try:
-        trace = pd.read_parquet(trace_path)
-    except (ValueError, OSError) as error:
-        return fail(f"cannot read {trace_path}: {error}")
-    if trace.empty:
-        return fail(f"{trace_path} has no rows; to record a trace, {TRACE_NOTE}")
-    method = args.method or plots.default_method(plots.method_order(trace["method"]))
-    seed = args.seed
-    if seed is None:
-        seeds = trace.loc[trace["method"].astype(str) == method, "seed"]
-        seed = int(seeds.min()) if len(seeds) else 0  # no rows: fig7 names the method
-    try:
-        figure7 = plots.fig7(trace, method, seed)
-    except ValueError as error:
-        return fail(f"{trace_path}: {error}")
-    print(f"fig7: method {method}, seed {seed}")
-    save(figure7, run_dir / "fig7.png")
+    # The figures enter the run's manifest: verified with it, and never left behind as strays.
+    store.add_outputs(
+        run_dir,
+        {name: partial(plots.save_png, figure) for name, figure in outputs.items()},
+        by="experiments/figures.py",
+    )
+    for name in outputs:
+        print(f"wrote {run_dir / name}")
     return 0
 
 

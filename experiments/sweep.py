@@ -4,24 +4,29 @@
     python experiments/sweep.py 'grid.alpha=[0.1,1,10]' 'grid.gamma=[0.9]' seeds=64 steps=2000
 
 Writes sweep.parquet into the run directory: one row per grid point, method and seed, with
-the final distance, final margin error and the area under each curve; plus config.yaml,
-meta.json and the completion marker DONE.json. A finished directory is skipped on rerun.
+the final distance, final margin error and the area under each curve; plus config.yaml
+(with the grid), meta.json and, last, DONE.json (the manifest: jaxcur.store). The grid is
+part of the run's identity: a finished directory of the same config and grid is skipped on
+rerun, one of another is refused (exit 2) before anything is written.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
-import sys
+import time
 from pathlib import Path
 
 import hydra
 import pandas as pd
+import yaml
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from jaxcur import results, sweep
-from jaxcur.config import ConfigError, ExperimentConfig
+from jaxcur import launch, results, store, sweep
+from jaxcur.config import ConfigError, ExperimentConfig, check_bool
 from jaxcur.devices import use_host_cores
+from jaxcur.numerics import NumericsError
 
 log = logging.getLogger("sweep")
 
@@ -29,24 +34,43 @@ log = logging.getLogger("sweep")
 @hydra.main(version_base="1.3", config_path="../configs", config_name="sweep")
 def main(cfg: DictConfig) -> None:
     logging.getLogger("jax._src.xla_bridge").setLevel(logging.WARNING)
-    raw = OmegaConf.to_container(cfg, resolve=True)
-    grid, progress = raw.pop("grid"), raw.pop("progress")
-    try:
-        if not isinstance(grid, dict) or not grid:
-            raise ConfigError(f"grid={grid!r} is not allowed: expected keys {list(sweep.SWEPT)}")
-        config = ExperimentConfig.from_dict(raw | {"trace_seeds": []})
-        points = sweep.grid_points(config, grid)
-    except ConfigError as error:
-        log.error("bad config: %s", error)
-        sys.exit(2)
-    use_host_cores()
-    out_dir = Path(HydraConfig.get().runtime.output_dir)
-    try:
-        start = results.begin_run(out_dir, config)
-    except FileExistsError as error:
-        log.error("%s", error)
-        sys.exit(2)
-    if start is None:
+    with launch.job():
+        raw = OmegaConf.to_container(cfg, resolve=True)
+        grid, progress = raw.pop("grid"), raw.pop("progress")
+        try:
+            check_bool("progress", progress)
+            if not isinstance(grid, dict) or not grid:
+                raise ConfigError(
+                    f"grid={grid!r} is not allowed: expected keys {list(sweep.SWEPT)}"
+                )
+            config = ExperimentConfig.from_dict(raw | {"trace_seeds": []})
+            points = sweep.grid_points(config, grid)
+        except ConfigError as error:
+            launch.stop(f"bad config: {error}")
+        use_host_cores()
+        hydra_config = HydraConfig.get()
+        out_dir = Path(hydra_config.runtime.output_dir)
+        # The grid is part of what the run is: another grid is another run.
+        ident = store.identity("sweep", dataclasses.asdict(config) | {"grid": grid})
+        try:
+            run(config, grid, points, out_dir, ident, progress, list(hydra_config.overrides.task))
+        except (store.RunRefusedError, store.CorruptRunError, NumericsError) as error:
+            launch.stop(str(error))
+
+
+def run(
+    config: ExperimentConfig,
+    grid: dict,
+    points: list[dict],
+    out_dir: Path,
+    ident: dict,
+    progress: bool,
+    overrides: list[str],
+) -> None:
+    """Runs every grid point of every method and writes sweep.parquet into `out_dir`."""
+    started = time.perf_counter()
+    writer = store.begin(out_dir, ident)
+    if writer is None:
         log.info("%s already holds this finished sweep; skipping it", out_dir)
         return
     log.info("%d grid points x %d seeds x %d steps", len(points), config.seeds, config.steps)
@@ -54,8 +78,12 @@ def main(cfg: DictConfig) -> None:
         [sweep.run_grid(config, method, points, progress) for method in config.methods],
         ignore_index=True,
     )
-    results.write_atomic(out_dir / "sweep.parquet", lambda tmp: table.to_parquet(tmp))
-    results.finish_run(out_dir, config, start, grid=grid)
+    writer.write("sweep.parquet", lambda tmp: table.to_parquet(tmp))
+    writer.write_text("config.yaml", yaml.safe_dump(ident["config"], sort_keys=False))
+    wall_time_s = time.perf_counter() - started
+    meta = results.run_metadata(config, wall_time_s) | {"grid": grid, "overrides": overrides}
+    writer.write_json("meta.json", meta)
+    writer.finish(wall_time_s=wall_time_s)
     summary = table.groupby(["method", *sweep.SWEPT], dropna=False)["final_distance"].mean()
     log.info("mean final distance:\n%s", summary.to_string())
     log.info("wrote %s", out_dir)

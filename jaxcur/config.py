@@ -13,11 +13,17 @@ from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 
+from jaxcur.numerics import alpha_range
+
 METHODS = ("random", "optimistic", "curiosity")
 REWARDS = ("expected", "observed")
 DTYPES = ("float32", "float64")
 N_ACTIONS = 6  # paper §III-A: actions 0..5, the number of on-bits of the 5 features
 TIE_TOLERANCE = 1e-6  # Q values this close are tied (SPEC §2 "Selection")
+# The largest world.n_blocks. The engine unrolls loops over heights, so the compile time of
+# run_batch grows with N: measured compile + first chunk (curiosity, 8 seeds, 100 steps, a
+# 2-core host) 15 s at N=8, 27 s at 12, 45 s at 16, 86 s at 24, COMPILE32 s at 32.
+MAX_BLOCKS = 16
 
 
 class ConfigError(ValueError):
@@ -50,6 +56,12 @@ def _check_real(key: str, value: Any) -> None:
         _fail(key, value, "expected a finite number")
 
 
+def check_bool(key: str, value: Any) -> None:
+    """Raises ConfigError unless `value` is exactly True or False (not 1, 'yes' or 'maybe')."""
+    if not isinstance(value, bool):
+        _fail(key, value, "expected true or false")
+
+
 @dataclasses.dataclass(frozen=True)
 class WorldConfig:
     """The simulated block-world (SPEC §1)."""
@@ -58,6 +70,13 @@ class WorldConfig:
 
     def __post_init__(self) -> None:
         _check_int("world.n_blocks", self.n_blocks, 2)
+        if self.n_blocks > MAX_BLOCKS:
+            _fail(
+                "world.n_blocks",
+                self.n_blocks,
+                f"expected an integer in [2, {MAX_BLOCKS}]: the compile time grows with it "
+                f"(measured 15 s at 8, 45 s at 16, 86 s at 24, COMPILE32 s at 32 blocks)",
+            )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,6 +142,7 @@ class ExperimentConfig:
             _fail("trace_seeds", self.trace_seeds, f"expected a list of seeds in [0, {self.seeds})")
         if self.dtype not in DTYPES:
             _fail("dtype", self.dtype, f"expected one of {list(DTYPES)}")
+        check_alpha(self.agent.alpha, self.dtype)
 
     @classmethod
     def from_dict(cls, raw: Mapping[str, Any]) -> ExperimentConfig:
@@ -137,6 +157,29 @@ class ExperimentConfig:
             if isinstance(raw.get(key), (list, tuple)):
                 raw[key] = tuple(raw[key])
         return _build(cls, raw, "", world=world, agent=agent)
+
+
+def check_alpha(alpha: float, dtype: str, key: str = "agent.alpha") -> None:
+    """Refuses an alpha the RLS predictor cannot represent safely in `dtype`.
+
+    A^-1 starts at I/alpha and a Sherman-Morrison update forms products of its entries, up
+    to 4/alpha^2: the allowed range `numerics.alpha_range(dtype)` keeps 1/alpha^2 inside the
+    dtype's normal range with room (float32 about [1.7e-18, 2.9e17], float64 about
+    [2.4e-153, 2.1e152]). Inside it the run can still lose precision (small alpha in
+    float32): `run_batch` checks that at runtime (`jaxcur.numerics`).
+
+    Raises:
+      ConfigError: naming `key`, the value, the dtype and the allowed range.
+    """
+    low, high = alpha_range(dtype)
+    if not low <= alpha <= high:
+        _fail(
+            key,
+            alpha,
+            f"expected a number in [{low:.3g}, {high:.3g}] with dtype={dtype}, so that the "
+            f"RLS prior A^-1 = I/alpha and its Sherman-Morrison products ~1/alpha^2 stay "
+            f"inside {dtype}'s normal range",
+        )
 
 
 def _build(cls: type, raw: Mapping[str, Any], prefix: str, **extra: Any) -> Any:

@@ -19,13 +19,14 @@ from jax.sharding import Mesh
 from jax.sharding import PartitionSpec as P
 from tqdm.auto import tqdm
 
-from jaxcur import metrics, rewards, rls, world
+from jaxcur import metrics, numerics, rewards, rls, world
 from jaxcur.agent import AgentState, make_agent
 from jaxcur.config import N_ACTIONS, AgentParams, ExperimentConfig, agent_params
 from jaxcur.devices import seed_devices
 from jaxcur.world import WorldNoise, WorldState
 
 SEED_GROUP = 128  # seeds a device advances together (see `batched`)
+CHECKED = ("distance", "margin_error")  # the metrics `check_chunk` requires to be finite
 
 
 class Carry(NamedTuple):
@@ -242,6 +243,10 @@ def run_batch(
         same bit for bit whatever batch it is in, including a batch of one.
       trace: also record the learning-progress and prediction tables of every step (meant
         for a few seeds: about 100 numbers per seed-step).
+
+    Raises:
+      numerics.NumericsError: at the first chunk with a non-finite metric or an RLS inverse
+        that lost precision (`check_chunk`), before anything is returned.
     """
     with jax.enable_x64(config.dtype == "float64"):
         params = agent_params(config.agent, config.dtype) if params is None else params
@@ -253,18 +258,27 @@ def run_batch(
         padded, params = pad_seeds(ids, params, len(seed_devices()))
         carry, initial = init(seed_keys(config.seed, padded), params)
         carry_0 = carry
+        alpha = np.asarray(params.alpha)[: len(ids)]
+        initial = np.asarray(initial)[: len(ids)]
+        named = {"distance": initial[:, :1], "margin_error": initial[:, 1:]}
+        numerics.check_finite(method, named, alpha, config.dtype, ids, first_step=0)
         chunks = []
         with tqdm(
             total=config.steps, desc=method, unit="step", disable=not progress, leave=False
         ) as bar:
             for i in range(n_chunks):
                 carry, records = advance(carry, params)
-                chunks.append(jax.device_get(records))
-                bar.update(min(chunk, config.steps - i * chunk))
+                records = jax.device_get(records)
+                n_steps = min(chunk, config.steps - i * chunk)
+                step_records = records[0] if trace else records
+                check_chunk(
+                    method, config.dtype, carry, step_records, ids, alpha, i * chunk, n_steps
+                )
+                chunks.append(records)
+                bar.update(n_steps)
         records = jax.tree.map(
             lambda *parts: np.concatenate(parts, axis=1)[: len(ids), : config.steps], *chunks
         )
-        initial = np.asarray(initial)[: len(ids)]
         if not trace:
             return BatchResult(initial=initial, records=records)
         records, step_tables = records
@@ -275,6 +289,39 @@ def run_batch(
             step_tables,
         )
         return BatchResult(initial=initial, records=records, tables=step_tables)
+
+
+def check_chunk(
+    method: str,
+    dtype: str,
+    carry: Carry,
+    records: StepRecord,
+    seed_ids: np.ndarray,
+    alpha: np.ndarray,
+    steps_before: int,
+    n_steps: int,
+) -> None:
+    """The numerics checks at a chunk's end, on the host (`jaxcur.numerics`): the chunk's
+    metrics are finite and every RLS inverse is still the inverse of A rebuilt from the
+    counts.
+
+    Args:
+      carry: the batch's carry after the chunk (seeds past len(seed_ids) are padding).
+      records: the chunk's records, host or device arrays [seeds, chunk].
+      seed_ids: the batch's seeds, for the messages.
+      alpha: one per seed in seed_ids.
+      steps_before: steps done before the chunk.
+      n_steps: the chunk's steps that count (the rest are past the run's end).
+
+    Raises:
+      numerics.NumericsError.
+    """
+    n = len(seed_ids)
+    named = {name: np.asarray(getattr(records, name)[:n, :n_steps]) for name in CHECKED}
+    numerics.check_finite(method, named, alpha, dtype, seed_ids, first_step=steps_before + 1)
+    a_inv, counts = jax.device_get((carry.agent.predictors.a_inv, carry.agent.model.counts))
+    step = steps_before + n_steps
+    numerics.check_precision(method, a_inv[:n], counts[:n], alpha, dtype, step, seed_ids)
 
 
 def batched(experiment: Run, chunk: int) -> tuple[Callable, Callable]:

@@ -16,7 +16,7 @@ import platform
 import subprocess
 import sys
 import tempfile
-import time
+import warnings
 from collections.abc import Callable, Iterator
 from importlib import metadata
 from pathlib import Path
@@ -74,34 +74,9 @@ def write_json(path: str | os.PathLike, data: Any) -> None:
     write_atomic(path, lambda tmp: tmp.write_text(json.dumps(data, indent=2, default=str) + "\n"))
 
 
-DONE = "DONE.json"  # the completion marker, written last
-
-
 def config_text(config: ExperimentConfig) -> str:
     """The config as the YAML a run directory keeps."""
     return yaml.safe_dump(dataclasses.asdict(config), sort_keys=False)
-
-
-def is_complete(out_dir: Path, config: ExperimentConfig) -> bool:
-    """Whether `out_dir` holds a finished run of `config` (so rerunning it can skip it).
-
-    Raises:
-      FileExistsError: it holds a finished run of another config, which must not be lost.
-    """
-    if not (out_dir / DONE).exists():
-        return False
-    saved = (out_dir / "config.yaml").read_text() if (out_dir / "config.yaml").exists() else ""
-    if saved != config_text(config):
-        raise FileExistsError(
-            f"{out_dir} holds a finished run of another config; choose another output "
-            "directory (hydra.run.dir=... or hydra.sweep.dir=...) to keep both"
-        )
-    return True
-
-
-def mark_complete(out_dir: Path, info: dict[str, Any]) -> None:
-    """Writes the completion marker; call it after every other output is in place."""
-    write_json(out_dir / DONE, info)
 
 
 def metrics_frame(method: str, result: BatchResult) -> pd.DataFrame:
@@ -118,19 +93,33 @@ def metrics_frame(method: str, result: BatchResult) -> pd.DataFrame:
 
 
 def curves_frame(method: str, result: BatchResult) -> pd.DataFrame:
-    """Mean over seeds and 95% normal interval of each metric, per step from 0."""
+    """Mean over seeds and 95% normal interval of each metric, per step from 0.
+
+    With one seed the interval is undefined (no spread to estimate): its bounds are NaN,
+    with a warning, rather than a zero-width interval that would look certain.
+    """
+    n_seeds = len(result.initial)
+    if n_seeds < 2:
+        warnings.warn(
+            f"{method}: one seed gives no 95% interval; its bounds (_lo, _hi) are NaN. "
+            "Run seeds >= 2 for an interval.",
+            stacklevel=2,
+        )
     columns: dict[str, Any] = {"step": np.arange(result.records.state.shape[1] + 1)}
     for i, name in enumerate(CURVE_METRICS):
         values = np.concatenate(
             [result.initial[:, i : i + 1], getattr(result.records, name)], axis=1
         ).astype(np.float64)
         mean = values.mean(axis=0)
-        sem = values.std(axis=0, ddof=1) / np.sqrt(len(values)) if len(values) > 1 else 0.0
+        if n_seeds > 1:
+            sem = values.std(axis=0, ddof=1) / np.sqrt(n_seeds)
+        else:
+            sem = np.full_like(mean, np.nan)
         columns |= {f"{name}_mean": mean, f"{name}_lo": mean - Z_95 * sem}
         columns[f"{name}_hi"] = mean + Z_95 * sem
     frame = pd.DataFrame(columns)
     frame.insert(0, "method", method)
-    frame["n_seeds"] = len(result.initial)
+    frame["n_seeds"] = n_seeds
     return frame
 
 
@@ -201,36 +190,6 @@ def run_metadata(config: ExperimentConfig, wall_time_s: float) -> dict[str, Any]
     }
 
 
-def begin_run(out_dir: Path, config: ExperimentConfig) -> float | None:
-    """Starts a run in `out_dir`: writes its config.yaml and returns the start time
-    (`time.perf_counter()`), or None if `out_dir` already holds this finished run.
-
-    Raises:
-      FileExistsError: it holds a finished run of another config (see `is_complete`).
-    """
-    if is_complete(out_dir, config):
-        return None
-    out_dir.mkdir(parents=True, exist_ok=True)
-    text = config_text(config)
-    write_atomic(out_dir / "config.yaml", lambda tmp: tmp.write_text(text))
-    return time.perf_counter()
-
-
-def finish_run(
-    out_dir: Path, config: ExperimentConfig, start: float, /, **extra: Any
-) -> dict[str, Any]:
-    """Ends a run begun at `start`: writes meta.json (`run_metadata`, then `extra`'s keys),
-    then the completion marker. Call it after every other output is in place.
-
-    Returns:
-      The metadata written to meta.json.
-    """
-    meta = run_metadata(config, time.perf_counter() - start) | extra
-    write_json(out_dir / "meta.json", meta)
-    mark_complete(out_dir, {"wall_time_s": meta["wall_time_s"]})
-    return meta
-
-
 # --- Sweeps: many run directories under one root (Hydra multirun) -----------------------------
 
 
@@ -239,7 +198,7 @@ SWEEP_FIXED = ("run", "method", "seed", *SWEEP_VALUES)  # the sweep_table column
 trapezoid = getattr(np, "trapezoid", None) or np.trapz  # np.trapezoid is NumPy >= 2.0
 
 
-def _natural_key(path: Path) -> list[tuple[int, int | str]]:
+def natural_key(path: Path) -> list[tuple[int, int | str]]:
     """Sorts run directories as 0, 1, 2, ..., 10 rather than 0, 1, 10, 2."""
     key: list[tuple[int, int | str]] = []
     for part in path.parts:
@@ -248,26 +207,6 @@ def _natural_key(path: Path) -> list[tuple[int, int | str]]:
             key.append((0, int(text)) if digits else (1, text))
         key.append((2, ""))  # ends a part, so "a/b" sorts before "a0"
     return key
-
-
-def finished_runs(root: Path) -> tuple[list[Path], list[Path]]:
-    """The run directories under `root` (any depth, `root` itself included).
-
-    Hidden folders (Hydra's `.hydra`, which holds its own config.yaml) are not searched.
-
-    Returns:
-      (finished, unfinished): directories holding the completion marker DONE.json, and
-      directories holding config.yaml but no DONE.json; each sorted naturally (2 before 10).
-    """
-    root = Path(root)
-    finished, unfinished = [], []
-    for here, dirs, files in os.walk(root):
-        dirs[:] = [name for name in dirs if not name.startswith(".")]
-        if DONE in files:
-            finished.append(Path(here))
-        elif "config.yaml" in files:
-            unfinished.append(Path(here))
-    return sorted(finished, key=_natural_key), sorted(unfinished, key=_natural_key)
 
 
 def parse_override(text: str) -> tuple[str, Any] | None:
@@ -332,39 +271,43 @@ def run_summary(run_dir: Path) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["method", "seed", *SWEEP_VALUES])
 
 
-def sweep_table(root: Path, finished: list[Path] | None = None) -> pd.DataFrame:
+def sweep_table(root: Path, finished: list[tuple[Path, str]]) -> pd.DataFrame:
     """One row per (run, method, seed) of the finished runs under `root`.
 
-    Columns: run (its path relative to `root`), one per override key, sorted (e.g. 'agent.alpha',
-    values parsed by `parse_override`; a key that clashes with a fixed column, like the base
-    'seed', becomes 'config.seed'), method, seed, final_distance and final_margin_error (at
-    the last step), distance_auc and margin_error_auc (trapezoidal area under the seed's curve
-    over steps 1..T). Rows sorted by run (naturally), method, seed. Only deterministic
+    Columns: run (its path relative to `root`; for a grid point of a vectorized sweep, the
+    path then the point, 'sweep/alpha=0.3,gamma=0.9,transition_lr=None'), one per override key,
+    sorted (e.g. 'agent.alpha', values parsed by `parse_override`; a vectorized sweep's grid
+    point gives 'agent.alpha', 'agent.gamma' and 'agent.transition_lr'; a key that clashes
+    with a fixed column, like the base 'seed', becomes 'config.seed'), method, seed,
+    final_distance and final_margin_error (at the last step), distance_auc and
+    margin_error_auc (trapezoidal area under the seed's curve over steps 1..T). Rows sorted by
+    run (in the order given; grid points in grid order), method, seed. Only deterministic
     outputs enter it, so two identical sweeps give equal tables.
 
-    `finished` is the first list `finished_runs(root)` returns, where the caller has it
-    already (default: found here).
+    `finished` lists the verified finished runs to read as (directory, kind), kind "fig5"
+    (metrics.parquet) or "sweep" (experiments/sweep.py's sweep.parquet).
 
     Raises:
       ValueError: a finished run's files are missing or unreadable, naming the run.
     """
     root = Path(root)
-    if finished is None:
-        finished, _ = finished_runs(root)
     frames, keys = [], []
-    for run_dir in finished:
+    for run_dir, kind in finished:
         try:
-            overrides = run_overrides(run_dir)
-            frame = run_summary(run_dir)
+            parts = _sweep_points(run_dir) if kind == "sweep" else [("", {}, run_summary(run_dir))]
+            base = run_overrides(run_dir)
         except (OSError, ValueError, KeyError, AttributeError) as error:
             raise ValueError(f"cannot read the finished run {run_dir}: {error}") from error
-        overrides = {
-            (f"config.{key}" if key in SWEEP_FIXED else key): value
-            for key, value in overrides.items()
-        }
-        keys += [key for key in overrides if key not in keys]
-        frame.insert(0, "run", run_dir.relative_to(root).as_posix())
-        frames.append((frame, overrides))
+        for label, point, frame in parts:
+            overrides = {
+                (f"config.{key}" if key in SWEEP_FIXED else key): value
+                for key, value in ({**base, **point}).items()
+                if not (kind == "sweep" and key.startswith("grid."))
+            }
+            keys += [key for key in overrides if key not in keys]
+            name = run_dir.relative_to(root).as_posix()
+            frame.insert(0, "run", f"{name}/{label}" if label else name)
+            frames.append((frame, overrides))
     keys = sorted(keys)
     columns = ["run", *keys, *SWEEP_FIXED[1:]]
     if not frames:
@@ -384,3 +327,24 @@ def sweep_table(root: Path, finished: list[Path] | None = None) -> pd.DataFrame:
         table[key] = table[key].infer_objects()
     table["seed"] = table["seed"].astype(np.int64)
     return table
+
+
+SWEPT_KEYS = ("alpha", "gamma", "transition_lr")  # a vectorized sweep's grid (jaxcur.sweep)
+
+
+def _sweep_points(run_dir: Path) -> list[tuple[str, dict[str, Any], pd.DataFrame]]:
+    """A vectorized sweep's rows, one (label, {'agent.alpha': ...}, rows) per grid point."""
+    table = read_parquet(Path(run_dir) / "sweep.parquet")
+    table["method"] = table["method"].astype(str)
+    points = []
+    for values, frame in table.groupby(list(SWEPT_KEYS), sort=False, dropna=False):
+        point = {
+            f"agent.{key}": None if value is None or pd.isna(value) else float(value)
+            for key, value in zip(SWEPT_KEYS, values, strict=True)
+        }
+        label = ",".join(f"{key}={point[f'agent.{key}']}" for key in SWEPT_KEYS)
+        rows = frame.sort_values(["method", "seed"], kind="stable")[
+            ["method", "seed", *SWEEP_VALUES]
+        ]
+        points.append((label, point, rows.reset_index(drop=True)))
+    return points

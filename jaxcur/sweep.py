@@ -21,7 +21,7 @@ from jaxcur import results
 from jaxcur.config import AgentParams, ConfigError, ExperimentConfig, agent_params
 from jaxcur.experiment import run_batch
 
-SWEPT = ("alpha", "gamma", "transition_lr")  # the numeric AgentConfig fields a grid may span
+SWEPT = results.SWEPT_KEYS  # the numeric AgentConfig fields a grid may span
 
 
 def grid_points(config: ExperimentConfig, grid: Mapping[str, Sequence[Any]]) -> list[dict]:

@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from jaxcur import plots, results
+from jaxcur import plots, results, store
 
 ROOT = Path(__file__).resolve().parents[1]
 ALPHAS = (0.1, 1)
@@ -43,11 +43,8 @@ def run_values(run: int, method: str) -> dict[str, np.ndarray]:
 
 
 def write_run(run_dir: Path, run: int, wall_time: float = 1.0, done: bool = True) -> None:
-    """A run directory as experiments/fig5.py leaves it (Hydra's .hydra folder included)."""
+    """A run directory as experiments/fig5.py leaves it, through the results store."""
     alpha, gamma = GRID[run]
-    run_dir.mkdir(parents=True)
-    (run_dir / ".hydra").mkdir()
-    (run_dir / ".hydra" / "config.yaml").write_text("seeds: 3\n")
     config = {
         "world": {"n_blocks": 8},
         "agent": {"alpha": float(alpha), "gamma": gamma, "transition_lr": None},
@@ -55,7 +52,8 @@ def write_run(run_dir: Path, run: int, wall_time: float = 1.0, done: bool = True
         "seeds": SEEDS,
         "steps": STEPS,
     }
-    (run_dir / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+    writer = store.begin(run_dir, store.identity("fig5", config))
+    writer.write_text("config.yaml", yaml.safe_dump(config, sort_keys=False))
     if not done:
         return
     metrics, curves = [], []
@@ -80,8 +78,9 @@ def write_run(run_dir: Path, run: int, wall_time: float = 1.0, done: bool = True
     table = table.astype({"seed": np.int32, "step": np.int32})
     for name in ("state", "action", "outcome", "next_state"):
         table[name] = np.int32(0)
-    table.to_parquet(run_dir / "metrics.parquet")
-    pd.concat(curves, ignore_index=True).to_csv(run_dir / "curves.csv", index=False)
+    writer.write("metrics.parquet", table.to_parquet)
+    curve_table = pd.concat(curves, ignore_index=True)
+    writer.write("curves.csv", lambda tmp: curve_table.to_csv(tmp, index=False))
     overrides = [
         f"agent.alpha={alpha}",
         f"agent.gamma={gamma}",
@@ -90,8 +89,15 @@ def write_run(run_dir: Path, run: int, wall_time: float = 1.0, done: bool = True
         "hydra.job.chdir=false",
     ]
     meta = {"overrides": overrides, "wall_time_s": wall_time, "git_commit": "abc"}
-    (run_dir / "meta.json").write_text(json.dumps(meta))
-    (run_dir / results.DONE).write_text(json.dumps({"wall_time_s": wall_time}))
+    writer.write_json("meta.json", meta)
+    writer.finish(wall_time_s=wall_time)
+
+
+def table_of(root: Path) -> pd.DataFrame:
+    """`results.sweep_table` of every finished run under `root`."""
+    finished, _ = store.finished_runs(root)
+    kinds = [(run_dir, store.read_marker(run_dir)[1]["kind"]) for run_dir in finished]
+    return results.sweep_table(root, kinds)
 
 
 def write_sweep(root: Path, wall_time: float = 1.0) -> Path:
@@ -110,11 +116,12 @@ def sweep(tmp_path: Path) -> Path:
 
 @pytest.fixture
 def table(sweep: Path) -> pd.DataFrame:
-    return results.sweep_table(sweep)
+    return table_of(sweep)
 
 
-def test_finished_runs_skips_the_unfinished_and_hydras_folder(sweep: Path) -> None:
-    finished, unfinished = results.finished_runs(sweep)
+def test_finished_runs_skips_the_unfinished_and_hidden_folders(sweep: Path) -> None:
+    write_run(sweep / ".hidden", 0)
+    finished, unfinished = store.finished_runs(sweep)
     assert finished == [sweep / str(run) for run in range(len(GRID))]
     assert unfinished == [sweep / "4"]
 
@@ -122,10 +129,10 @@ def test_finished_runs_skips_the_unfinished_and_hydras_folder(sweep: Path) -> No
 def test_finished_runs_searches_any_depth_in_natural_order(tmp_path: Path) -> None:
     for name in ("b/10", "b/2", "a/x/1"):
         write_run(tmp_path / name, 0)
-    finished, unfinished = results.finished_runs(tmp_path)
+    finished, unfinished = store.finished_runs(tmp_path)
     assert finished == [tmp_path / "a/x/1", tmp_path / "b/2", tmp_path / "b/10"]
     assert unfinished == []
-    assert list(pd.unique(results.sweep_table(tmp_path)["run"])) == ["a/x/1", "b/2", "b/10"]
+    assert list(pd.unique(table_of(tmp_path)["run"])) == ["a/x/1", "b/2", "b/10"]
 
 
 def test_sweep_table_has_parsed_override_columns(table: pd.DataFrame) -> None:
@@ -159,8 +166,8 @@ def test_sweep_table_finals_and_areas_are_the_hand_computed_ones(table: pd.DataF
 
 
 def test_identical_sweeps_give_equal_tables(tmp_path: Path) -> None:
-    first = results.sweep_table(write_sweep(tmp_path / "a", wall_time=1.0))
-    second = results.sweep_table(write_sweep(tmp_path / "b", wall_time=99.0))
+    first = table_of(write_sweep(tmp_path / "a", wall_time=1.0))
+    second = table_of(write_sweep(tmp_path / "b", wall_time=99.0))
     pd.testing.assert_frame_equal(first, second)
 
 
@@ -184,7 +191,7 @@ def test_clashing_and_mixed_overrides(tmp_path: Path) -> None:
         meta = json.loads((tmp_path / str(run) / "meta.json").read_text())
         meta["overrides"] = ["seed=7", f"agent.transition_lr={extra}"]
         (tmp_path / str(run) / "meta.json").write_text(json.dumps(meta))
-    table = results.sweep_table(tmp_path)
+    table = table_of(tmp_path)
     assert (table["config.seed"] == 7).all()  # the base seed, apart from the seed index
     assert sorted(table["seed"].unique()) == list(range(SEEDS))
     assert sorted(table["agent.transition_lr"].unique()) == ["0.5", "auto"]  # one kind: text
@@ -192,7 +199,7 @@ def test_clashing_and_mixed_overrides(tmp_path: Path) -> None:
 
 
 def test_sweep_table_of_nothing_is_empty(tmp_path: Path) -> None:
-    table = results.sweep_table(tmp_path)
+    table = table_of(tmp_path)
     assert table.empty
     assert list(table.columns) == ["run", "method", "seed", *VALUES]
 
@@ -309,11 +316,13 @@ def test_cli_writes_the_table_and_plots(sweep: Path) -> None:
     assert f"found {len(GRID)} finished run(s)" in done.stdout
     assert f"skipped unfinished run {sweep / '4'}" in done.stdout
     assert "curiosity: best run 0 " in done.stdout and "curiosity: worst run 3 " in done.stdout
-    written = pd.read_parquet(sweep / "sweep.parquet")
-    pd.testing.assert_frame_equal(written, results.sweep_table(sweep), check_dtype=False)
+    written = pd.read_parquet(sweep / "aggregate" / "sweep.parquet")
+    pd.testing.assert_frame_equal(written, table_of(sweep), check_dtype=False)
     for name in ("heatmap_final_distance.png", "heatmap_distance_auc.png", "best_worst.png"):
-        assert (sweep / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
-    assert not list(sweep.glob(".*.tmp")), "no temporary files are left behind"
+        assert (sweep / "aggregate" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    assert not list(sweep.rglob(".*.tmp")), "no temporary files are left behind"
+    for run in range(len(GRID)):
+        store.verify(sweep / str(run))  # the runs themselves are untouched
 
 
 def test_cli_fails_on_a_missing_dir_or_no_finished_run(tmp_path: Path) -> None:
@@ -326,7 +335,7 @@ def test_cli_fails_on_a_missing_dir_or_no_finished_run(tmp_path: Path) -> None:
     assert done.returncode == 2
     assert str(tmp_path / "empty") in done.stderr and "no finished run" in done.stderr
     assert "skipped unfinished run" in done.stdout
-    assert not (tmp_path / "empty" / "sweep.parquet").exists()
+    assert not (tmp_path / "empty" / "aggregate").exists()
 
 
 def test_cli_fails_on_an_unknown_method(sweep: Path) -> None:

@@ -1,4 +1,5 @@
-"""`experiments/bench.py quick=true` runs and its last line is the JSON summary."""
+"""`experiments/bench.py quick=true` runs and its last line is the JSON summary; a bad
+setting stops it before any work, naming the key, the value and what is allowed."""
 
 from __future__ import annotations
 
@@ -6,6 +7,8 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -38,3 +41,39 @@ def test_bad_bench_setting_is_rejected(tmp_path: Path) -> None:
     done = bench("seeds=[0]", f"hydra.run.dir={tmp_path}")
     assert done.returncode == 2
     assert "seeds=[0]" in done.stdout + done.stderr
+
+
+@pytest.mark.parametrize(
+    ("override", "named"),
+    [
+        ("quick=maybe", "quick='maybe' is not allowed: expected true or false"),
+        ("quick=yes", "quick='yes'"),  # exactly true/false: no yes/on/1 spellings
+        ("methods=[]", "methods=[] is not allowed: expected a non-empty list"),
+        ("methods=[curiosity,greedy]", "methods='greedy'"),
+        ("methods=[random,random]", "expected each method at most once"),
+        ("seeds=[]", "seeds=[] is not allowed"),
+        ("+foo=1", "unknown config key 'foo'"),  # `+` gets past Hydra's schema check
+    ],
+)
+def test_bad_value_exits_2_naming_it(tmp_path: Path, override: str, named: str) -> None:
+    done = bench(override, f"hydra.run.dir={tmp_path}")
+    output = done.stdout + done.stderr
+    assert done.returncode == 2, output
+    assert named in output
+    assert "Traceback" not in output
+    assert not (tmp_path / "bench.json").exists()
+
+
+@pytest.mark.parametrize(
+    ("override", "named"),
+    [("foo=1", "Key 'foo' not in 'BenchSchema'"), ("steps=abc", "full_key: steps")],
+)
+def test_wrong_type_or_unknown_key_is_rejected_at_compose(
+    tmp_path: Path, override: str, named: str
+) -> None:
+    done = bench(override, f"hydra.run.dir={tmp_path}")
+    output = done.stdout + done.stderr
+    assert done.returncode == 1, output
+    assert named in output
+    assert "Traceback" not in output
+    assert not (tmp_path / "bench.json").exists()

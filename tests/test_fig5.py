@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jaxcur import plots
+from jaxcur import plots, store
 
 ROOT = Path(__file__).resolve().parents[1]
 METRIC_COLUMNS = [
@@ -97,7 +97,15 @@ def test_metadata_records_provenance(run_dir: Path) -> None:
     assert meta["packages"]["jax"] and meta["jax_backend"] == "cpu"
     assert meta["wall_time_s"] > 0
     assert "git_commit" in meta
-    assert (run_dir / ".hydra" / "overrides.yaml").exists()
+    assert meta["overrides"][-4:] == ["seeds=3", "steps=20", "world.n_blocks=4", "agent.gamma=0.8"]
+    assert not (run_dir / ".hydra").exists()  # Hydra's records stay out of the run directory
+
+
+def test_the_manifest_lists_every_output_with_its_checksum(run_dir: Path) -> None:
+    done = store.verify(run_dir)
+    files = sorted(p.name for p in run_dir.iterdir() if p.name != store.DONE)
+    assert sorted(done["files"]) == files
+    assert done["kind"] == "fig5" and done["config"]["agent"]["gamma"] == 0.8
 
 
 def test_figure_has_its_series_and_labels(run_dir: Path) -> None:
@@ -122,8 +130,7 @@ def test_bad_override_stops_before_any_work(tmp_path: Path, override: str, named
     done = fig5(override, f"hydra.run.dir={tmp_path}")
     assert done.returncode == 2
     assert named in done.stdout + done.stderr
-    assert not (tmp_path / "metrics.parquet").exists()
-    assert not (tmp_path / "config.yaml").exists()
+    assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.parametrize(
@@ -136,4 +143,4 @@ def test_wrong_type_or_unknown_key_is_rejected_at_compose(
     done = fig5(override, f"hydra.run.dir={tmp_path}")
     assert done.returncode == 1
     assert named in done.stdout + done.stderr
-    assert not (tmp_path / "config.yaml").exists()
+    assert list(tmp_path.iterdir()) == []

@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from jaxcur import plots
+from jaxcur import plots, store
 
 ROOT = Path(__file__).resolve().parents[1]
 N = 4
@@ -95,15 +95,24 @@ def trace() -> pd.DataFrame:
     return synthetic_trace()
 
 
+def write_run(
+    out: Path, metrics: pd.DataFrame, trace: pd.DataFrame | None, done: bool = True
+) -> Path:
+    """A fig5 run directory written through the results store."""
+    config = {"world": {"n_blocks": N}, "methods": list(METHODS), "steps": STEPS, "seeds": SEEDS}
+    writer = store.begin(out, store.identity("fig5", config))
+    writer.write_text("config.yaml", yaml.safe_dump(config, sort_keys=False))
+    writer.write("metrics.parquet", metrics.to_parquet)
+    if trace is not None:
+        writer.write("trace.parquet", trace.to_parquet)
+    if done:
+        writer.finish()
+    return out
+
+
 @pytest.fixture
 def run_dir(tmp_path: Path, metrics: pd.DataFrame, trace: pd.DataFrame) -> Path:
-    out = tmp_path / "run"
-    out.mkdir()
-    config = {"world": {"n_blocks": N}, "methods": list(METHODS), "steps": STEPS, "seeds": SEEDS}
-    (out / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
-    metrics.to_parquet(out / "metrics.parquet")
-    trace.to_parquet(out / "trace.parquet")
-    return out
+    return write_run(tmp_path / "run", metrics, trace)
 
 
 @pytest.fixture(autouse=True)
@@ -237,10 +246,13 @@ def test_cli_writes_both_figures(run_dir: Path) -> None:
         assert str(path) in done.stdout
     assert f"method curiosity, seed {TRACED_SEED}" in done.stdout  # the defaults
     assert not list(run_dir.glob(".*.tmp")), "no temporary files are left behind"
+    files = store.verify(run_dir)["files"]  # the figures enter the run's manifest
+    assert files["fig6.png"]["by"] == files["fig7.png"]["by"] == "experiments/figures.py"
+    assert figures(run_dir).returncode == 0  # drawn again: still a verified run
 
 
-def test_cli_without_trace(run_dir: Path) -> None:
-    (run_dir / "trace.parquet").unlink()
+def test_cli_without_trace(tmp_path: Path, metrics: pd.DataFrame) -> None:
+    run_dir = write_run(tmp_path / "run", metrics, None)
     done = figures(run_dir)
     assert done.returncode == 0, done.stderr
     assert (run_dir / "fig6.png").stat().st_size > 0
@@ -253,6 +265,39 @@ def test_cli_missing_metrics_exits_2(run_dir: Path) -> None:
     done = figures(run_dir)
     assert done.returncode == 2
     assert str(run_dir / "metrics.parquet") in done.stderr
+
+
+def test_cli_changed_file_exits_2_naming_it(run_dir: Path) -> None:
+    with open(run_dir / "trace.parquet", "r+b") as handle:  # same size, one byte changed
+        handle.seek(100)
+        byte = handle.read(1)
+        handle.seek(100)
+        handle.write(bytes([byte[0] ^ 0xFF]))
+    done = figures(run_dir)
+    assert done.returncode == 2
+    assert str(run_dir / "trace.parquet") in done.stderr and "checksum" in done.stderr
+    assert not (run_dir / "fig6.png").exists()
+
+
+def test_cli_refuses_an_unfinished_run(
+    tmp_path: Path, metrics: pd.DataFrame, trace: pd.DataFrame
+) -> None:
+    run_dir = write_run(tmp_path / "run", metrics, trace, done=False)
+    done = figures(run_dir)
+    assert done.returncode == 2
+    assert "no finished run" in done.stderr
+    assert not (run_dir / "fig6.png").exists()
+
+
+@pytest.mark.parametrize("kind", ["sweep", "play"])
+def test_cli_skips_other_kinds_with_a_note(tmp_path: Path, kind: str) -> None:
+    writer = store.begin(tmp_path / kind, store.identity(kind, {"seeds": 2}))
+    writer.write_text("config.yaml", "seeds: 2\n")
+    writer.finish()
+    done = figures(tmp_path / kind)
+    assert done.returncode == 0, done.stderr
+    assert f"is a {kind} run" in done.stdout
+    assert sorted(p.name for p in (tmp_path / kind).iterdir()) == ["DONE.json", "config.yaml"]
 
 
 def test_cli_missing_dir_exits_2(tmp_path: Path) -> None:

@@ -1,11 +1,16 @@
-"""Reading a parquet file while another thread keeps replacing it atomically."""
+"""Reading a parquet file while another thread keeps replacing it atomically; the learning
+curves' interval, undefined (NaN) for one seed."""
 
 import threading
+import types
+import warnings
 
 import numpy as np
 import pandas as pd
+import pytest
 
-from jaxcur.results import read_parquet, write_atomic
+from jaxcur import plots
+from jaxcur.results import CURVE_METRICS, curves_frame, read_parquet, write_atomic
 
 
 def test_read_parquet_sees_whole_versions_while_a_writer_replaces_the_file(tmp_path):
@@ -37,3 +42,45 @@ def test_read_parquet_selects_columns(tmp_path):
     path = tmp_path / "t.parquet"
     pd.DataFrame({"a": [1, 2], "b": [3, 4]}).to_parquet(path, index=False)
     assert list(read_parquet(path, columns=["b"]).columns) == ["b"]
+
+
+def batch(seeds: int, steps: int = 5) -> types.SimpleNamespace:
+    """A stand-in for experiment.BatchResult: what curves_frame reads, seeds x steps."""
+    rng = np.random.default_rng(seeds)
+    records = types.SimpleNamespace(
+        state=np.zeros((seeds, steps), np.int32),
+        distance=rng.uniform(0, 1, (seeds, steps)),
+        margin_error=rng.uniform(0, 1, (seeds, steps)),
+    )
+    return types.SimpleNamespace(initial=rng.uniform(0, 1, (seeds, 2)), records=records)
+
+
+def test_one_seed_has_no_interval_and_says_so():
+    with pytest.warns(UserWarning, match="one seed gives no 95% interval"):
+        frame = curves_frame("curiosity", batch(1))
+    assert len(frame) == 6 and (frame["n_seeds"] == 1).all()
+    for name in CURVE_METRICS:
+        assert np.isfinite(frame[f"{name}_mean"]).all()
+        assert frame[f"{name}_lo"].isna().all() and frame[f"{name}_hi"].isna().all()
+
+
+def test_two_seeds_have_a_finite_interval_around_the_mean():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        frame = curves_frame("curiosity", batch(2))
+    for name in CURVE_METRICS:
+        lo, mean, hi = (frame[f"{name}_{end}"] for end in ("lo", "mean", "hi"))
+        assert np.isfinite(lo).all() and np.isfinite(hi).all()
+        assert (lo <= mean).all() and (mean <= hi).all() and (lo < hi).any()
+
+
+def test_fig5_draws_a_one_seed_curve_without_a_band():
+    with pytest.warns(UserWarning):
+        curves = curves_frame("curiosity", batch(1))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        figure = plots.fig5(curves)
+    for ax, (metric, _, _) in zip(figure.axes, plots.PANELS, strict=True):
+        (line,) = ax.get_lines()  # the mean is drawn
+        np.testing.assert_allclose(line.get_ydata(), curves[f"{metric}_mean"])
+        assert all(len(band.get_paths()) == 0 for band in ax.collections)  # no band filled

@@ -19,7 +19,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from jaxcur.config import ConfigError
+from jaxcur.config import _fail, _is_real
 from jaxcur.robot.sim import BLOCK_SIZE, Sim, SimArm, SimCamera, spaced
 
 FAULT_KINDS = ("grasp_slip", "block_knocked", "perception_miss", "camera_fail")
@@ -33,14 +33,20 @@ class FaultConfig:
     kinds: tuple[str, ...] = FAULT_KINDS
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.rate <= 1.0:
-            raise ConfigError(f"faults.rate={self.rate!r}: expected a probability in [0, 1]")
-        unknown = [k for k in self.kinds if k not in FAULT_KINDS]
-        if unknown or not self.kinds:
-            raise ConfigError(
-                f"faults.kinds={list(self.kinds)!r}: expected a non-empty subset of "
-                f"{list(FAULT_KINDS)}"
+        if not _is_real(self.rate) or not 0.0 <= self.rate <= 1.0:
+            _fail("faults.rate", self.rate, "expected a probability: a finite number in [0, 1]")
+        if not isinstance(self.kinds, (list, tuple)) or not self.kinds:
+            _fail(
+                "faults.kinds",
+                self.kinds,
+                f"expected a non-empty list drawn from {list(FAULT_KINDS)}",
             )
+        for kind in self.kinds:
+            if not isinstance(kind, str) or kind not in FAULT_KINDS:
+                _fail("faults.kinds", kind, f"expected each kind to be one of {list(FAULT_KINDS)}")
+        if len(set(self.kinds)) != len(self.kinds):
+            _fail("faults.kinds", list(self.kinds), "expected each kind at most once")
+        object.__setattr__(self, "kinds", tuple(self.kinds))  # a list given: frozen, hashable
 
 
 class FaultInjector:

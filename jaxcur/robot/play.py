@@ -20,6 +20,7 @@ import dataclasses
 import json
 import math
 import time
+import zipfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -31,10 +32,11 @@ import mujoco
 import numpy as np
 import pandas as pd
 
+from jaxcur import store
 from jaxcur.agent import AgentState, make_agent
 from jaxcur.config import N_ACTIONS, AgentConfig, ConfigError, agent_params
 from jaxcur.experiment import tables
-from jaxcur.results import atomic_path, read_parquet, write_atomic
+from jaxcur.results import read_parquet
 from jaxcur.robot import attention, memory, motor, perception
 from jaxcur.robot.calibration import Calibration
 from jaxcur.robot.faults import FaultConfig, FaultInjector
@@ -48,6 +50,8 @@ from jaxcur.robot.sim import BLOCK_SIZE, Sim
 METHODS = ("curiosity", "optimistic", "random")
 LOG_NAME = "interactions.parquet"
 CHECKPOINT_NAME = "checkpoint.npz"
+CALIBRATION_NAME = "calibration.json"
+GROWS_ON_RESUME = ("interactions",)  # the one key a resumed run may change
 START_STREAM = 2**32 - 1  # the random stream of the start-up snapshot (interactions use k)
 
 
@@ -167,19 +171,36 @@ class Player:
         self._scene_of: WorldModel | None = None
         self._surfaces_cache: list[attention.Surface] = []
         self._scene_cache: attention.Scene | None = None
+        self.writer: store.Run | None = None  # set by `start`
 
     # ----- the run -----------------------------------------------------------------------
-    def start(self, resume: bool) -> None:
-        """Fresh start (perceive the initial layout), or resume from the checkpoint."""
-        checkpoint = self.run_dir / CHECKPOINT_NAME
-        if resume and checkpoint.exists():
-            self._load(checkpoint)
-            return
-        if checkpoint.exists():
-            raise FileExistsError(
-                f"{self.run_dir} holds a run (checkpoint.npz); pass resume=true to continue it "
-                "or choose another run directory"
+    def load(self) -> None:
+        """Reads the run directory's checkpoint and log (writes nothing), to resume from.
+
+        Raises:
+          store.CorruptRunError: the checkpoint is missing or unreadable, naming it.
+          store.RunRefusedError: it holds more interactions than `config.interactions`.
+        """
+        path = self.run_dir / CHECKPOINT_NAME
+        try:
+            self._load(path)
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError) as error:
+            raise store.CorruptRunError(
+                f"{path} cannot be read ({type(error).__name__}: {error}); the log "
+                f"{self.run_dir / LOG_NAME} is left as it is"
+            ) from None
+        if self.step > self.config.interactions:
+            raise store.RunRefusedError(
+                f"{self.run_dir} holds {self.step} interactions, more than "
+                f"interactions={self.config.interactions}: ask for at least {self.step}"
             )
+
+    def start(self, writer: store.Run) -> None:
+        """Writes through `writer` from now on; a fresh run (nothing `load`ed) perceives the
+        initial layout and saves it."""
+        self.writer = writer
+        if self.agent_state is not None:
+            return
         self.agent_state = self._init(self.params)
         self.rig.reseed(self.config.seed, START_STREAM)
         _, detections = self._perceive([])
@@ -589,16 +610,15 @@ class Player:
     def _save(self) -> None:
         """Log first, then the checkpoint: a crash between the two is undone on resume."""
         if self.rows:
-            write_atomic(
-                self.run_dir / LOG_NAME,
-                lambda tmp: _log_frame(self.rows).to_parquet(tmp, index=False),
+            self.writer.write(
+                LOG_NAME, lambda tmp: _log_frame(self.rows).to_parquet(tmp, index=False)
             )
         leaves = jax.tree.leaves(self.agent_state)
         meta = {"step": self.step, "model": self.model.to_dict(), "n_leaves": len(leaves)}
         arrays = {f"agent_{i}": np.asarray(leaf) for i, leaf in enumerate(leaves)}
         arrays["physics"] = self.rig.physics_state()
         arrays["meta"] = np.array(json.dumps(meta))
-        with atomic_path(self.run_dir / CHECKPOINT_NAME) as tmp, open(tmp, "wb") as handle:
+        with self.writer.atomic(CHECKPOINT_NAME) as tmp, open(tmp, "wb") as handle:
             np.savez(handle, **arrays)
 
     def _load(self, path: Path) -> None:
@@ -615,6 +635,98 @@ class Player:
         log = self.run_dir / LOG_NAME
         rows = read_log(self.run_dir).to_dict("records") if log.exists() else []
         self.rows = [_plain(r) for r in rows[: self.step]]  # drop a row the checkpoint lacks
+
+
+def identity(config: PlayConfig, robot: Mapping[str, Any]) -> dict:
+    """A play run's identity: its typed config and the robot section (`video`, `frames` and
+    `progress` only show the run, `resume` only says how to start it)."""
+    return store.identity("play", dataclasses.asdict(config) | {"robot": dict(robot)})
+
+
+def open_player(
+    run_dir: str | Path,
+    config: PlayConfig,
+    robot: Mapping[str, Any],
+    resume: bool,
+    make_rig: Callable[[Path], Rig],
+    on_frame: Callable[[np.ndarray], None] | None = None,
+) -> Player | None:
+    """The started Player for a run in `run_dir`, after checking what the directory holds.
+
+    Nothing is written before every check has passed. A fresh run (`resume` false) starts in
+    an empty directory, or where a run was killed before it logged anything (its files are
+    removed first); a directory holding this finished run gives None. `resume` continues a
+    run of the same identity, where only `interactions` may grow; a finished run asked for
+    the interactions it has gives None.
+
+    Args:
+      make_rig: builds the rig given the path of its calibration file (read if it exists,
+        else made and written there).
+
+    Raises:
+      store.RunRefusedError: the directory holds another run, a log a fresh run would replace,
+        no run to resume, or more interactions than asked for; the message says what to do.
+      store.CorruptRunError: a file to resume from cannot be read, naming it.
+    """
+    run_dir = Path(run_dir)
+    ident = identity(config, robot)
+    state, marker = store.read_marker(run_dir)
+    holds_log = (run_dir / LOG_NAME).exists() or (run_dir / CHECKPOINT_NAME).exists()
+    if not resume:
+        if state == "running" and holds_log:
+            raise store.RunRefusedError(
+                f"{run_dir} holds an unfinished play run and its log; pass resume=true to "
+                "continue it, or choose another run directory"
+            )
+        if state == "finished" and _extends(marker, ident):
+            held = marker["config"]["interactions"]
+            hint = (
+                f"pass resume=true to extend it to {config.interactions}"
+                if config.interactions > held
+                else f"it cannot shrink to interactions={config.interactions}"
+            )
+            raise store.RunRefusedError(
+                f"{run_dir} holds a finished play run of {held} interactions; {hint}, or "
+                "choose another run directory"
+            )
+        writer = store.begin(run_dir, ident)
+        if writer is None:
+            return None
+        player = Player(config, make_rig(writer.path(CALIBRATION_NAME)), run_dir, on_frame)
+        player.start(writer)
+        return player
+    if state not in ("running", "finished") or not (run_dir / CHECKPOINT_NAME).exists():
+        raise store.RunRefusedError(
+            f"resume=true, but {run_dir} holds no play run to resume (no {CHECKPOINT_NAME}); "
+            "leave resume=false to start one"
+        )
+    if not _extends(marker, ident) and not store.same_identity(marker, ident):
+        saved, wanted = (_fixed(m) for m in (marker, ident))
+        raise store.RunRefusedError(
+            f"{run_dir} holds a play run of another config "
+            f"({store.describe_difference(saved, wanted)}); resume=true continues only the "
+            f"same config, where only {', '.join(GROWS_ON_RESUME)} may change"
+        )
+    player = Player(config, make_rig(run_dir / CALIBRATION_NAME), run_dir, on_frame)
+    player.load()
+    if state == "finished" and player.step == config.interactions:
+        store.verify(run_dir)
+        return None
+    player.start(store.reopen(run_dir, marker, ident))
+    return player
+
+
+def _fixed(ident: Mapping[str, Any]) -> dict:
+    """An identity without the keys that may grow on resume."""
+    config = {k: v for k, v in ident["config"].items() if k not in GROWS_ON_RESUME}
+    return {"kind": ident.get("kind"), "config": config}
+
+
+def _extends(marker: Mapping[str, Any], ident: Mapping[str, Any]) -> bool:
+    """Whether `ident` is the run of `marker` with other `interactions`."""
+    return store.same_identity(_fixed(marker), _fixed(ident)) and not store.same_identity(
+        marker, ident
+    )
 
 
 def read_log(run_dir: str | Path) -> pd.DataFrame:

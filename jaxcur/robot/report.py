@@ -11,7 +11,7 @@ import math
 import os
 import tempfile
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -295,16 +295,21 @@ def write_report(
     log: pd.DataFrame,
     seed: int,
     faults_injected: Mapping[str, int] | None = None,
+    path: Callable[[str], Path] | None = None,
 ) -> dict[str, Any]:
     """Writes fig6.png (`stages_figure`), fig7.png (`progress_figure`) and summary.json.
 
     Each file is written atomically. Returns the summary (`summary`).
+
+    Args:
+      path: the path of each output by name (default: under `run_dir`); a run's
+        `jaxcur.store.Run.path`, which enters each into the run's manifest.
     """
-    run_dir = Path(run_dir)
+    path = path or Path(run_dir).joinpath
     report = summary(log, faults_injected)
-    plots.save_png(stages_figure(log), run_dir / "fig6.png")
-    plots.save_png(progress_figure(log, seed), run_dir / "fig7.png")
-    results.write_json(run_dir / "summary.json", report)
+    plots.save_png(stages_figure(log), path("fig6.png"))
+    plots.save_png(progress_figure(log, seed), path("fig7.png"))
+    results.write_json(path("summary.json"), report)
     return report
 
 
@@ -379,6 +384,9 @@ class VideoWriter:
         self._closed = True
         self._writer.release()
         try:
+            if self._frames and self._tmp.stat().st_size == 0:
+                # OpenCV's writer reports no failure of its own (a full disk, say)
+                raise OSError(f"could not write {self.path}: the video is empty")
             if self._frames:
                 results.write_atomic(self.path, lambda tmp: os.replace(self._tmp, tmp))
         finally:

@@ -19,17 +19,16 @@ from jaxcur.robot.sim import BLOCK_SIZE, COLOURS, Sim, SimArm, SimCamera, SimCon
 SIM_KEYS = ("placement_noise", "image_noise", "light_jitter", "settle_time")
 
 
-def sim_rig(robot: Mapping[str, Any], config: PlayConfig, run_dir: str | Path) -> Rig:
+def sim_rig(robot: Mapping[str, Any], config: PlayConfig, calibration: str | Path) -> Rig:
     """The stand-in at the paper's start (§IV-B: blocks equally spaced, all on the floor),
-    calibrated from rendered board views (saved to, and on resume read from,
-    `calibration.json`)."""
+    calibrated from rendered board views (saved to, and on resume read from, the file
+    `calibration`, a run's `calibration.json`)."""
     extra = sorted(set(robot) - {"kind", *SIM_KEYS})
     if extra:
         raise ConfigError(f"unknown config key 'robot.{extra[0]}': allowed {list(SIM_KEYS)}")
     sim = Sim(SimConfig(**{k: robot[k] for k in SIM_KEYS if k in robot}))
     camera, arm = SimCamera(sim, seed=config.seed), SimArm(sim, seed=config.seed)
-    Path(run_dir).mkdir(parents=True, exist_ok=True)
-    path = Path(run_dir) / "calibration.json"
+    path = Path(calibration)
     if path.exists():
         calibration = Calibration.from_json(path)
     else:

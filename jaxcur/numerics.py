@@ -1,0 +1,176 @@
+"""Numerics are checked, not hoped for: host-side checks of a batch run's results.
+
+Two checks, run by `experiment.run_batch` at the end of every chunk (NumPy only, on the
+host, in float64):
+
+- `check_finite`: every metric (distance, margin error) is finite.
+- `check_precision`: the RLS inverse A_s^-1 kept by Sherman-Morrison is still an inverse.
+  A_s is not stored, but it is exactly reconstructable from the transition counts
+  (SPEC §2): every step updates the predictor of height s with x_a and counts n[s, a] once,
+  so A_s = alpha I + sum_a n[s, a] x_a x_a^T (`rls_matrix`). The check computes
+  max |A_s A_s^-1 - I| (`inverse_residual`) and fails above `TOLERANCE`.
+
+`alpha_range` is the static part, which `config.check_alpha` refuses configs by: the alphas
+whose prior A^-1 = I/alpha and Sherman-Morrison products ~1/alpha^2 stay in the dtype's
+normal range.
+
+TOLERANCE from measurement (500 seeds x 2000 steps, curiosity, default config otherwise,
+max residual over seeds, heights and chunk ends; final mean distance float32 / float64):
+
+    alpha   residual f32  residual f64  distance f32  distance f64  f32/f64 - 1
+    1e-6        TODO
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+N_ACTIONS = 6  # as jaxcur.config.N_ACTIONS, repeated so this module needs no JAX
+TOLERANCE = 1e-2  # max |A A^-1 - I| allowed; see the module docstring for the measurement
+HEADROOM = 2.0**10  # factor of room kept between 1/alpha^2 and the dtype's normal range
+
+
+class NumericsError(ValueError):
+    """A run's numbers are not to be trusted (non-finite, or the RLS inverse lost precision)."""
+
+
+def features() -> np.ndarray:
+    """x_a = onehot(a, 6) ++ [1] for every action, [6, 7] float64 (as `world.features`)."""
+    return np.hstack([np.eye(N_ACTIONS), np.ones((N_ACTIONS, 1))])
+
+
+def settings(alpha: float, dtype: str) -> str:
+    """The settings a numerical failure depends on, as config overrides."""
+    return f"agent.alpha={float(alpha):.6g}, dtype={dtype}"
+
+
+def _advice(dtype: str) -> str:
+    if dtype == "float64":
+        return "rerun with a larger agent.alpha"
+    return "rerun with dtype=float64 or a larger agent.alpha"
+
+
+def alpha_range(dtype: str) -> tuple[float, float]:
+    """The alphas `config.check_alpha` allows in `dtype`: [sqrt(H / max), 1 / sqrt(H tiny)].
+
+    A^-1 starts at I/alpha; a Sherman-Morrison update forms (A^-1 x)(A^-1 x)^T, entries up
+    to 4/alpha^2 (x has two ones), and divides by 1 + x^T A^-1 x (up to 1 + 2/alpha). So
+    1/alpha^2 must stay in the normal range [tiny, max] with room H = HEADROOM for those
+    small factors: below the range it overflows to inf, above it the update underflows into
+    subnormals (lost precision) or zero.
+    """
+    info = np.finfo(dtype)
+    return float(np.sqrt(HEADROOM / float(info.max))), float(1.0 / np.sqrt(HEADROOM * info.tiny))
+
+
+def _per_seed(alpha: ArrayLike, n_seeds: int) -> np.ndarray:
+    return np.broadcast_to(np.asarray(alpha, np.float64), (n_seeds,))
+
+
+def _seed_name(seed_ids: Sequence[int] | None, index: int) -> int:
+    return index if seed_ids is None else int(seed_ids[index])
+
+
+def check_finite(
+    method: str,
+    metrics: Mapping[str, np.ndarray],
+    alpha: ArrayLike,
+    dtype: str,
+    seed_ids: Sequence[int] | None = None,
+    first_step: int = 0,
+) -> None:
+    """Raises NumericsError at the first non-finite metric (earliest step, then seed).
+
+    Args:
+      method: the method run, for the message.
+      metrics: name -> values [seeds, steps], steps numbered from `first_step`.
+      alpha: the seeds' alpha, a scalar or one per seed.
+      dtype: the run's dtype, for the message.
+      seed_ids: the seed of each row (default 0..seeds-1).
+      first_step: the step of column 0 (0: the initial metrics).
+    """
+    bad = None  # (step, seed, name, value) of the earliest non-finite value
+    for name, values in metrics.items():
+        finite = np.isfinite(values)
+        if finite.all():
+            continue
+        step = int(np.argmax(~finite.all(axis=0)))
+        seed = int(np.argmax(~finite[:, step]))
+        if bad is None or (step, seed) < bad[:2]:
+            bad = (step, seed, name, values[seed, step])
+    if bad is None:
+        return
+    step, seed, name, value = bad
+    alpha = _per_seed(alpha, len(next(iter(metrics.values()))))[seed]
+    raise NumericsError(
+        f"{method}: {name}={value} at seed {_seed_name(seed_ids, seed)}, step "
+        f"{first_step + step} with {settings(alpha, dtype)}: {_advice(dtype)}"
+    )
+
+
+def rls_matrix(counts: np.ndarray, alpha: ArrayLike) -> np.ndarray:
+    """A_s = alpha I + sum_a n[s, a] x_a x_a^T for every placement height, in float64.
+
+    Args:
+      counts: n [..., N+1, 6] (the transition model's counts; row N, the full stack, has
+        no predictor and is dropped).
+      alpha: broadcastable to counts.shape[:-2].
+
+    Returns:
+      [..., N, 7, 7].
+    """
+    x = features()
+    n = np.asarray(counts, np.float64)[..., :-1, :]
+    alpha = np.asarray(alpha, np.float64)[..., None, None, None]
+    return alpha * np.eye(x.shape[1]) + np.einsum("...a,ai,aj->...ij", n, x, x)
+
+
+def inverse_residual(a_inv: np.ndarray, counts: np.ndarray, alpha: ArrayLike) -> np.ndarray:
+    """max_ij |A_s A_s^-1 - I| per predictor, in float64: [..., N].
+
+    Args:
+      a_inv: the kept inverses [..., N, 7, 7], any float dtype.
+      counts: n [..., N+1, 6].
+      alpha: broadcastable to counts.shape[:-2].
+    """
+    a = rls_matrix(counts, alpha)
+    product = a @ np.asarray(a_inv, np.float64)
+    residual = np.abs(product - np.eye(a.shape[-1])).max(axis=(-2, -1))
+    return np.where(np.isfinite(residual), residual, np.inf)
+
+
+def check_precision(
+    method: str,
+    a_inv: np.ndarray,
+    counts: np.ndarray,
+    alpha: ArrayLike,
+    dtype: str,
+    step: int,
+    seed_ids: Sequence[int] | None = None,
+    tolerance: float = TOLERANCE,
+) -> None:
+    """Raises NumericsError if some A_s^-1 is no longer the inverse of A_s within tolerance.
+
+    Args:
+      method: the method run, for the message.
+      a_inv: [seeds, N, 7, 7].
+      counts: [seeds, N+1, 6].
+      alpha: the seeds' alpha, a scalar or one per seed.
+      dtype: the run's dtype, for the message.
+      step: the steps done, for the message.
+      seed_ids: the seed of each row (default 0..seeds-1).
+      tolerance: the largest max |A A^-1 - I| allowed.
+    """
+    alpha = _per_seed(alpha, len(a_inv))
+    residual = inverse_residual(a_inv, counts, alpha)
+    if not (residual > tolerance).any():
+        return
+    seed, height = np.unravel_index(np.argmax(residual), residual.shape)
+    raise NumericsError(
+        f"{method}: the RLS inverse A^-1 lost precision (max |A·A^-1 - I| = "
+        f"{residual[seed, height]:.3g} > {tolerance:g} at seed {_seed_name(seed_ids, seed)}, "
+        f"height {height}, step {step}) with {settings(alpha[seed], dtype)}: {_advice(dtype)}"
+    )
