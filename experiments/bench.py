@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional
@@ -20,7 +19,7 @@ from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from jaxcur import benchmark, results
+from jaxcur import benchmark, launch, store
 from jaxcur.config import DTYPES, METHODS, ConfigError, _check_int, _fail, _is_int, check_bool
 
 log = logging.getLogger("bench")
@@ -95,16 +94,25 @@ def parse(cfg: DictConfig) -> dict:
 @hydra.main(version_base="1.3", config_path="../configs", config_name="bench")
 def main(cfg: DictConfig) -> None:
     logging.getLogger("jax._src.xla_bridge").setLevel(logging.WARNING)
-    try:
-        settings = parse(cfg)
-    except ConfigError as error:
-        log.error("bad config: %s", error)
-        sys.exit(2)
-    rows = benchmark.run(**settings, log=log.info)
-    out_dir = Path(HydraConfig.get().runtime.output_dir)
-    results.write_json(out_dir / "bench.json", rows)
-    print(benchmark.table(rows))
-    print(json.dumps(benchmark.summary(rows)))
+    with launch.job():
+        try:
+            settings = parse(cfg)
+        except ConfigError as error:
+            launch.stop(f"bad config: {error}")
+        out_dir = Path(HydraConfig.get().runtime.output_dir)
+        try:
+            writer = store.begin(out_dir, store.identity("bench", settings))
+        except (store.RunRefusedError, store.CorruptRunError) as error:
+            launch.stop(str(error))
+        if writer is None:
+            log.info("%s already holds this finished benchmark; its figures:", out_dir)
+            rows = json.loads((out_dir / "bench.json").read_text())
+        else:
+            rows = benchmark.run(**settings, log=log.info)
+            writer.write_json("bench.json", rows)
+            writer.finish()
+        print(benchmark.table(rows))
+        print(json.dumps(benchmark.summary(rows)))
 
 
 if __name__ == "__main__":

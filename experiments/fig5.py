@@ -31,7 +31,7 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
 import hydra
 import jax
@@ -41,7 +41,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from jaxcur import launch, plots, results, store
-from jaxcur.config import ConfigError, ExperimentConfig
+from jaxcur.config import ConfigError, ExperimentConfig, check_bool
 from jaxcur.devices import use_host_cores
 from jaxcur.experiment import run_batch
 from jaxcur.numerics import NumericsError
@@ -77,7 +77,7 @@ class Fig5Schema:
     dtype: str = "float32"
     chunk: int = 250
     trace_seeds: list[int] = field(default_factory=lambda: [0])
-    progress: bool = True
+    progress: Any = True  # checked as exactly true/false by `parse` (bool would take 'yes')
     cores: Optional[int] = None  # noqa: UP045 (OmegaConf needs typing.Optional)
 
 
@@ -89,8 +89,7 @@ def parse(cfg: DictConfig) -> tuple[ExperimentConfig, bool, int | None]:
     bad value."""
     raw = OmegaConf.to_container(cfg, resolve=True)
     progress = raw.pop("progress", True)
-    if not isinstance(progress, bool):
-        raise ConfigError(f"progress={progress!r} is not allowed: expected true or false")
+    check_bool("progress", progress)
     cores = raw.pop("cores", None)
     if cores is not None and (isinstance(cores, bool) or not isinstance(cores, int) or cores < 1):
         raise ConfigError(f"cores={cores!r} is not allowed: expected an integer >= 1 or null")

@@ -11,7 +11,9 @@ it against the sim's segmentation. Prints one row per scene, then as its last li
 object: scenes, detection_recall, false_detections, centroid_err_px_max, angle_err_deg_max,
 calib_err_mm_max (the detected centroid of every visible block with nothing on it, mapped
 to the table at its true top height, against its true xy) and ms_per_frame_median (the
-median wall time of `process_frame`). Writes nothing but Hydra's run directory.
+median wall time of `process_frame`). Writes the table (scenes.csv) and the JSON
+(summary.json) into the run directory, with its manifest (DONE.json, jaxcur.store); a
+directory holding this finished evaluation is not evaluated again.
 """
 
 from __future__ import annotations
@@ -24,17 +26,19 @@ import dataclasses
 import json
 import logging
 import statistics
-import sys
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import hydra
 import numpy as np
 import pandas as pd
 from hydra.core.config_store import ConfigStore
+from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
+from jaxcur import launch, store
 from jaxcur.config import ConfigError, _check_int, _fail
 from jaxcur.robot import attention, memory, scenes
 from jaxcur.robot.calibration import Calibration, calibrate_sim
@@ -224,14 +228,29 @@ def run(config: EvalConfig) -> tuple[pd.DataFrame, dict[str, Any]]:
 
 @hydra.main(version_base="1.3", config_path="../configs", config_name="perception_eval")
 def main(cfg: DictConfig) -> None:
-    try:
-        config = parse(cfg)
-    except ConfigError as error:
-        log.error("bad config: %s", error)
-        sys.exit(2)
-    table, summary = run(config)
-    print(table.to_string(index=False), flush=True)
-    print(json.dumps(summary), flush=True)
+    with launch.job():
+        try:
+            config = parse(cfg)
+        except ConfigError as error:
+            launch.stop(f"bad config: {error}")
+        out_dir = Path(HydraConfig.get().runtime.output_dir)
+        try:
+            writer = store.begin(
+                out_dir, store.identity("perception_eval", dataclasses.asdict(config))
+            )
+        except (store.RunRefusedError, store.CorruptRunError) as error:
+            launch.stop(str(error))
+        if writer is None:
+            log.info("%s already holds this finished evaluation; its figures:", out_dir)
+            table = pd.read_csv(out_dir / "scenes.csv")
+            summary = json.loads((out_dir / "summary.json").read_text())
+        else:
+            table, summary = run(config)
+            writer.write("scenes.csv", lambda tmp: table.to_csv(tmp, index=False))
+            writer.write_json("summary.json", summary)
+            writer.finish()
+        print(table.to_string(index=False), flush=True)
+        print(json.dumps(summary), flush=True)
 
 
 if __name__ == "__main__":

@@ -21,7 +21,6 @@ from __future__ import annotations
 import json
 import logging
 import os
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -77,9 +76,6 @@ def play_config(cfg: DictConfig) -> PlayConfig:
     unknown = sorted(set(raw) - TOP_KEYS)
     if unknown:
         raise ConfigError(f"unknown config key {unknown[0]!r}: allowed {sorted(TOP_KEYS)}")
-    faults = raw["faults"]
-    if isinstance(faults, Mapping):
-        faults = {**faults, "kinds": tuple(faults.get("kinds", ()))}
     return PlayConfig(
         interactions=raw["interactions"],
         seed=raw["seed"],
@@ -88,7 +84,7 @@ def play_config(cfg: DictConfig) -> PlayConfig:
         agent=_typed(AgentConfig, raw["agent"], "agent"),
         motor=_typed(MotorConfig, raw["motor"], "motor"),
         safety=_typed(SafetyConfig, raw["safety"], "safety"),
-        faults=_typed(FaultConfig, faults, "faults"),
+        faults=_typed(FaultConfig, raw["faults"], "faults"),
     )
 
 

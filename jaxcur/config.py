@@ -22,7 +22,7 @@ N_ACTIONS = 6  # paper §III-A: actions 0..5, the number of on-bits of the 5 fea
 TIE_TOLERANCE = 1e-6  # Q values this close are tied (SPEC §2 "Selection")
 # The largest world.n_blocks. The engine unrolls loops over heights, so the compile time of
 # run_batch grows with N: measured compile + first chunk (curiosity, 8 seeds, 100 steps, a
-# 2-core host) 15 s at N=8, 27 s at 12, 45 s at 16, 86 s at 24, COMPILE32 s at 32.
+# 2-core host) 15 s at N=8, 27 s at 12, 45 s at 16, 86 s at 24, 280-410 s at 32.
 MAX_BLOCKS = 16
 
 
@@ -75,7 +75,7 @@ class WorldConfig:
                 "world.n_blocks",
                 self.n_blocks,
                 f"expected an integer in [2, {MAX_BLOCKS}]: the compile time grows with it "
-                f"(measured 15 s at 8, 45 s at 16, 86 s at 24, COMPILE32 s at 32 blocks)",
+                f"(measured 15 s at 8, 45 s at 16, 86 s at 24, 280-410 s at 32 blocks)",
             )
 
 

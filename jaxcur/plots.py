@@ -283,7 +283,8 @@ def sweep_heatmaps(table: pd.DataFrame, value: str) -> Figure:
     keys = swept_keys(table) or ["run"]
     keys = keys[:2]
     means = sweep_means(table, value, keys)
-    levels = [sorted(set(means[key].map(_cell)), key=_level_key) for key in keys]
+    # a set comprehension, not Series.map: map turns None back into NaN in a float column
+    levels = [sorted({_cell(v) for v in means[key]}, key=_level_key) for key in keys]
     width = 0.9 * len(levels[0]) + 2.4 if len(keys) == 2 else 4.8
     fig, axes = plt.subplots(
         1,

@@ -342,3 +342,15 @@ def test_cli_fails_on_an_unknown_method(sweep: Path) -> None:
     done = aggregate(sweep, "--method", "optimistic")
     assert done.returncode == 2
     assert "'optimistic'" in done.stderr
+
+
+def test_heatmaps_take_a_key_that_is_null_in_some_runs(table: pd.DataFrame) -> None:
+    """A fig5 run that left gamma at its default beside runs that set it (a mixed root)."""
+    mixed = table.copy()
+    mixed.loc[mixed["run"] == "0", "agent.gamma"] = None
+    figure = plots.sweep_heatmaps(mixed, "final_distance")
+    try:
+        assert figure.axes[0].get_ylabel() == "agent.gamma"
+        assert "null" in [t.get_text() for t in figure.axes[0].get_yticklabels()]
+    finally:
+        plt.close(figure)

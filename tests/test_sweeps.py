@@ -64,7 +64,7 @@ def aggregate(sweep_dir: Path) -> pd.DataFrame:
         timeout=TIMEOUT,
     )
     assert done.returncode == 0, done.stdout + done.stderr
-    return pd.read_parquet(sweep_dir / "sweep.parquet")
+    return pd.read_parquet(sweep_dir / "aggregate" / "sweep.parquet")
 
 
 def comparable(table: pd.DataFrame, sweep_dir: Path) -> pd.DataFrame:
@@ -109,7 +109,7 @@ def test_bad_cores_is_rejected(tmp_path: Path, value: str, named: str, code: int
     done = fig5(f"cores={value}", f"hydra.run.dir={tmp_path}")
     assert done.returncode == code
     assert named in done.stdout + done.stderr
-    assert not (tmp_path / "config.yaml").exists()
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_slurm_launcher_config_composes() -> None:
@@ -189,7 +189,7 @@ def test_killed_sweep_resumes_without_redoing_finished_runs(tmp_path: Path) -> N
     )
     try:
         wait_for(killed / "0" / "DONE.json", process, TIMEOUT)
-        wait_for(killed / "1" / "config.yaml", process, 30)  # kill it inside the second job
+        wait_for(killed / "1" / "RUN.json", process, 30)  # kill it inside the second job
     finally:
         with contextlib.suppress(ProcessLookupError):  # the whole group, as a crash would
             os.killpg(process.pid, signal.SIGKILL)
@@ -202,7 +202,7 @@ def test_killed_sweep_resumes_without_redoing_finished_runs(tmp_path: Path) -> N
     assert done.returncode == 0, done.stdout + done.stderr
     assert_finished(killed, 3)
     assert (first.stat().st_mtime_ns, first.read_bytes()) == before, "job 0 was not redone"
-    assert "already holds this finished run" in (killed / "0" / "fig5.log").read_text()
+    assert "already holds this finished run" in done.stdout
 
     done = fig5(*sweep, f"hydra.sweep.dir={fresh}")
     assert done.returncode == 0, done.stdout + done.stderr

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from jaxcur import store
+
 ROOT = Path(__file__).resolve().parents[2]
 KEYS = {
     "scenes",
@@ -49,7 +51,9 @@ def test_prints_a_table_and_a_json_summary_last(tmp_path: Path, noise: str) -> N
     assert 0 < summary["ms_per_frame_median"] < 50
     header = next(line for line in lines if line.split()[:2] == ["scene", "layout"])
     assert lines.index(header) + 4 == len(lines) - 1  # one row per scene, then the JSON
-    assert sorted(p.name for p in tmp_path.iterdir()) == [".hydra", "perception_eval.log"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["DONE.json", "scenes.csv", "summary.json"]
+    assert json.loads((tmp_path / "summary.json").read_text()) == summary
+    store.verify(tmp_path)
 
 
 @pytest.mark.parametrize(

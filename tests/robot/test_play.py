@@ -17,23 +17,30 @@ from jaxcur.robot.play import (
     CHECKPOINT_NAME,
     LOG_NAME,
     PlayConfig,
-    Player,
+    open_player,
     rank_pairs,
     read_log,
 )
 from jaxcur.robot.rigs import sim_rig
+from jaxcur.store import RunRefusedError
 
 ROOT = Path(__file__).resolve().parents[2]
+SIM = {"kind": "sim"}
 VOLATILE = ["wall_s", "host_ms"]  # timings differ run to run; everything else must not
+
+
+def started(config, run_dir, resume=False):
+    """The started Player of a stand-in run in `run_dir` (as experiments/play.py opens it)."""
+    return open_player(
+        run_dir, config, SIM, resume, lambda calibration: sim_rig(SIM, config, calibration)
+    )
 
 
 def play(run_dir, interactions, resume=False, **kwargs):
     config = PlayConfig(interactions=interactions, seed=kwargs.pop("seed", 1), **kwargs)
-    rig = sim_rig({"kind": "sim"}, config, run_dir)
-    player = Player(config, rig, run_dir)
-    player.start(resume=resume)
+    player = started(config, run_dir, resume)
     player.run()
-    rig.sim.close()
+    player.rig.sim.close()
     return player
 
 
@@ -58,9 +65,8 @@ def test_a_short_run_logs_every_interaction(tmp_path):
 
 def test_memory_tracks_the_true_heights_during_play(tmp_path):
     config = PlayConfig(interactions=12, seed=2)
-    rig = sim_rig({"kind": "sim"}, config, tmp_path)
-    player = Player(config, rig, tmp_path)
-    player.start(resume=False)
+    player = started(config, tmp_path)
+    rig = player.rig
     states = set()
     for _ in range(12):
         row = player.interact()
@@ -102,7 +108,7 @@ def test_a_crash_after_the_log_write_loses_only_that_interaction(tmp_path):
 
 def test_a_fresh_start_refuses_an_existing_run(tmp_path):
     play(tmp_path, 1)
-    with pytest.raises(FileExistsError, match="resume=true"):
+    with pytest.raises(RunRefusedError, match="resume=true"):
         play(tmp_path, 2)
     assert (tmp_path / CHECKPOINT_NAME).exists()
 
@@ -250,9 +256,8 @@ def test_a_jammed_choice_has_the_teacher_free_a_block_for_it(tmp_path):
     choice falls through to the next pair, and the teacher frees one jammed block so the
     agent's pair goes ahead (not the loop of always taking the runner-up)."""
     config = PlayConfig(interactions=1, seed=0)
-    rig = sim_rig({"kind": "sim"}, config, tmp_path)
-    player = Player(config, rig, tmp_path)
-    player.start(resume=False)
+    player = started(config, tmp_path)
+    rig = player.rig
     model, rng, ranked = player.model, np.random.default_rng(0), [(1, 5), (0, 0)]
     first, _ = player._choose(model, ranked, rng, [])
     base = first[1].below  # the block the agent's pair goes on, picking any other one
@@ -289,9 +294,8 @@ def test_a_jammed_choice_has_the_teacher_free_a_block_for_it(tmp_path):
 
 def test_without_a_teacher_a_jammed_choice_falls_through(tmp_path):
     config = PlayConfig(interactions=1, seed=0)
-    rig = sim_rig({"kind": "sim"}, config, tmp_path)
+    player = started(config, tmp_path)
+    rig = player.rig
     rig.teacher = None
-    player = Player(config, rig, tmp_path)
-    player.start(resume=False)
     assert not player._clear_jam(player.model, ["red"], np.random.default_rng(0), [])
     rig.sim.close()

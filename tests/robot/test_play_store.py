@@ -1,0 +1,132 @@
+"""A play run's directory: the log is never lost or mixed, and refusals write nothing."""
+
+import hashlib
+import importlib.util
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+
+from jaxcur import launch, store
+from jaxcur.robot.play import CHECKPOINT_NAME, LOG_NAME, PlayConfig, read_log
+
+from .test_play import ROOT, play, started
+
+
+def snapshot(run_dir: Path) -> dict[str, str]:
+    """Every file under `run_dir` with its SHA-256: equal snapshots, unchanged bytes."""
+    return {
+        path.relative_to(run_dir).as_posix(): hashlib.sha256(path.read_bytes()).hexdigest()
+        for path in sorted(run_dir.rglob("*"))
+        if path.is_file()
+    }
+
+
+@pytest.fixture(scope="module")
+def killed(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A run that played 2 interactions and stopped without finishing (as if killed)."""
+    run_dir = tmp_path_factory.mktemp("killed")
+    play(run_dir, 2)
+    assert store.read_marker(run_dir)[0] == "running"
+    return run_dir
+
+
+def test_a_fresh_run_refuses_a_directory_holding_a_log(killed: Path) -> None:
+    before = snapshot(killed)
+    with pytest.raises(store.RunRefusedError, match="resume=true"):
+        started(PlayConfig(interactions=2, seed=1), killed)
+    assert snapshot(killed) == before
+
+
+def test_resume_under_another_config_names_the_differing_keys(killed: Path) -> None:
+    before = snapshot(killed)
+    config = PlayConfig(interactions=5, seed=2, method="random")
+    with pytest.raises(store.RunRefusedError, match=r"method: 'curiosity' there, 'random' now"):
+        started(config, killed, resume=True)
+    with pytest.raises(store.RunRefusedError, match=r"seed: 1 there, 2 now"):
+        started(config, killed, resume=True)
+    assert snapshot(killed) == before
+
+
+def test_resume_without_a_checkpoint_is_an_error(tmp_path: Path) -> None:
+    with pytest.raises(store.RunRefusedError, match="no play run to resume"):
+        started(PlayConfig(interactions=2), tmp_path, resume=True)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_corrupt_checkpoint_is_named_and_the_log_stays(tmp_path: Path) -> None:
+    play(tmp_path, 2)
+    checkpoint = tmp_path / CHECKPOINT_NAME
+    checkpoint.write_bytes(checkpoint.read_bytes()[:100])  # truncated
+    before = snapshot(tmp_path)
+    with pytest.raises(store.CorruptRunError, match=str(checkpoint)) as error:
+        started(PlayConfig(interactions=3, seed=1), tmp_path, resume=True)
+    assert "BadZipFile" in str(error.value) and str(tmp_path / LOG_NAME) in str(error.value)
+    assert snapshot(tmp_path) == before
+    assert len(read_log(tmp_path)) == 2
+
+
+def test_a_finished_run_resumes_only_to_more_interactions(tmp_path: Path) -> None:
+    player = play(tmp_path, 2)
+    player.writer.finish()
+    before = snapshot(tmp_path)
+    for interactions, resume, message in (
+        (1, False, "cannot shrink"),
+        (3, False, "pass resume=true to extend it to 3"),
+        (1, True, "holds 2 interactions, more than interactions=1"),
+    ):
+        with pytest.raises(store.RunRefusedError, match=message):
+            started(PlayConfig(interactions=interactions, seed=1), tmp_path, resume)
+        assert snapshot(tmp_path) == before
+    assert started(PlayConfig(interactions=2, seed=1), tmp_path, resume=True) is None
+    assert started(PlayConfig(interactions=2, seed=1), tmp_path) is None  # the same run
+    player = play(tmp_path, 3, resume=True)
+    assert [row["step"] for row in player.rows] == [0, 1, 2]
+    assert store.read_marker(tmp_path)[0] == "running"  # until the extension finishes
+
+
+def test_a_fresh_run_clears_a_run_killed_before_its_first_log_row(tmp_path: Path) -> None:
+    config = PlayConfig(interactions=1, seed=1)
+    started(config, tmp_path).rig.sim.close()  # calibrated and checkpointed, nothing logged
+    (tmp_path / CHECKPOINT_NAME).unlink()  # as if killed while writing it
+    (tmp_path / f".{CHECKPOINT_NAME}.abc123.tmp").write_bytes(b"partial")
+    player = started(PlayConfig(interactions=1, seed=1, method="random"), tmp_path)
+    player.rig.sim.close()
+    assert sorted(snapshot(tmp_path)) == ["RUN.json", "calibration.json", CHECKPOINT_NAME]
+    assert store.read_marker(tmp_path)[1]["config"]["method"] == "random"
+
+
+def load_entry_point():
+    spec = importlib.util.spec_from_file_location("play_entry", ROOT / "experiments" / "play.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_a_frame_that_cannot_be_written_fails_the_run(tmp_path, monkeypatch, capsys) -> None:
+    """A full disk, say: OpenCV's imwrite returns False instead of raising."""
+    entry = load_entry_point()
+    monkeypatch.setattr(entry.cv2, "imwrite", lambda *args: False)
+    monkeypatch.setattr(launch, "in_multirun", lambda: False)
+    monkeypatch.setenv("MUJOCO_GL", os.environ.get("MUJOCO_GL", "egl"))
+    with initialize_config_dir(str(ROOT / "configs"), version_base=None):
+        cfg = compose("play", ["interactions=2", "frames=[0]", "video=false", "progress=false"])
+    config = entry.play_config(cfg)
+    with pytest.raises(SystemExit) as stop:
+        entry.play(cfg, config, {"kind": "sim"}, tmp_path, False, False, False, {0})
+    assert stop.value.code == 2
+    message = capsys.readouterr().err
+    assert f"could not write {tmp_path / 'frames' / '0000_0.png'}" in message
+    assert store.read_marker(tmp_path)[0] == "running"  # never marked finished
+
+
+def test_write_frame_raises_naming_the_path(tmp_path: Path) -> None:
+    entry = load_entry_point()
+    missing = tmp_path / "gone" / "0000_0.png"
+    with pytest.raises(OSError, match=str(missing)):
+        entry.write_frame(missing, np.zeros((4, 4, 3), np.uint8))
+    entry.write_frame(tmp_path / "ok.png", np.zeros((4, 4, 3), np.uint8))
+    assert cv2.imread(str(tmp_path / "ok.png")).shape == (4, 4, 3)

@@ -1,0 +1,171 @@
+"""The results store: identity, one directory one run, manifests, and what readers trust."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from jaxcur import store
+from jaxcur.results import write_atomic
+
+CONFIG = {"agent": {"alpha": 1.0, "gamma": 0.9}, "seeds": 4, "progress": True}
+
+
+def ident(**changes) -> dict:
+    config = json.loads(json.dumps(CONFIG))
+    for key, value in changes.items():
+        node, *path = key.split("__")
+        if path:
+            config[node][path[0]] = value
+        else:
+            config[node] = value
+    return store.identity("fig5", config, presentation=("progress",))
+
+
+def finished(run_dir: Path, identity: dict | None = None) -> Path:
+    writer = store.begin(run_dir, identity or ident())
+    writer.write_text("a.txt", "alpha\n")
+    writer.write_text("sub/b.txt", "beta\n")
+    writer.finish(note="x")
+    return run_dir
+
+
+def test_identity_leaves_out_presentation_keys_and_normalises_tuples() -> None:
+    a = store.identity("sweep", {"methods": ("a", "b"), "progress": True}, ("progress",))
+    b = store.identity("sweep", {"methods": ["a", "b"], "progress": False}, ("progress",))
+    assert a == b == {"kind": "sweep", "config": {"methods": ["a", "b"]}}
+    assert store.fingerprint(a) == store.fingerprint(b)
+    assert store.fingerprint(a) != store.fingerprint(store.identity("fig5", a["config"]))
+    nested = store.identity("play", {"robot": {"kind": "sim", "noise": 1}}, ("robot.noise",))
+    assert nested["config"] == {"robot": {"kind": "sim"}}
+
+
+def test_differing_keys_are_dotted_and_both_ways() -> None:
+    a = {"agent": {"alpha": 1, "gamma": 0.9}, "seeds": 4}
+    b = {"agent": {"alpha": 2, "gamma": 0.9}, "steps": 9, "seeds": 4}
+    assert store.differing_keys(a, b) == ["agent.alpha", "steps"]
+    text = store.describe_difference(ident(), ident(agent__alpha=10.0))
+    assert text == "agent.alpha: 1.0 there, 10.0 now"
+
+
+def test_a_finished_run_lists_every_output_with_size_and_checksum(tmp_path: Path) -> None:
+    run_dir = finished(tmp_path / "run")
+    done = json.loads((run_dir / store.DONE).read_text())
+    assert done["kind"] == "fig5" and done["note"] == "x"
+    assert set(done["files"]) == {"a.txt", "sub/b.txt"}
+    assert done["files"]["a.txt"]["size"] == 6
+    assert not (run_dir / store.RUNNING).exists()
+    assert store.verify(run_dir) == done
+
+
+def test_the_same_finished_run_is_skipped_and_another_refused_without_a_write(
+    tmp_path: Path,
+) -> None:
+    run_dir = finished(tmp_path / "run")
+    before = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+    assert store.begin(run_dir, ident(progress=False)) is None  # presentation only
+    with pytest.raises(store.RunRefusedError, match=r"seeds: 4 there, 8 now"):
+        store.begin(run_dir, ident(seeds=8))
+    with pytest.raises(store.RunRefusedError, match="it holds a fig5 run, this is a sweep run"):
+        store.begin(run_dir, store.identity("sweep", CONFIG))
+    assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == before
+
+
+def test_a_killed_run_is_cleared_by_its_manifest_and_temporary_names(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    writer = store.begin(run_dir, ident())
+    writer.write_text("a.txt", "alpha\n")
+    writer.write_text("deep/er/b.txt", "beta\n")
+    writer.path("never_written.png")  # killed while writing it
+    (run_dir / ".c.csv.x1y2.tmp").write_text("half")  # an atomic write cut short
+    (run_dir / "deep" / ".d.mp4.k3.tmp.mp4").write_text("half")  # a video segment's
+    assert store.read_marker(run_dir)[0] == "running"
+    writer = store.begin(run_dir, ident(seeds=8))  # another config: the old run goes
+    assert sorted(p.relative_to(run_dir).as_posix() for p in run_dir.rglob("*")) == [
+        store.RUNNING
+    ]
+    writer.write_text("z.txt", "zeta\n")
+    writer.finish()
+    assert set(store.verify(run_dir)["files"]) == {"z.txt"}
+
+
+def test_files_no_run_recorded_are_never_removed(tmp_path: Path) -> None:
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(store.RunRefusedError, match=r"notes\.txt"):
+        store.begin(tmp_path, ident())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+    (tmp_path / "notes.txt").unlink()
+    (tmp_path / "empty_folder").mkdir()
+    assert store.begin(tmp_path, ident()) is not None  # empty folders are nothing
+
+
+@pytest.mark.parametrize("damage", ["missing", "resized", "changed"])
+def test_verify_names_a_damaged_file(tmp_path: Path, damage: str) -> None:
+    run_dir = finished(tmp_path / "run")
+    target = run_dir / "sub" / "b.txt"
+    if damage == "missing":
+        target.unlink()
+    else:
+        target.write_text("beta, longer\n" if damage == "resized" else "BETA\n")
+    expected = {"missing": "is missing", "resized": "size", "changed": "checksum"}[damage]
+    with pytest.raises(store.CorruptRunError, match=expected) as error:
+        store.verify(run_dir)
+    assert str(target) in str(error.value)
+    with pytest.raises(store.CorruptRunError, match=str(target)):
+        store.begin(run_dir, ident())  # the same run is not trusted as done either
+
+
+def test_verify_refuses_unfinished_and_unreadable_markers(tmp_path: Path) -> None:
+    store.begin(tmp_path / "run", ident())
+    with pytest.raises(store.CorruptRunError, match="no finished run"):
+        store.verify(tmp_path / "run")
+    (tmp_path / "run" / store.DONE).write_text("{not json")
+    with pytest.raises(store.CorruptRunError, match=str(tmp_path / "run" / store.DONE)):
+        store.verify(tmp_path / "run")
+
+
+def test_finish_refuses_a_manifest_entry_never_written(tmp_path: Path) -> None:
+    writer = store.begin(tmp_path, ident())
+    writer.path("lost.parquet")
+    with pytest.raises(store.CorruptRunError, match=r"lost\.parquet"):
+        writer.finish()
+    assert not (tmp_path / store.DONE).exists()
+
+
+def test_outputs_cannot_escape_or_replace_a_marker(tmp_path: Path) -> None:
+    writer = store.begin(tmp_path / "run", ident())
+    for name in (store.DONE, store.RUNNING, "../outside.txt"):
+        with pytest.raises(ValueError, match="cannot be a run's output"):
+            writer.path(name)
+
+
+def test_derived_outputs_enter_the_manifest(tmp_path: Path) -> None:
+    run_dir = finished(tmp_path / "run")
+    store.add_outputs(run_dir, {"fig.png": lambda tmp: tmp.write_bytes(b"png")}, by="me")
+    files = store.verify(run_dir)["files"]
+    assert files["fig.png"]["by"] == "me" and files["fig.png"]["size"] == 3
+    write_atomic(run_dir / "fig.png", lambda tmp: tmp.write_bytes(b"PNG"))
+    with pytest.raises(store.CorruptRunError, match=r"fig\.png"):
+        store.verify(run_dir)
+
+
+def test_reopen_keeps_the_outputs_and_unfinishes(tmp_path: Path) -> None:
+    run_dir = finished(tmp_path / "run")
+    _, marker = store.read_marker(run_dir)
+    writer = store.reopen(run_dir, marker, ident())
+    assert store.read_marker(run_dir)[0] == "running"
+    assert writer.files == ["a.txt", "sub/b.txt"]
+    writer.finish()
+    assert set(store.verify(run_dir)["files"]) == {"a.txt", "sub/b.txt"}
+
+
+def test_finished_runs_are_found_by_marker_in_natural_order(tmp_path: Path) -> None:
+    for name in ("10", "2", "a/1"):
+        finished(tmp_path / name)
+    store.begin(tmp_path / "3", ident())
+    finished(tmp_path / ".hidden")
+    done, running = store.finished_runs(tmp_path)
+    assert done == [tmp_path / "2", tmp_path / "10", tmp_path / "a/1"]
+    assert running == [tmp_path / "3"]

@@ -1,0 +1,331 @@
+"""Results you can trust, end to end: every entry point's run directory is one run,
+refusals write nothing, readers trust only verified finished runs, a sweep survives a bad
+point, and numbers that cannot be right stop the run."""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from jaxcur import store
+from jaxcur.config import ExperimentConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"} | {"MUJOCO_GL": "egl"}
+TINY = ("seeds=3", "steps=20", "world.n_blocks=3", "chunk=10", "progress=false")
+GRID_A = ("grid.alpha=[0.3,1]", "grid.gamma=[0.9]", "grid.transition_lr=[null]")
+GRID_B = ("grid.alpha=[10,100]", "grid.gamma=[0.5]", "grid.transition_lr=[0.1]")
+SWEEP = ("seeds=4", "steps=20", "methods=[curiosity]", "progress=false")
+# outputs that hold wall times or absolute paths: the same run writes them differently
+# (and checkpoint.npz: NumPy's zip entries carry the time they were written)
+VOLATILE = {
+    "meta.json",
+    "DONE.json",
+    "RUN.json",
+    "summary.json",
+    "interactions.parquet",
+    "checkpoint.npz",
+}
+
+
+def script(name: str, *args: str, timeout: int = 600) -> subprocess.CompletedProcess:
+    flags = [a for a in args if a.startswith("-")]
+    rest = [a for a in args if not a.startswith("-")]
+    return subprocess.run(
+        [sys.executable, str(ROOT / "experiments" / f"{name}.py"), *flags, *rest],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        env=ENV,
+        timeout=timeout,
+    )
+
+
+def snapshot(run_dir: Path) -> dict[str, str]:
+    """Every file under `run_dir` (hidden ones too) with its SHA-256."""
+    return {
+        path.relative_to(run_dir).as_posix(): hashlib.sha256(path.read_bytes()).hexdigest()
+        for path in sorted(run_dir.rglob("*"))
+        if path.is_file()
+    }
+
+
+def test_a_sweep_with_another_grid_is_refused_and_keeps_its_table(tmp_path: Path) -> None:
+    first = script("sweep", *GRID_A, *SWEEP, f"hydra.run.dir={tmp_path}")
+    assert first.returncode == 0, first.stderr
+    before = snapshot(tmp_path)
+    other = script("sweep", *GRID_B, *SWEEP, f"hydra.run.dir={tmp_path}")
+    assert other.returncode == 2
+    assert "grid.alpha: [0.3, 1] there, [10, 100] now" in other.stderr
+    assert snapshot(tmp_path) == before
+    table = pd.read_parquet(tmp_path / "sweep.parquet")
+    assert sorted(table["alpha"].unique()) == [0.3, 1.0]
+    again = script("sweep", *GRID_A, *SWEEP, f"hydra.run.dir={tmp_path}")
+    assert again.returncode == 0 and "already holds this finished sweep" in again.stdout
+    assert snapshot(tmp_path) == before
+
+
+def test_a_refused_fig5_run_changes_no_byte(tmp_path: Path) -> None:
+    assert script("fig5", *TINY, "methods=[random]", f"hydra.run.dir={tmp_path}").returncode == 0
+    before = snapshot(tmp_path)
+    refused = script("fig5", *TINY, "methods=[random]", "seed=3", f"hydra.run.dir={tmp_path}")
+    assert refused.returncode == 2 and "seed: 0 there, 3 now" in refused.stderr
+    assert snapshot(tmp_path) == before
+    assert not (tmp_path / ".hydra").exists()
+
+
+def test_a_multirun_survives_a_bad_point_and_lists_it(tmp_path: Path) -> None:
+    done = script(
+        "fig5",
+        "-m",
+        *TINY,
+        "methods=[random]",
+        "agent.gamma=1.0,0.5",
+        f"hydra.sweep.dir={tmp_path}",
+    )
+    assert done.returncode == 1
+    assert "1 job(s) of this multirun failed" in done.stderr
+    assert "job 0 (" in done.stderr and "agent.gamma=1.0 is not allowed" in done.stderr
+    assert store.verify(tmp_path / "1")["config"]["agent"]["gamma"] == 0.5  # job 1 ran
+    assert not (tmp_path / "0").exists() or not list((tmp_path / "0").iterdir())
+    again = script(
+        "fig5", "-m", *TINY, "methods=[random]", "agent.gamma=0.5", f"hydra.sweep.dir={tmp_path}"
+    )
+    assert again.returncode == 0, again.stderr  # the failure record is of the last multirun
+
+
+@pytest.fixture(scope="module")
+def mixed_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A root holding a fig5 multirun, a vectorized sweep and a (finished) play run."""
+    root = tmp_path_factory.mktemp("mixed")
+    multirun = script(
+        "fig5",
+        "-m",
+        *TINY,
+        "methods=[random,curiosity]",
+        "agent.alpha=0.5,2",
+        f"hydra.sweep.dir={root / 'multi'}",
+    )
+    assert multirun.returncode == 0, multirun.stderr
+    sweep = script("sweep", *GRID_A, *SWEEP, f"hydra.run.dir={root / 'vector'}")
+    assert sweep.returncode == 0, sweep.stderr
+    writer = store.begin(root / "play", store.identity("play", {"interactions": 1}))
+    writer.write_text("config.yaml", "interactions: 1\n")
+    writer.finish()
+    return root
+
+
+def test_aggregate_reads_vectorized_sweeps_and_skips_play_runs(mixed_root: Path) -> None:
+    done = script("aggregate", str(mixed_root))
+    assert done.returncode == 0, done.stderr
+    assert f"note: skipped {mixed_root / 'play'}: a play run" in done.stdout
+    assert "found 3 finished run(s) to aggregate" in done.stdout
+    table = pd.read_parquet(mixed_root / "aggregate" / "sweep.parquet")
+    points = table[table["run"].str.startswith("vector/")]
+    assert sorted(points["agent.alpha"].unique()) == [0.3, 1.0]
+    assert (points["agent.gamma"] == 0.9).all() and points["agent.transition_lr"].isna().all()
+    assert len(points) == 2 * 4  # two grid points x four seeds, one method
+    vector = pd.read_parquet(mixed_root / "vector" / "sweep.parquet")
+    assert sorted(points["final_distance"]) == sorted(vector["final_distance"])
+    runs = table[table["run"].str.startswith("multi/")]
+    assert sorted(runs["agent.alpha"].unique()) == [0.5, 2.0]
+    alone = script("aggregate", str(mixed_root / "vector"))  # a sweep.py directory on its own
+    assert alone.returncode == 0, alone.stderr
+    assert "no best_worst.png" in alone.stdout
+    store.verify(mixed_root / "vector")  # its own sweep.parquet is untouched
+
+
+def test_aggregate_names_a_changed_file(mixed_root: Path, tmp_path: Path) -> None:
+    copy = tmp_path / "copy"
+    subprocess.run(["cp", "-r", str(mixed_root / "multi"), str(copy)], check=True)
+    (copy / "1" / "curves.csv").write_text("step\n0\n")
+    done = script("aggregate", str(copy))
+    assert done.returncode == 2
+    assert str(copy / "1" / "curves.csv") in done.stderr
+
+
+def test_figures_skip_a_vectorized_sweep_with_a_note(mixed_root: Path) -> None:
+    done = script("figures", str(mixed_root / "vector"))
+    assert done.returncode == 0 and "is a sweep run" in done.stdout
+
+
+@pytest.mark.parametrize(
+    ("alpha", "message"),
+    [
+        ("1e-46", "agent.alpha=1e-46"),  # below what float32 can hold safely: config
+        ("1e39", "agent.alpha=1e+39"),  # above it
+    ],
+)
+def test_alpha_outside_the_dtype_is_refused_before_any_work(
+    tmp_path: Path, alpha: str, message: str
+) -> None:
+    done = script(
+        "fig5", *TINY, "methods=[curiosity]", f"agent.alpha={alpha}", f"hydra.run.dir={tmp_path}"
+    )
+    assert done.returncode == 2
+    assert message in done.stderr and "float32" in done.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_float32_precision_loss_stops_the_run_naming_the_setting(tmp_path: Path) -> None:
+    done = script(
+        "fig5",
+        "seeds=20",
+        "steps=2000",
+        "methods=[curiosity]",
+        "agent.alpha=1e-6",
+        "trace_seeds=[]",
+        "progress=false",
+        f"hydra.run.dir={tmp_path}",
+    )
+    assert done.returncode == 2, done.stderr
+    assert "agent.alpha=1e-06" in done.stderr and "dtype=float64" in done.stderr
+    assert store.read_marker(tmp_path)[0] == "running"  # never marked finished
+    assert not (tmp_path / "metrics.parquet").exists()
+
+
+def test_help_lists_only_what_each_entry_point_accepts() -> None:
+    for name in ("fig5", "sweep", "bench", "perception_eval"):
+        done = script(name, "--help")
+        assert done.returncode == 0, done.stderr
+        assert "robot" not in done.stdout, name
+    play = script("play", "--help")
+    assert play.returncode == 0 and "robot: katana, sim" in play.stdout
+
+
+# ----- "run A, kill it at a random point, run B in the same directory" == B alone -----------
+
+
+def load_fig5():
+    spec = importlib.util.spec_from_file_location("fig5_entry", ROOT / "experiments" / "fig5.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+class Crash(BaseException):
+    """A crash at an output (BaseException: nothing in the run may catch it)."""
+
+
+def crash_at_finish(self, **info):
+    raise Crash("finish")
+
+
+def test_a_crash_at_any_output_then_another_run_gives_that_run_alone(tmp_path, monkeypatch):
+    """In process, crashing A at its k-th output for every k (the files A leaves differ)."""
+    fig5 = load_fig5()
+    a = ExperimentConfig.from_dict(
+        {"seeds": 3, "steps": 12, "world": {"n_blocks": 3}, "methods": ["random"], "chunk": 6}
+    )
+    b = ExperimentConfig.from_dict(
+        {"seeds": 2, "steps": 8, "world": {"n_blocks": 3}, "methods": ["random"], "trace_seeds": []}
+    )
+    fig5.run(b, tmp_path / "fresh", progress=False)
+    expected = {k: v for k, v in snapshot(tmp_path / "fresh").items() if k not in VOLATILE}
+    real_path = store.Run.path
+    for k in range(7):  # A writes 6 outputs; k = 6 crashes at finish
+        calls = []
+
+        def crashing(self, name, calls=calls, k=k):
+            calls.append(name)
+            if len(calls) > k:
+                raise Crash(name)
+            return real_path(self, name)
+
+        monkeypatch.setattr(store.Run, "path", crashing)
+        if k == 6:
+            monkeypatch.setattr(store.Run, "finish", crash_at_finish)
+        with pytest.raises(Crash):
+            fig5.run(a, tmp_path / str(k), progress=False)
+        monkeypatch.undo()
+        assert store.read_marker(tmp_path / str(k))[0] == "running"
+        fig5.run(b, tmp_path / str(k), progress=False)
+        got = {n: v for n, v in snapshot(tmp_path / str(k)).items() if n not in VOLATILE}
+        assert got == expected, k
+        store.verify(tmp_path / str(k))
+
+
+def kill_at_random(command: list[str], run_dir: Path, rng: random.Random) -> None:
+    """Starts `command`, waits until its run has begun (RUN.json), then kills it with
+    SIGKILL after a random delay (or lets it finish, if it is faster)."""
+    process = subprocess.Popen(
+        command, cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    deadline = time.time() + 300
+    while not (run_dir / store.RUNNING).exists() and process.poll() is None:
+        assert time.time() < deadline
+        time.sleep(0.02)
+    time.sleep(rng.uniform(0.0, 6.0))
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+
+
+ENTRY_POINTS = {
+    "fig5": (
+        ("seeds=40", "steps=400", "chunk=50", "methods=[random,curiosity]", "progress=false"),
+        (
+            "seeds=5",
+            "steps=60",
+            "agent.alpha=10",
+            "methods=[random]",
+            "trace_seeds=[]",
+            "progress=false",
+        ),
+    ),
+    "sweep": (
+        ("grid.alpha=[0.3,1,3]", "grid.gamma=[0.5,0.9]", "seeds=16", "steps=300", "progress=false"),
+        (*GRID_B, "seeds=3", "steps=30", "methods=[curiosity]", "progress=false"),
+    ),
+    "play": (
+        ("interactions=6", "frames=[0,1,2,3,4,5]", "progress=false"),
+        (
+            "interactions=2",
+            "seed=5",
+            "method=random",
+            "frames=[1]",
+            "video=false",
+            "progress=false",
+        ),
+    ),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(ENTRY_POINTS))
+def test_a_killed_run_then_another_config_gives_that_run_alone(name: str, tmp_path: Path) -> None:
+    """Run A, kill it at a random point, run B with another config in the same directory:
+    exactly the outputs of B in a fresh directory (a play run that logged something is
+    refused instead, the directory unchanged: its log is never replaced)."""
+    args_a, args_b = ENTRY_POINTS[name]
+    fresh = script(name, *args_b, f"hydra.run.dir={tmp_path / 'fresh'}")
+    assert fresh.returncode == 0, fresh.stderr
+    expected = {k: v for k, v in snapshot(tmp_path / "fresh").items() if k not in VOLATILE}
+    rng = random.Random(name)
+    for trial in range(2):
+        where = tmp_path / f"trial{trial}"
+        command = [sys.executable, str(ROOT / "experiments" / f"{name}.py"), *args_a]
+        kill_at_random([*command, f"hydra.run.dir={where}"], where, rng)
+        state = store.read_marker(where)[0]
+        before = snapshot(where)
+        done = script(name, *args_b, f"hydra.run.dir={where}")
+        if state == "finished":  # A was faster than the kill: B is another config
+            assert done.returncode == 2 and snapshot(where) == before
+            continue
+        if name == "play" and (where / "interactions.parquet").exists():
+            assert done.returncode == 2 and "resume=true" in done.stderr
+            assert snapshot(where) == before
+            continue
+        assert done.returncode == 0, done.stderr
+        got = {k: v for k, v in snapshot(where).items() if k not in VOLATILE}
+        assert got == expected
+        store.verify(where)
