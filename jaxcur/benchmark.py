@@ -1,9 +1,11 @@
 """Throughput of the batch engine: seed-steps per second, compile time and peak memory.
 
 A seed-step is one full agent step for one seed (world transition, RLS update, learning
-progress of every pair, LSPI planning, selection, metrics). Each (method, seeds) case runs
-in a fresh process, so its compile time and peak memory are its own; the NumPy reference
-runs in this process on one seed of the same work, for the speedup.
+progress of every pair, LSPI planning, selection, metrics); each timed run also makes the
+host-side numerics checks `run_batch` makes at a chunk's end (`experiment.check_chunk`),
+here once per `steps`. Each (method, seeds) case runs in a fresh process, so its compile
+time and peak memory are its own; the NumPy reference runs in this process on one seed of
+the same work, for the speedup.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ def measure(case: Case) -> dict[str, Any]:
     import jax
 
     from jaxcur.config import ExperimentConfig, agent_params
-    from jaxcur.experiment import batched, make_run, pad_seeds, seed_keys
+    from jaxcur.experiment import batched, check_chunk, make_run, pad_seeds, seed_keys
 
     config = ExperimentConfig(
         methods=(case.method,), seeds=case.seeds, steps=case.steps, dtype=case.dtype
@@ -45,7 +47,9 @@ def measure(case: Case) -> dict[str, Any]:
         params = agent_params(config.agent, case.dtype)
         init, advance = batched(make_run(config, case.method), case.steps)
         n_devices = len(seed_devices())
-        seed_ids, params = pad_seeds(np.arange(case.seeds), params, n_devices)
+        ids = np.arange(case.seeds)
+        seed_ids, params = pad_seeds(ids, params, n_devices)
+        alpha = np.asarray(params.alpha)[: case.seeds]
         carry, _ = jax.block_until_ready(init(seed_keys(config.seed, seed_ids), params))
         start = time.perf_counter()
         compiled = advance.lower(carry, params).compile()
@@ -53,7 +57,8 @@ def measure(case: Case) -> dict[str, Any]:
         times = []
         for _ in range(case.repeats):
             start = time.perf_counter()
-            jax.block_until_ready(compiled(carry, params))
+            done, records = jax.block_until_ready(compiled(carry, params))
+            check_chunk(case.method, case.dtype, done, records, ids, alpha, 0, case.steps)
             times.append(time.perf_counter() - start)
     return {
         "method": case.method,

@@ -14,11 +14,32 @@ host, in float64):
 whose prior A^-1 = I/alpha and Sherman-Morrison products ~1/alpha^2 stay in the dtype's
 normal range.
 
-TOLERANCE from measurement (500 seeds x 2000 steps, curiosity, default config otherwise,
-max residual over seeds, heights and chunk ends; final mean distance float32 / float64):
+TOLERANCE from measurement: curiosity, 500 seeds x 2000 steps, chunks of 250, defaults
+otherwise, on CPU. "residual": the max over seeds, heights and chunk ends. "exact": the
+distance of the float32 run's own trajectory recomputed in float64 (w = solve(A, b), A from
+the counts, b kept exactly), so free of sampling noise; "off": seeds whose distance is off
+by more than 1% at some chunk end. The last column is a separate float64 run (mean +- s.e.):
+float32 and float64 draw different random numbers, so those two means differ by sampling
+noise (~2-4%, within 2 s.e. for alpha >= 1e-3) and cannot resolve a 1% error themselves.
 
-    alpha   residual f32  residual f64  distance f32  distance f64  f32/f64 - 1
-    1e-6        TODO
+    alpha  residual f32  f64      distance f32  exact  error   off  | f64 run
+    1e-6   146           2.4e-7   1504          5.887  +25455%  500  | 5.10 +- 0.09
+    1e-5   19.6                   55.6          4.939  +1026%   500  |
+    1e-4   7.94          3.7e-9   6.662         4.886  +36.3%   499  | 5.12 +- 0.09
+    3e-4   3.06                   5.106         4.861  +5.0%    421  |
+    1e-3   2.58          4.4e-10  5.010         4.886  +2.55%   247  | 5.11 +- 0.08
+    3e-3   0.527                  4.872         4.851  +0.44%   43   |
+    1e-2   0.265         3.5e-11  4.963         4.958  +0.10%   4    | 5.05 +- 0.08
+    0.1    9.9e-3        2.9e-12  4.865         4.865  +0.00%   0    | 5.02 +- 0.08
+    1      2.3e-4        3.3e-13  4.887         4.887  +0.00%   0    | 5.07 +- 0.08
+    10     2.1e-5        2.2e-14  6.139         6.139  +0.00%   0    | 6.33 +- 0.08
+    100    2.4e-6        5.6e-15  12.457        12.457 -0.00%   0    | 12.53 +- 0.09
+    1e4    1.7e-5        5.1e-15  18.327        18.327 -0.00%   0    | 18.42 +- 0.10
+
+TOLERANCE = 1 (A A^-1 off the identity by as much as the identity itself) passes every
+alpha whose float32 mean distance is within 1% of exact (>= 3e-3, residual <= 0.53) and
+stops every one that is not (<= 1e-3, residual >= 2.6); float64 stays below 2.5e-7. The
+residual grows with the steps (alpha 1: 1.2e-5 after 250 steps, 2.3e-4 after 2000).
 """
 
 from __future__ import annotations
@@ -29,7 +50,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 N_ACTIONS = 6  # as jaxcur.config.N_ACTIONS, repeated so this module needs no JAX
-TOLERANCE = 1e-2  # max |A A^-1 - I| allowed; see the module docstring for the measurement
+TOLERANCE = 1.0  # max |A A^-1 - I| allowed; see the module docstring for the measurement
 HEADROOM = 2.0**10  # factor of room kept between 1/alpha^2 and the dtype's normal range
 
 

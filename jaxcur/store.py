@@ -392,3 +392,26 @@ def check_write(ok: bool, path: Path) -> None:
     (OpenCV's `imwrite`, `VideoWriter.isOpened`) failed."""
     if not ok:
         raise OSError(f"could not write {path} (disk full, or no such folder?)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m jaxcur.store DIR [DIR ...]`: verifies run directories (exit 2 on the first
+    that is unfinished or damaged, naming the file)."""
+    import sys
+
+    dirs = sys.argv[1:] if argv is None else argv
+    if not dirs:
+        print("usage: python -m jaxcur.store RUN_DIR [RUN_DIR ...]", file=sys.stderr)
+        return 2
+    for run_dir in dirs:
+        try:
+            done = verify(Path(run_dir))
+        except CorruptRunError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
+        print(f"{run_dir}: a finished {done['kind']} run, {len(done['files'])} files verified")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

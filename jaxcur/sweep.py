@@ -18,14 +18,15 @@ import numpy as np
 import pandas as pd
 
 from jaxcur import results
-from jaxcur.config import AgentParams, ConfigError, ExperimentConfig, agent_params
+from jaxcur.config import AgentParams, ConfigError, ExperimentConfig, agent_params, check_alpha
 from jaxcur.experiment import run_batch
 
 SWEPT = results.SWEPT_KEYS  # the numeric AgentConfig fields a grid may span
 
 
 def grid_points(config: ExperimentConfig, grid: Mapping[str, Sequence[Any]]) -> list[dict]:
-    """Every combination of the grid's values, each checked as an AgentConfig.
+    """Every combination of the grid's values, each checked as an AgentConfig and its
+    alpha against config.dtype (`config.check_alpha`).
 
     Args:
       config: supplies the values of the fields the grid leaves out.
@@ -39,7 +40,8 @@ def grid_points(config: ExperimentConfig, grid: Mapping[str, Sequence[Any]]) -> 
     keys = list(grid)
     points = [dict(zip(keys, values, strict=True)) for values in itertools.product(*grid.values())]
     for point in points:
-        dataclasses.replace(config.agent, **point)  # raises ConfigError naming a bad value
+        agent = dataclasses.replace(config.agent, **point)  # raises ConfigError naming a bad value
+        check_alpha(agent.alpha, config.dtype)  # and an alpha the dtype cannot hold
     return points
 
 

@@ -169,3 +169,13 @@ def test_finished_runs_are_found_by_marker_in_natural_order(tmp_path: Path) -> N
     done, running = store.finished_runs(tmp_path)
     assert done == [tmp_path / "2", tmp_path / "10", tmp_path / "a/1"]
     assert running == [tmp_path / "3"]
+
+
+def test_the_command_line_check(tmp_path: Path, capsys) -> None:
+    run_dir = finished(tmp_path / "run")
+    assert store.main([str(run_dir)]) == 0
+    assert "a finished fig5 run, 2 files verified" in capsys.readouterr().out
+    (run_dir / "a.txt").write_text("ALPHA\n")
+    assert store.main([str(run_dir)]) == 2
+    assert str(run_dir / "a.txt") in capsys.readouterr().err
+    assert store.main([]) == 2

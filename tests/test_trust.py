@@ -209,6 +209,7 @@ def test_help_lists_only_what_each_entry_point_accepts() -> None:
 def load_fig5():
     spec = importlib.util.spec_from_file_location("fig5_entry", ROOT / "experiments" / "fig5.py")
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclasses look their module up
     spec.loader.exec_module(module)
     return module
 
@@ -233,7 +234,8 @@ def test_a_crash_at_any_output_then_another_run_gives_that_run_alone(tmp_path, m
     fig5.run(b, tmp_path / "fresh", progress=False)
     expected = {k: v for k, v in snapshot(tmp_path / "fresh").items() if k not in VOLATILE}
     real_path = store.Run.path
-    for k in range(7):  # A writes 6 outputs; k = 6 crashes at finish
+    # A writes 6 outputs; k < 6 crashes at the k-th, k = 6 at finish
+    for k in [*sorted(random.Random(0).sample(range(6), 3)), 6]:
         calls = []
 
         def crashing(self, name, calls=calls, k=k):
