@@ -157,9 +157,17 @@ def inverse_residual(a_inv: np.ndarray, counts: np.ndarray, alpha: ArrayLike) ->
       counts: n [..., N+1, 6].
       alpha: broadcastable to counts.shape[:-2].
     """
-    a = rls_matrix(counts, alpha)
-    product = a @ np.asarray(a_inv, np.float64)
-    residual = np.abs(product - np.eye(a.shape[-1])).max(axis=(-2, -1))
+    a_inv = np.asarray(a_inv, np.float64)
+    n = np.asarray(counts, np.float64)[..., :-1, :, None]  # [..., N, 6, 1]
+    alpha = np.asarray(alpha, np.float64)[..., None, None, None]
+    # rls_matrix(counts, alpha) @ a_inv without the matmul: sum_a n_a x_a x_a^T has
+    # diag(n) in the action block, n in the bias row and column and sum(n) in the corner,
+    # so its product with M has rows n_a (M[a] + M[6]), and their sum in the bias row.
+    rows = n * (a_inv[..., :N_ACTIONS, :] + a_inv[..., N_ACTIONS:, :])
+    eye = np.eye(N_ACTIONS + 1)
+    top = alpha * a_inv[..., :N_ACTIONS, :] + rows - eye[:N_ACTIONS]  # action rows
+    bias = alpha[..., 0] * a_inv[..., N_ACTIONS, :] + rows.sum(axis=-2) - eye[N_ACTIONS]
+    residual = np.maximum(np.abs(top).max(axis=(-2, -1)), np.abs(bias).max(axis=-1))
     return np.where(np.isfinite(residual), residual, np.inf)
 
 

@@ -3,6 +3,8 @@ config's alpha and n_blocks bounds."""
 
 from __future__ import annotations
 
+import re
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -21,17 +23,16 @@ from jaxcur.config import (
 from jaxcur.experiment import make_run, run_batch, seed_keys
 from jaxcur.numerics import NumericsError
 
-STEPS_TO_TRIP = 50  # steps after which alpha=1e-6 in float32 has lost precision (measured)
-
 
 def _plain_rls_matrix(states: np.ndarray, actions: np.ndarray, n_blocks: int, alpha: float):
-    """A_s accumulated explicitly, one sample at a time."""
-    a = np.stack([alpha * np.eye(7) for _ in range(n_blocks)])
+    """A_s accumulated explicitly, one sample at a time (the integer sums first, so that
+    both sides round alike)."""
+    gram = np.zeros((n_blocks, 7, 7))
     for s, action in zip(states, actions, strict=True):
         x = np.zeros(7)
         x[action], x[6] = 1.0, 1.0
-        a[s] += np.outer(x, x)
-    return a
+        gram[s] += np.outer(x, x)
+    return alpha * np.eye(7) + gram
 
 
 def test_features_are_the_worlds() -> None:
@@ -51,6 +52,16 @@ def test_matrix_from_counts_equals_explicit_accumulation(alpha: float) -> None:
         np.add.at(counts, (states, actions), 1)
         explicit = _plain_rls_matrix(states, actions, n_blocks, alpha)
         np.testing.assert_array_equal(numerics.rls_matrix(counts, alpha), explicit)
+
+
+def test_residual_is_that_of_the_rebuilt_matrix() -> None:
+    rng = np.random.default_rng(2)
+    counts = rng.integers(0, 1000, (4, 6, 6))
+    alpha = np.array([1e-6, 0.1, 1.0, 1e4])
+    a_inv = rng.standard_normal((4, 5, 7, 7)).astype(np.float32)
+    product = numerics.rls_matrix(counts, alpha) @ a_inv.astype(np.float64)
+    expected = np.abs(product - np.eye(7)).max(axis=(-2, -1))
+    np.testing.assert_allclose(numerics.inverse_residual(a_inv, counts, alpha), expected, 1e-12)
 
 
 def test_residual_of_the_true_inverse_is_rounding_and_of_a_wrong_one_is_not() -> None:
@@ -89,7 +100,7 @@ def test_precision_check_names_the_seed_height_and_settings() -> None:
     counts = np.zeros((2, 4, 6), np.int32)
     a_inv = np.stack([np.eye(7)] * 3)[None].repeat(2, axis=0)  # alpha = 1, no data
     numerics.check_precision("curiosity", a_inv, counts, 1.0, "float32", step=10)
-    counts[1, 2, 0] = 1
+    counts[1, 2, 0] = 5  # five updates the inverse never saw: residual 5
     with pytest.raises(NumericsError) as error:
         numerics.check_precision(
             "curiosity", a_inv, counts, [1.0, 1.0], "float32", step=10, seed_ids=[7, 9]
@@ -123,7 +134,7 @@ def test_finite_check_names_the_first_bad_seed_step_and_settings() -> None:
     assert "dtype=float64" in message
 
 
-def _run(alpha: float, dtype: str = "float32", steps: int = 250, chunk: int = 250):
+def _run(alpha: float, dtype: str = "float32", steps: int = 600, chunk: int = 100):
     config = ExperimentConfig(
         agent=AgentConfig(alpha=alpha),
         methods=("curiosity",),
@@ -136,25 +147,34 @@ def _run(alpha: float, dtype: str = "float32", steps: int = 250, chunk: int = 25
     return run_batch(config, "curiosity", progress=False)
 
 
+def _stopped_at(message: str) -> int:
+    return int(re.search(r"step (\d+)", message).group(1))
+
+
 def test_float32_run_with_the_default_alpha_passes() -> None:
     result = _run(1.0)
     assert np.isfinite(result.records.distance).all()
 
 
-def test_float32_run_with_a_tiny_alpha_stops_with_a_precision_error() -> None:
+def test_float32_run_with_a_tiny_alpha_stops_at_the_first_bad_chunk() -> None:
+    """alpha=1e-6 in float32: max |A A^-1 - I| passes 1 after about 150 steps (4 seeds)."""
     with pytest.raises(NumericsError) as error:
-        _run(1e-6, steps=STEPS_TO_TRIP, chunk=STEPS_TO_TRIP)
+        _run(1e-6)
     message = str(error.value)
     for part in ("lost precision", "agent.alpha=1e-06", "dtype=float32", "dtype=float64"):
         assert part in message
+    step = _stopped_at(message)
+    assert step % 100 == 0 and step < 600, message  # a chunk end, before the run's end
 
 
 def test_float64_run_with_an_alpha_below_its_precision_stops() -> None:
     """1e-46 passes float64's config range (it is representable) but not the runtime check."""
     config = ExperimentConfig(agent=AgentConfig(alpha=1e-46), dtype="float64")
     with pytest.raises(NumericsError) as error:
-        _run(config.agent.alpha, "float64", steps=STEPS_TO_TRIP, chunk=STEPS_TO_TRIP)
-    assert "agent.alpha=1e-46, dtype=float64" in str(error.value)
+        _run(config.agent.alpha, "float64", steps=20, chunk=10)
+    message = str(error.value)
+    assert "agent.alpha=1e-46, dtype=float64" in message
+    assert _stopped_at(message) == 10
 
 
 @pytest.mark.parametrize("alpha", [1e-46, 1e39, 1e-30, 1e20])

@@ -83,9 +83,7 @@ def test_a_killed_run_is_cleared_by_its_manifest_and_temporary_names(tmp_path: P
     (run_dir / "deep" / ".d.mp4.k3.tmp.mp4").write_text("half")  # a video segment's
     assert store.read_marker(run_dir)[0] == "running"
     writer = store.begin(run_dir, ident(seeds=8))  # another config: the old run goes
-    assert sorted(p.relative_to(run_dir).as_posix() for p in run_dir.rglob("*")) == [
-        store.RUNNING
-    ]
+    assert sorted(p.relative_to(run_dir).as_posix() for p in run_dir.rglob("*")) == [store.RUNNING]
     writer.write_text("z.txt", "zeta\n")
     writer.finish()
     assert set(store.verify(run_dir)["files"]) == {"z.txt"}

@@ -35,7 +35,16 @@ VOLATILE = {
     "summary.json",
     "interactions.parquet",
     "checkpoint.npz",
+    "bench.json",
+    "scenes.csv",
 }
+
+
+def outputs(run_dir: Path) -> tuple[list[str], dict[str, str]]:
+    """(every file name but the markers, the checksums of the deterministic ones)."""
+    files = snapshot(run_dir)
+    names = sorted(name for name in files if name not in (store.RUNNING, store.DONE))
+    return names, {name: digest for name, digest in files.items() if name not in VOLATILE}
 
 
 def script(name: str, *args: str, timeout: int = 600) -> subprocess.CompletedProcess:
@@ -299,6 +308,11 @@ ENTRY_POINTS = {
             "progress=false",
         ),
     ),
+    "bench": (
+        ("methods=[curiosity,random]", "seeds=[64,256]", "steps=200", "reference_steps=50"),
+        ("quick=true",),
+    ),
+    "perception_eval": (("scenes=8",), ("scenes=2", "seed=3")),
 }
 
 
@@ -311,23 +325,23 @@ def test_a_killed_run_then_another_config_gives_that_run_alone(name: str, tmp_pa
     args_a, args_b = ENTRY_POINTS[name]
     fresh = script(name, *args_b, f"hydra.run.dir={tmp_path / 'fresh'}")
     assert fresh.returncode == 0, fresh.stderr
-    expected = {k: v for k, v in snapshot(tmp_path / "fresh").items() if k not in VOLATILE}
+    expected = outputs(tmp_path / "fresh")
     rng = random.Random(name)
     for trial in range(2):
         where = tmp_path / f"trial{trial}"
         command = [sys.executable, str(ROOT / "experiments" / f"{name}.py"), *args_a]
         kill_at_random([*command, f"hydra.run.dir={where}"], where, rng)
         state = store.read_marker(where)[0]
+        logged = (where / "interactions.parquet").exists()
         before = snapshot(where)
         done = script(name, *args_b, f"hydra.run.dir={where}")
         if state == "finished":  # A was faster than the kill: B is another config
             assert done.returncode == 2 and snapshot(where) == before
             continue
-        if name == "play" and (where / "interactions.parquet").exists():
+        if name == "play" and logged:
             assert done.returncode == 2 and "resume=true" in done.stderr
             assert snapshot(where) == before
             continue
         assert done.returncode == 0, done.stderr
-        got = {k: v for k, v in snapshot(where).items() if k not in VOLATILE}
-        assert got == expected
+        assert outputs(where) == expected
         store.verify(where)

@@ -671,9 +671,8 @@ def open_player(
     run_dir = Path(run_dir)
     ident = identity(config, robot)
     state, marker = store.read_marker(run_dir)
-    holds_log = (run_dir / LOG_NAME).exists() or (run_dir / CHECKPOINT_NAME).exists()
     if not resume:
-        if state == "running" and holds_log:
+        if state == "running" and (run_dir / LOG_NAME).exists():
             raise store.RunRefusedError(
                 f"{run_dir} holds an unfinished play run and its log; pass resume=true to "
                 "continue it, or choose another run directory"

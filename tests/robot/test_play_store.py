@@ -91,8 +91,7 @@ def test_a_finished_run_resumes_only_to_more_interactions(tmp_path: Path) -> Non
 def test_a_fresh_run_clears_a_run_killed_before_its_first_log_row(tmp_path: Path) -> None:
     config = PlayConfig(interactions=1, seed=1)
     started(config, tmp_path).rig.sim.close()  # calibrated and checkpointed, nothing logged
-    (tmp_path / CHECKPOINT_NAME).unlink()  # as if killed while writing it
-    (tmp_path / f".{CHECKPOINT_NAME}.abc123.tmp").write_bytes(b"partial")
+    (tmp_path / f".{LOG_NAME}.abc123.tmp").write_bytes(b"partial")  # killed writing row 0
     player = started(PlayConfig(interactions=1, seed=1, method="random"), tmp_path)
     player.rig.sim.close()
     assert sorted(snapshot(tmp_path)) == ["RUN.json", "calibration.json", CHECKPOINT_NAME]
