@@ -11,12 +11,10 @@ import dataclasses
 import json
 import logging
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Optional
 
 import hydra
 from hydra.core.config_store import ConfigStore
-from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from jaxcur import benchmark, launch, store
@@ -99,11 +97,7 @@ def main(cfg: DictConfig) -> None:
             settings = parse(cfg)
         except ConfigError as error:
             launch.stop(f"bad config: {error}")
-        out_dir = Path(HydraConfig.get().runtime.output_dir)
-        try:
-            writer = store.begin(out_dir, store.identity("bench", settings))
-        except (store.RunRefusedError, store.CorruptRunError) as error:
-            launch.stop(str(error))
+        out_dir, writer = launch.begin(store.identity("bench", settings))
         if writer is None:
             log.info("%s already holds this finished benchmark; its figures:", out_dir)
             rows = json.loads((out_dir / "bench.json").read_text())

@@ -28,14 +28,12 @@ import logging
 import statistics
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import hydra
 import numpy as np
 import pandas as pd
 from hydra.core.config_store import ConfigStore
-from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from jaxcur import launch, store
@@ -233,13 +231,8 @@ def main(cfg: DictConfig) -> None:
             config = parse(cfg)
         except ConfigError as error:
             launch.stop(f"bad config: {error}")
-        out_dir = Path(HydraConfig.get().runtime.output_dir)
-        try:
-            writer = store.begin(
-                out_dir, store.identity("perception_eval", dataclasses.asdict(config))
-            )
-        except (store.RunRefusedError, store.CorruptRunError) as error:
-            launch.stop(str(error))
+        ident = store.identity("perception_eval", dataclasses.asdict(config))
+        out_dir, writer = launch.begin(ident)
         if writer is None:
             log.info("%s already holds this finished evaluation; its figures:", out_dir)
             table = pd.read_csv(out_dir / "scenes.csv")

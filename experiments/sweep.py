@@ -15,7 +15,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
-from pathlib import Path
 
 import hydra
 import pandas as pd
@@ -48,13 +47,15 @@ def main(cfg: DictConfig) -> None:
         except ConfigError as error:
             launch.stop(f"bad config: {error}")
         use_host_cores()
-        hydra_config = HydraConfig.get()
-        out_dir = Path(hydra_config.runtime.output_dir)
         # The grid is part of what the run is: another grid is another run.
         ident = store.identity("sweep", dataclasses.asdict(config) | {"grid": grid})
+        out_dir, writer = launch.begin(ident)
+        if writer is None:
+            log.info("%s already holds this finished sweep; skipping it", out_dir)
+            return
         try:
-            run(config, grid, points, out_dir, ident, progress, list(hydra_config.overrides.task))
-        except (store.RunRefusedError, store.CorruptRunError, NumericsError) as error:
+            run(config, grid, points, writer, progress, list(HydraConfig.get().overrides.task))
+        except NumericsError as error:
             launch.stop(str(error))
 
 
@@ -62,31 +63,26 @@ def run(
     config: ExperimentConfig,
     grid: dict,
     points: list[dict],
-    out_dir: Path,
-    ident: dict,
+    writer: store.Run,
     progress: bool,
     overrides: list[str],
 ) -> None:
-    """Runs every grid point of every method and writes sweep.parquet into `out_dir`."""
+    """Runs every grid point of every method and writes sweep.parquet through `writer`."""
     started = time.perf_counter()
-    writer = store.begin(out_dir, ident)
-    if writer is None:
-        log.info("%s already holds this finished sweep; skipping it", out_dir)
-        return
     log.info("%d grid points x %d seeds x %d steps", len(points), config.seeds, config.steps)
     table = pd.concat(
         [sweep.run_grid(config, method, points, progress) for method in config.methods],
         ignore_index=True,
     )
     writer.write("sweep.parquet", lambda tmp: table.to_parquet(tmp))
-    writer.write_text("config.yaml", yaml.safe_dump(ident["config"], sort_keys=False))
+    writer.write_text("config.yaml", yaml.safe_dump(writer.identity["config"], sort_keys=False))
     wall_time_s = time.perf_counter() - started
     meta = results.run_metadata(config, wall_time_s) | {"grid": grid, "overrides": overrides}
     writer.write_json("meta.json", meta)
     writer.finish(wall_time_s=wall_time_s)
     summary = table.groupby(["method", *sweep.SWEPT], dropna=False)["final_distance"].mean()
     log.info("mean final distance:\n%s", summary.to_string())
-    log.info("wrote %s", out_dir)
+    log.info("wrote %s", writer.dir)
 
 
 if __name__ == "__main__":

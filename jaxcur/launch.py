@@ -21,6 +21,7 @@ from hydra.experimental.callback import Callback
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
+from jaxcur import store
 from jaxcur.results import write_json
 
 FAILED_DIR = ".failed_jobs"  # in the sweep directory: one record per failed job
@@ -46,6 +47,16 @@ def stop(message: str, code: int = 2) -> NoReturn:
     record = {"job": hydra.job.num, "overrides": list(hydra.overrides.task), "error": message}
     write_json(Path(hydra.sweep.dir) / FAILED_DIR / f"{hydra.job.num}.json", record)
     raise JobStoppedError(message)
+
+
+def begin(ident: dict) -> tuple[Path, store.Run | None]:
+    """(the job's run directory, the Run to write through or None if it holds this finished
+    run); a directory that holds another run, or a damaged one, stops the job (`stop`)."""
+    out_dir = Path(HydraConfig.get().runtime.output_dir)
+    try:
+        return out_dir, store.begin(out_dir, ident)
+    except (store.RunRefusedError, store.CorruptRunError) as error:
+        stop(str(error))
 
 
 def job() -> contextlib.AbstractContextManager:
