@@ -32,9 +32,9 @@ import mujoco
 import numpy as np
 import pandas as pd
 
-from jaxcur import store
+from jaxcur import numerics, store
 from jaxcur.agent import AgentState, make_agent
-from jaxcur.config import N_ACTIONS, AgentConfig, ConfigError, agent_params
+from jaxcur.config import N_ACTIONS, AgentConfig, ConfigError, agent_params, check_alpha
 from jaxcur.experiment import tables
 from jaxcur.results import read_parquet
 from jaxcur.robot import attention, memory, motor, perception
@@ -52,6 +52,7 @@ LOG_NAME = "interactions.parquet"
 CHECKPOINT_NAME = "checkpoint.npz"
 CALIBRATION_NAME = "calibration.json"
 GROWS_ON_RESUME = ("interactions",)  # the one key a resumed run may change
+DTYPE = "float32"  # the play agent's (make_agent's default)
 START_STREAM = 2**32 - 1  # the random stream of the start-up snapshot (interactions use k)
 
 
@@ -80,6 +81,7 @@ class PlayConfig:
                 raise ConfigError(f"{key}={value!r}: expected an integer >= {minimum}")
         if self.method not in METHODS:
             raise ConfigError(f"method={self.method!r}: expected one of {list(METHODS)}")
+        check_alpha(self.agent.alpha, DTYPE)
         if self.max_height != 3:
             raise ConfigError(
                 f"max_height={self.max_height!r}: the stand-in's four blocks and the paper "
@@ -156,8 +158,8 @@ class Player:
         self.config, self.rig, self.run_dir = config, rig, Path(run_dir)
         self.on_frame = on_frame
         self.n_states = config.max_height + 1
-        agent = make_agent(config.max_height, config.agent, config.method)
-        self.params = agent_params(config.agent)
+        agent = make_agent(config.max_height, config.agent, config.method, DTYPE)
+        self.params = agent_params(config.agent, DTYPE)
         self._init = agent.init
         self._act = jax.jit(agent.act)
         self._observe = jax.jit(agent.observe)
@@ -282,6 +284,7 @@ class Player:
             jnp.int32(inference.next_state),
             self.params,
         )
+        self._check_numerics(agent_state, k + 1)
         after = self._tables(agent_state)
         self._emit(
             draw_overlay(
@@ -606,6 +609,17 @@ class Player:
         row["n_faults"] = len(faults)
         row["injected"] = json.dumps(injected)
         return row
+
+    def _check_numerics(self, agent_state: AgentState, step: int) -> None:
+        """Stops before logging a step whose RLS inverse lost precision (`jaxcur.numerics`)."""
+        numerics.check_precision(
+            f"play {self.config.method}",
+            np.asarray(agent_state.predictors.a_inv)[None],
+            np.asarray(agent_state.model.counts)[None],
+            self.config.agent.alpha,
+            DTYPE,
+            step,
+        )
 
     def _save(self) -> None:
         """Log first, then the checkpoint: a crash between the two is undone on resume."""

@@ -129,3 +129,28 @@ def test_write_frame_raises_naming_the_path(tmp_path: Path) -> None:
         entry.write_frame(missing, np.zeros((4, 4, 3), np.uint8))
     entry.write_frame(tmp_path / "ok.png", np.zeros((4, 4, 3), np.uint8))
     assert cv2.imread(str(tmp_path / "ok.png")).shape == (4, 4, 3)
+
+
+def test_play_refuses_an_alpha_float32_cannot_hold() -> None:
+    from jaxcur.config import AgentConfig, ConfigError
+
+    with pytest.raises(ConfigError, match=r"agent\.alpha=1e-46.*float32"):
+        PlayConfig(agent=AgentConfig(alpha=1e-46))
+
+
+def test_play_stops_before_logging_a_step_whose_inverse_lost_precision(tmp_path: Path) -> None:
+    """An inverse off by a factor (as float32 rounding leaves it after many tries at a tiny
+    alpha, which takes hundreds of interactions to reach) stops the loop unlogged."""
+    from jaxcur.numerics import NumericsError
+
+    player = started(PlayConfig(interactions=3, seed=1), tmp_path)
+    player.interact()
+    state = player.agent_state
+    predictors = state.predictors._replace(a_inv=state.predictors.a_inv * 3.0)
+    player.agent_state = state._replace(predictors=predictors)
+    try:
+        with pytest.raises(NumericsError, match=r"lost precision.*agent\.alpha=1, dtype=float32"):
+            player.interact()
+    finally:
+        player.rig.sim.close()
+    assert len(read_log(tmp_path)) == 1 and store.read_marker(tmp_path)[0] == "running"
