@@ -134,6 +134,18 @@ def test_finite_check_names_the_first_bad_seed_step_and_settings() -> None:
     assert "dtype=float64" in message
 
 
+def test_nonfinite_metrics_of_a_real_run_stop_it_naming_the_setting() -> None:
+    """Params are data and skip the config's checks: alpha = 0 (what 1e-46 is in float32)
+    makes A^-1 = I/0 and the step-0 distance NaN."""
+    config = ExperimentConfig(methods=("random",), seeds=3, steps=20, chunk=10, trace_seeds=())
+    params = agent_params(config.agent)._replace(alpha=jnp.asarray([1.0, 0.0, 1.0], "float32"))
+    with pytest.raises(NumericsError) as error:
+        run_batch(config, "random", progress=False, params=params, seed_ids=[5, 6, 7])
+    message = str(error.value)
+    for part in ("random", "distance=nan", "seed 6", "step 0", "agent.alpha=0, dtype=float32"):
+        assert part in message
+
+
 def _run(alpha: float, dtype: str = "float32", steps: int = 600, chunk: int = 100):
     config = ExperimentConfig(
         agent=AgentConfig(alpha=alpha),
