@@ -3,6 +3,7 @@
 import hashlib
 import importlib.util
 import os
+import re
 from pathlib import Path
 
 import cv2
@@ -154,3 +155,23 @@ def test_play_stops_before_logging_a_step_whose_inverse_lost_precision(tmp_path:
     finally:
         player.rig.sim.close()
     assert len(read_log(tmp_path)) == 1 and store.read_marker(tmp_path)[0] == "running"
+
+
+@pytest.mark.parametrize(
+    ("override", "named"),
+    [
+        ("resume=no", "resume='no'"),
+        ("video=1", "video=1"),
+        ("progress=maybe", "progress='maybe'"),
+        ("frames=7", "frames=7"),
+        ("frames=[1,-2]", "frames=[1, -2]"),
+    ],
+)
+def test_the_presentation_keys_are_checked(override: str, named: str) -> None:
+    from jaxcur.config import ConfigError
+
+    entry = load_entry_point()
+    with initialize_config_dir(str(ROOT / "configs"), version_base=None):
+        cfg = compose("play", [override])
+    with pytest.raises(ConfigError, match=re.escape(named)):
+        entry.shown(cfg)
