@@ -3,9 +3,10 @@
 A seed-step is one full agent step for one seed (world transition, RLS update, learning
 progress of every pair, LSPI planning, selection, metrics); each timed run also makes the
 host-side numerics checks `run_batch` makes at a chunk's end (`experiment.check_chunk`),
-here once per `steps`. Each (method, seeds) case runs in a fresh process, so its compile
-time and peak memory are its own; the NumPy reference runs in this process on one seed of
-the same work, for the speedup.
+here once per `steps`, timed apart: "checks" is the share of compute time they add to a run
+checked every `ExperimentConfig.chunk` steps, as `run_batch` does. Each (method, seeds)
+case runs in a fresh process, so its compile time and peak memory are its own; the NumPy
+reference runs in this process on one seed of the same work, for the speedup.
 """
 
 from __future__ import annotations
@@ -54,12 +55,18 @@ def measure(case: Case) -> dict[str, Any]:
         start = time.perf_counter()
         compiled = advance.lower(carry, params).compile()
         compile_s = time.perf_counter() - start
-        times = []
+        times, checks = [], []
         for _ in range(case.repeats):
             start = time.perf_counter()
             done, records = jax.block_until_ready(compiled(carry, params))
+            checked = time.perf_counter()
             check_chunk(case.method, case.dtype, done, records, ids, alpha, 0, case.steps)
+            checks.append(time.perf_counter() - checked)
             times.append(time.perf_counter() - start)
+    # run_batch checks at every chunk end: the share the checks take of a run in chunks of
+    # the default size (ExperimentConfig.chunk), from the cost of one check measured here
+    n_checks = -(-case.steps // ExperimentConfig.chunk)
+    check_s = statistics.median(checks)
     return {
         "method": case.method,
         "seeds": case.seeds,
@@ -68,6 +75,7 @@ def measure(case: Case) -> dict[str, Any]:
         "devices": n_devices,
         "seed_steps_per_s": case.seeds * case.steps / statistics.median(times),
         "compile_s": compile_s,
+        "check_share": n_checks * check_s / (statistics.median(times) - check_s),
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
 
@@ -96,13 +104,14 @@ def reference_rate(method: str, steps: int, dtype: str) -> float:
 def table(rows: list[dict[str, Any]]) -> str:
     """The rows as a Markdown table."""
     columns = ["method", "seeds", "steps", "devices", "seed-steps/s", "reference", "speedup"]
-    columns += ["compile s", "peak RSS MB"]
+    columns += ["compile s", "checks", "peak RSS MB"]
     lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     for r in rows:
         lines.append(
             f"| {r['method']} | {r['seeds']} | {r['steps']} | {r['devices']} "
             f"| {r['seed_steps_per_s']:,.0f} | {r['reference_seed_steps_per_s']:,.0f} "
-            f"| {r['speedup']:,.0f}x | {r['compile_s']:.1f} | {r['peak_rss_mb']:,.0f} |"
+            f"| {r['speedup']:,.0f}x | {r['compile_s']:.1f} | {100 * r['check_share']:.1f}% "
+            f"| {r['peak_rss_mb']:,.0f} |"
         )
     return "\n".join(lines)
 
@@ -141,5 +150,6 @@ def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     keys = ("method", "seeds", "steps", "seed_steps_per_s", "reference_seed_steps_per_s")
     out = {k: top[k] for k in keys}
     out |= {"speedup": top["speedup"], "compile_s": top["compile_s"]}
+    out["check_share"] = top["check_share"]
     out["peak_rss_mb"] = top["peak_rss_mb"]
     return {k: float(np.round(v, 3)) if isinstance(v, float) else v for k, v in out.items()}

@@ -33,7 +33,8 @@ def test_quick_bench_prints_a_json_summary(tmp_path: Path) -> None:
     ratio = summary["seed_steps_per_s"] / summary["reference_seed_steps_per_s"]
     assert abs(summary["speedup"] - ratio) < 1e-2 * ratio
     assert summary["peak_rss_mb"] > 50
-    assert "| curiosity | 64 | 100 |" in done.stdout
+    assert 0 < summary["check_share"] < 1  # the numerics checks' share of a checked run
+    assert "| curiosity | 64 | 100 |" in done.stdout and "% |" in done.stdout
     assert json.loads((tmp_path / "bench.json").read_text())[0]["seeds"] == 64
 
 
