@@ -84,12 +84,6 @@ def _jsonable(value: Any) -> Any:
     raise TypeError(f"{value!r} ({type(value).__name__}) cannot be part of a run's identity")
 
 
-def fingerprint(ident: Mapping[str, Any]) -> str:
-    """A short hash of an identity (canonical JSON, SHA-256), for logs and file names."""
-    text = json.dumps(ident, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
 def differing_keys(a: Any, b: Any, prefix: str = "") -> list[str]:
     """The dotted keys whose values differ between two nested mappings (both ways)."""
     if not isinstance(a, dict) or not isinstance(b, dict):

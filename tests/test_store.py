@@ -36,8 +36,6 @@ def test_identity_leaves_out_presentation_keys_and_normalises_tuples() -> None:
     a = store.identity("sweep", {"methods": ("a", "b"), "progress": True}, ("progress",))
     b = store.identity("sweep", {"methods": ["a", "b"], "progress": False}, ("progress",))
     assert a == b == {"kind": "sweep", "config": {"methods": ["a", "b"]}}
-    assert store.fingerprint(a) == store.fingerprint(b)
-    assert store.fingerprint(a) != store.fingerprint(store.identity("fig5", a["config"]))
     nested = store.identity("play", {"robot": {"kind": "sim", "noise": 1}}, ("robot.noise",))
     assert nested["config"] == {"robot": {"kind": "sim"}}
 
