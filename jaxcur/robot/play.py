@@ -720,10 +720,11 @@ def open_player(
             f"({store.describe_difference(saved, wanted)}); resume=true continues only the "
             f"same config, where only {', '.join(GROWS_ON_RESUME)} may change"
         )
+    if state == "finished":
+        store.verify(run_dir)  # a finished run is continued only if its files are intact
     player = Player(config, make_rig(run_dir / CALIBRATION_NAME), run_dir, on_frame)
     player.load()
     if state == "finished" and player.step == config.interactions:
-        store.verify(run_dir)
         return None
     player.start(store.reopen(run_dir, marker, ident))
     return player

@@ -175,3 +175,13 @@ def test_the_presentation_keys_are_checked(override: str, named: str) -> None:
         cfg = compose("play", [override])
     with pytest.raises(ConfigError, match=re.escape(named)):
         entry.shown(cfg)
+
+
+def test_a_damaged_finished_run_is_not_extended(tmp_path: Path) -> None:
+    player = play(tmp_path, 1)
+    player.writer.finish()
+    (tmp_path / "calibration.json").write_text("{}")
+    before = snapshot(tmp_path)
+    with pytest.raises(store.CorruptRunError, match=r"calibration\.json"):
+        started(PlayConfig(interactions=2, seed=1), tmp_path, resume=True)
+    assert snapshot(tmp_path) == before
