@@ -166,11 +166,7 @@ def run(
         trace["method"] = pd.Categorical(trace["method"], categories=list(config.methods))
         writer.write("trace.parquet", lambda tmp: trace.to_parquet(tmp))
     plots.save_png(plots.fig5(curve_table), writer.path("fig5.png"))
-    writer.write_text("config.yaml", results.config_text(config))
-    wall_time_s = time.perf_counter() - started
-    meta = results.run_metadata(config, wall_time_s) | {"overrides": overrides or []}
-    writer.write_json("meta.json", meta)
-    writer.finish(wall_time_s=wall_time_s)
+    results.finish_run(writer, config, started, overrides=overrides or [])
     log.info("wrote %s", out_dir)
     return curve_table
 

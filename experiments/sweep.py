@@ -18,7 +18,6 @@ import time
 
 import hydra
 import pandas as pd
-import yaml
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
@@ -75,11 +74,7 @@ def run(
         ignore_index=True,
     )
     writer.write("sweep.parquet", lambda tmp: table.to_parquet(tmp))
-    writer.write_text("config.yaml", yaml.safe_dump(writer.identity["config"], sort_keys=False))
-    wall_time_s = time.perf_counter() - started
-    meta = results.run_metadata(config, wall_time_s) | {"grid": grid, "overrides": overrides}
-    writer.write_json("meta.json", meta)
-    writer.finish(wall_time_s=wall_time_s)
+    results.finish_run(writer, config, started, grid=grid, overrides=overrides)
     summary = table.groupby(["method", *sweep.SWEPT], dropna=False)["final_distance"].mean()
     log.info("mean final distance:\n%s", summary.to_string())
     log.info("wrote %s", writer.dir)

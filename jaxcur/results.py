@@ -16,6 +16,7 @@ import platform
 import subprocess
 import sys
 import tempfile
+import time
 import warnings
 from collections.abc import Callable, Iterator
 from importlib import metadata
@@ -29,6 +30,7 @@ import yaml
 if TYPE_CHECKING:  # annotations only: this module stays free of JAX, so plots can use it
     from jaxcur.config import ExperimentConfig
     from jaxcur.experiment import BatchResult
+    from jaxcur.store import Run
 
 CURVE_METRICS = ("distance", "margin_error")
 Z_95 = 1.959963984540054  # two-sided 95% normal quantile
@@ -72,11 +74,6 @@ def read_parquet(path: str | os.PathLike, columns: list[str] | None = None) -> p
 
 def write_json(path: str | os.PathLike, data: Any) -> None:
     write_atomic(path, lambda tmp: tmp.write_text(json.dumps(data, indent=2, default=str) + "\n"))
-
-
-def config_text(config: ExperimentConfig) -> str:
-    """The config as the YAML a run directory keeps."""
-    return yaml.safe_dump(dataclasses.asdict(config), sort_keys=False)
 
 
 def metrics_frame(method: str, result: BatchResult) -> pd.DataFrame:
@@ -188,6 +185,16 @@ def run_metadata(config: ExperimentConfig, wall_time_s: float) -> dict[str, Any]
         "command": sys.argv,
         "wall_time_s": wall_time_s,
     }
+
+
+def finish_run(writer: Run, config: ExperimentConfig, started: float, **extra: Any) -> None:
+    """Ends a batch run (fig5, sweep) begun at `started` (`time.perf_counter()`): writes
+    config.yaml (the run's identity config), meta.json (`run_metadata`, then `extra`'s keys)
+    and, last, the store's DONE.json. Call it after every other output is in place."""
+    writer.write_text("config.yaml", yaml.safe_dump(writer.identity["config"], sort_keys=False))
+    wall_time_s = time.perf_counter() - started
+    writer.write_json("meta.json", run_metadata(config, wall_time_s) | extra)
+    writer.finish(wall_time_s=wall_time_s)
 
 
 # --- Sweeps: many run directories under one root (Hydra multirun) -----------------------------
