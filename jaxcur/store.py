@@ -182,9 +182,7 @@ class Run:
     def path(self, name: str) -> Path:
         """The final path of output `name` (relative to the run directory), entered in the
         manifest first, so a crash while writing it still leaves it findable."""
-        name = Path(name).as_posix()
-        if name in MARKERS or name.startswith("../") or Path(name).is_absolute():
-            raise ValueError(f"{name!r} cannot be a run's output")
+        name = output_name(name)
         if name not in self.files:
             self.files.append(name)
             self._save()
@@ -234,6 +232,15 @@ class Run:
         write_json(self.dir / DONE, done)
         (self.dir / RUNNING).unlink(missing_ok=True)
         return done
+
+
+def output_name(name: str) -> str:
+    """`name` as a manifest entry (POSIX, relative); raises ValueError for a marker's name or
+    a path outside the run directory."""
+    name = Path(name).as_posix()
+    if name in MARKERS or name.startswith("../") or Path(name).is_absolute():
+        raise ValueError(f"{name!r} cannot be a run's output")
+    return name
 
 
 def file_record(path: Path) -> dict:
@@ -357,8 +364,7 @@ def add_outputs(run_dir: Path, outputs: Mapping[str, Callable[[Path], Any]], by:
     run_dir = Path(run_dir)
     marker = verify(run_dir)
     for name, write in outputs.items():
-        if name in MARKERS:
-            raise ValueError(f"{name!r} cannot be a run's output")
+        name = output_name(name)
         write_atomic(run_dir / name, write)
         marker["files"][name] = file_record(run_dir / name) | {"by": by}
     write_json(run_dir / DONE, marker)
