@@ -1,4 +1,5 @@
-"""The curious agent and its two baselines (paper §III-C, §IV-A; SPEC §2).
+"""The agent: RLS predictors, transition model, LSPI and selection (paper §III-C, SPEC §2),
+rewarded by any registered signal (`jaxcur.signals`, SPEC §5).
 
 `make_agent(...)` fixes the static choices (sizes, method, reward kind) and returns pure
 functions for one agent; the experiment vmaps them over seeds.
@@ -7,12 +8,12 @@ functions for one agent; the experiment vmaps them over seeds.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from jaxcur import lspi, rewards, rls, transition
+from jaxcur import lspi, rls, signals, transition
 from jaxcur.config import N_ACTIONS, TIE_TOLERANCE, AgentConfig, AgentParams
 from jaxcur.ops import pick
 from jaxcur.rls import RLSState
@@ -27,7 +28,7 @@ class AgentState(NamedTuple):
     predictors: RLSState  # a_inv [N, 7, 7], b [N, 7]: one RLS predictor per placement height
     model: TransitionModel  # probs [N+1, 6, N+1], counts [N+1, 6]
     policy: jnp.ndarray  # [N+1] int32, the last LSPI policy (warm start)
-    observed_progress: jnp.ndarray  # [N+1, 6], LP realised the last time each pair was tried
+    signal: Any  # the signal's own state (a NamedTuple; `jaxcur.signals`)
 
 
 class Decision(NamedTuple):
@@ -40,7 +41,7 @@ class Decision(NamedTuple):
 
 
 class Agent(NamedTuple):
-    init: Callable[[AgentParams], AgentState]
+    init: Callable[..., AgentState]
     act: Callable[[jnp.ndarray, AgentState, jnp.ndarray, AgentParams], tuple[AgentState, Decision]]
     observe: Callable[..., AgentState]
 
@@ -69,27 +70,29 @@ def make_agent(n_blocks: int, config: AgentConfig, method: str, dtype: str = "fl
       n_blocks: N; predictors for heights 0..N-1, states 0..N.
       config: its static fields (reward kind, LSPI cap) are read here; the numeric ones
         come in as AgentParams at call time.
-      method: "curiosity", "optimistic" or "random".
+      method: a registered signal (`jaxcur.signals.names()`).
       dtype: float dtype of all learned quantities.
+
+    Raises:
+      ConfigError: `method` is not a registered signal.
     """
     n_states = n_blocks + 1
+    signal = signals.get(method).make(config)
 
-    def init(params: AgentParams) -> AgentState:
+    def init(params: AgentParams, true_model: jnp.ndarray | None = None) -> AgentState:
+        """The agent before any data; `true_model` (simulation only) is for oracle signals."""
         predictor = rls.rls(params.alpha, FEATURE_DIM, dtype).init()
         predictors = jax.tree.map(lambda leaf: jnp.stack([leaf] * n_blocks), predictor)
+        context = signals.Context(n_blocks, dtype, params.alpha, true_model)
         return AgentState(
             predictors=predictors,
             model=transition.init(n_states, N_ACTIONS, dtype),
             policy=jnp.zeros(n_states, jnp.int32),
-            observed_progress=rewards.expected_progress(predictors),
+            signal=signal.init(context),
         )
 
     def reward_table(state: AgentState) -> jnp.ndarray:
-        if method == "optimistic":
-            return rewards.optimistic(state.model.counts, dtype)
-        if config.reward == "observed":
-            return state.observed_progress
-        return rewards.expected_progress(state.predictors)
+        return signal.table(signals.Learner(state.predictors, state.model), state.signal)
 
     def act(
         noise: jnp.ndarray, state: AgentState, available: jnp.ndarray, params: AgentParams
@@ -101,7 +104,7 @@ def make_agent(n_blocks: int, config: AgentConfig, method: str, dtype: str = "fl
           available: [N+1, 6] bool, the available transitions.
         """
         reward = reward_table(state)
-        if method == "random":
+        if not signal.plans:
             q = jnp.zeros_like(reward)
         else:
             plan = lspi.plan(
@@ -126,18 +129,17 @@ def make_agent(n_blocks: int, config: AgentConfig, method: str, dtype: str = "fl
         predictor = rls.rls(params.alpha, FEATURE_DIM, dtype)
         # Selects, not gathers and scatters: those run serially under vmap on CPU.
         own = jax.tree.map(lambda leaf: pick(leaf, s), state.predictors)
-        progress = rls.learning_progress(own, x)
         updated = predictor.update(own, x, y)
         predictors = jax.tree.map(
             lambda new, old: jnp.stack([jnp.where(s == h, new, old[h]) for h in range(n_blocks)]),
             updated,
             state.predictors,
         )
-        pair = (jnp.arange(n_states)[:, None] == s) & (jnp.arange(N_ACTIONS) == a)
+        seen = signals.Transition(x, y, s, a, s_next, own, updated, state.model.counts)
         return state._replace(
             predictors=predictors,
             model=transition.update(state.model, s, a, s_next, params.transition_lr),
-            observed_progress=jnp.where(pair, progress, state.observed_progress),
+            signal=signal.update(state.signal, seen),
         )
 
     return Agent(init=init, act=act, observe=observe)

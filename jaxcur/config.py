@@ -15,7 +15,7 @@ import jax.numpy as jnp
 
 from jaxcur.numerics import alpha_range
 
-METHODS = ("random", "optimistic", "curiosity")
+METHODS = ("random", "optimistic", "curiosity")  # the paper's Fig. 5, the default methods
 REWARDS = ("expected", "observed")
 DTYPES = ("float32", "float64")
 N_ACTIONS = 6  # paper §III-A: actions 0..5, the number of on-bits of the 5 features
@@ -86,7 +86,7 @@ class AgentConfig:
     alpha: float = 1.0  # RLS regularizer: A = alpha I + sum x x^T
     gamma: float = 0.9  # LSPI discount
     transition_lr: float | None = None  # Eq. (1) mu; None = 1/n (count-based)
-    reward: str = "expected"  # "expected": LP before trying; "observed": LP last realised
+    reward: str = "observed"  # "observed": LP last realised (SPEC §2); "expected": recomputed
     lspi_max_iter: int = 50  # cap on policy-iteration sweeps per step
 
     def __post_init__(self) -> None:
@@ -122,19 +122,14 @@ class ExperimentConfig:
     dtype: str = "float32"
     chunk: int = 250  # steps per jitted scan call; the progress bar ticks once a chunk
     trace_seeds: tuple[int, ...] = (0,)  # seeds whose LP and P(stable) tables are recorded
+    plugins: tuple[str, ...] = ()  # modules imported first: they register signals of their own
 
     def __post_init__(self) -> None:
+        check_methods(self.methods, self.plugins)
         _check_int("seeds", self.seeds, 1)
         _check_int("steps", self.steps, 1)
         _check_int("seed", self.seed, 0)
         _check_int("chunk", self.chunk, 1)
-        if isinstance(self.methods, str) or not self.methods:
-            _fail("methods", self.methods, f"expected a non-empty list drawn from {list(METHODS)}")
-        for method in self.methods:
-            if method not in METHODS:
-                _fail("methods", method, f"expected each method to be one of {list(METHODS)}")
-        if len(set(self.methods)) != len(self.methods):
-            _fail("methods", list(self.methods), "expected each method at most once")
         if isinstance(self.trace_seeds, str) or any(
             isinstance(k, bool) or not isinstance(k, int) or not 0 <= k < self.seeds
             for k in self.trace_seeds
@@ -153,10 +148,28 @@ class ExperimentConfig:
         raw = dict(raw)
         world = _build(WorldConfig, raw.pop("world", {}), "world")
         agent = _build(AgentConfig, raw.pop("agent", {}), "agent")
-        for key in ("methods", "trace_seeds"):
+        for key in ("methods", "trace_seeds", "plugins"):
             if isinstance(raw.get(key), (list, tuple)):
                 raw[key] = tuple(raw[key])
         return _build(cls, raw, "", world=world, agent=agent)
+
+
+def check_methods(methods: Any, plugins: Any = (), key: str = "methods") -> None:
+    """Imports the `plugins` (their signals register), then checks that `methods` is a
+    non-empty list of registered signals, each at most once.
+
+    Raises:
+      ConfigError: naming the bad value and the registered signals.
+    """
+    from jaxcur import signals  # here: the signals import this module
+
+    signals.load(plugins)
+    if isinstance(methods, str) or not isinstance(methods, (list, tuple)) or not methods:
+        _fail(key, methods, f"expected a non-empty list drawn from {list(signals.names())}")
+    for method in methods:
+        signals.check(method, key)
+    if len(set(methods)) != len(methods):
+        _fail(key, list(methods), "expected each method at most once")
 
 
 def check_alpha(alpha: float, dtype: str, key: str = "agent.alpha") -> None:

@@ -135,11 +135,12 @@ def make_run(config: ExperimentConfig, method: str, trace: bool = False) -> Run:
 
     def init(key: jax.Array, params: AgentParams) -> Carry:
         key_model, key_steps = split_seed_key(key)
+        true_model = world.sample_true_model(key_model, n_blocks, dtype)
         return Carry(
             key=key_steps,
-            true_model=world.sample_true_model(key_model, n_blocks, dtype),
+            true_model=true_model,
             world=world.init(n_blocks),
-            agent=agent.init(params),
+            agent=agent.init(params, true_model),
             t=jnp.zeros((), jnp.int32),
         )
 

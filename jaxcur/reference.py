@@ -1,7 +1,9 @@
-"""A plain NumPy, one-seed-at-a-time reference of the whole experiment (SPEC §1-3).
+"""A plain NumPy, one-seed-at-a-time reference of the whole experiment (SPEC §1-3, §5).
 
 Written independently of the JAX engine: stacks are Python lists, RLS keeps A itself and
-inverts it, learning progress is eta before minus eta after, and LSPI solves with LAPACK.
+inverts it, learning progress is eta before minus eta after, the signals of SPEC §5 are
+computed from their definitions (the KL as the whole sum, the oracle as the expectation over
+both labels of an explicit re-solve), and LSPI solves with LAPACK.
 It takes the random draws explicitly, so it can replay a JAX run draw for draw
 (`jaxcur.experiment.replay_draws`); the tests compare the two, the benchmark times both.
 """
@@ -96,6 +98,174 @@ def policy_iteration(
     raise AssertionError("unreachable")
 
 
+class Learner:
+    """The NumPy learner: RLS keeping A itself (inverted on use), Eq. (1) and the counts."""
+
+    def __init__(self, n: int, agent: AgentConfig) -> None:
+        self.alpha = agent.alpha
+        self.a_mat = np.stack([agent.alpha * np.eye(N_ACTIONS + 1)] * n)
+        self.b = np.zeros((n, N_ACTIONS + 1))
+        self.probs = np.full((n + 1, N_ACTIONS, n + 1), 1.0 / (n + 1))
+        self.counts = np.zeros((n + 1, N_ACTIONS), int)
+
+    def weights(self, s: int, extra: tuple[np.ndarray, float] | None = None) -> np.ndarray:
+        """w_s = A_s^-1 b_s, or after one more sample (x, y) if `extra` is given."""
+        a_mat, b = self.a_mat[s], self.b[s]
+        if extra is not None:
+            x, y = extra
+            a_mat, b = a_mat + np.outer(x, x), b + y * x
+        return np.linalg.solve(a_mat, b)
+
+    def eta(self, s: int, a: int, tried: bool = False) -> float:
+        """sqrt(x^T A_s^-1 x) (Eq. 2), or after one more try of x if `tried`."""
+        x = INPUTS[a]
+        a_mat = self.a_mat[s] + (np.outer(x, x) if tried else 0.0)
+        return float(np.sqrt(x @ np.linalg.inv(a_mat) @ x))
+
+    def progress(self, s: int, a: int) -> float:
+        """Eq. (4): eta before minus eta after one more try of (s, a)."""
+        return self.eta(s, a) - self.eta(s, a, tried=True)
+
+    def update(self, s: int, a: int, y: float, s_next: int, transition_lr: float | None) -> None:
+        x = INPUTS[a]
+        self.a_mat[s] += np.outer(x, x)
+        self.b[s] += y * x
+        self.counts[s, a] += 1
+        mu = transition_lr if transition_lr is not None else 1.0 / self.counts[s, a]
+        n = len(self.probs) - 1
+        self.probs[s, a] = (1 - mu) * self.probs[s, a] + mu * np.eye(n + 1)[s_next]
+
+
+class RewardSignal:
+    """A signal of SPEC §5, in NumPy: `table()` before a choice, `update(...)` before the
+    learner's own update. Expected signals recompute `value(s, a)` for every pair; observed
+    ones keep the value of the last try, starting at `first`."""
+
+    observed = False
+    plans = True
+
+    def __init__(self, learner: Learner, agent: AgentConfig, true_model: np.ndarray) -> None:
+        self.learner, self.agent, self.true_model = learner, agent, true_model
+        n = learner.a_mat.shape[0]
+        self.n = n
+        self.last = np.zeros((n + 1, N_ACTIONS))
+        self.last[:n] = self.first()
+
+    def first(self) -> float:
+        return 0.0
+
+    def value(self, s: int, a: int) -> float:
+        """An expected signal's R[s, a]."""
+        return 0.0
+
+    def realised(self, s: int, a: int, y: float, s_next: int) -> float:
+        """An observed signal's value of the try (s, a, y, s') about to be learned."""
+        return 0.0
+
+    def table(self) -> np.ndarray:
+        if self.observed:
+            return self.last.copy()
+        reward = np.zeros((self.n + 1, N_ACTIONS))
+        reward[: self.n] = [[self.value(s, a) for a in range(N_ACTIONS)] for s in range(self.n)]
+        return reward
+
+    def update(self, s: int, a: int, y: float, s_next: int) -> None:
+        if self.observed:
+            self.last[s, a] = self.realised(s, a, y, s_next)
+
+
+class Random(RewardSignal):
+    plans = False
+
+
+class Optimistic(RewardSignal):
+    def value(self, s: int, a: int) -> float:
+        return float(self.learner.counts[s, a] == 0)
+
+
+class Curiosity(RewardSignal):
+    def __init__(self, learner: Learner, agent: AgentConfig, true_model: np.ndarray) -> None:
+        self.observed = agent.reward == "observed"
+        super().__init__(learner, agent, true_model)
+
+    def first(self) -> float:
+        return self.learner.progress(0, 0)  # every pair at the prior has the same LP
+
+    def value(self, s: int, a: int) -> float:
+        return self.learner.progress(s, a)
+
+    def realised(self, s: int, a: int, y: float, s_next: int) -> float:
+        return self.learner.progress(s, a)
+
+
+class InfoGain(RewardSignal):
+    def value(self, s: int, a: int) -> float:
+        return 0.5 * np.log(1.0 + self.learner.eta(s, a) ** 2)
+
+
+class KL(RewardSignal):
+    observed = True
+
+    def __init__(self, learner: Learner, agent: AgentConfig, true_model: np.ndarray) -> None:
+        super().__init__(learner, agent, true_model)
+        self.visits = np.zeros((self.n + 1, N_ACTIONS, self.n + 1))
+
+    def first(self) -> float:
+        k = self.n + 1  # SPEC §5, with N + 1 = k outcomes
+        return 2 / (k + 1) * np.log(2 * k / (k + 1)) + (k - 1) / (k + 1) * np.log(k / (k + 1))
+
+    def realised(self, s: int, a: int, y: float, s_next: int) -> float:
+        before = self.visits[s, a].copy()
+        after = before + np.eye(self.n + 1)[s_next]
+        self.visits[s, a] = after
+        c, c_new = (before + 1) / (before.sum() + self.n + 1), (after + 1) / (after.sum() + self.n + 1)
+        return float(np.sum(c_new * np.log(c_new / c)))
+
+
+class ErrorReduction(RewardSignal):
+    observed = True
+
+    def first(self) -> float:
+        return 1.0 - (self.agent.alpha / (self.agent.alpha + 2.0)) ** 2
+
+    def realised(self, s: int, a: int, y: float, s_next: int) -> float:
+        x = INPUTS[a]
+        before = self.learner.weights(s) @ x
+        after = self.learner.weights(s, (x, y)) @ x
+        return float((y - before) ** 2 - (y - after) ** 2)
+
+
+class Count(RewardSignal):
+    def value(self, s: int, a: int) -> float:
+        return 1.0 / np.sqrt(1.0 + self.learner.counts[s, a])
+
+
+class TrueProgress(RewardSignal):
+    def value(self, s: int, a: int) -> float:
+        x, u = INPUTS[a], self.true_model[s]
+        m = u @ x
+        p_flip = min(max((1 - abs(m)) / 2, 0.0), 0.5)
+        p_plus = 1 - p_flip if m >= 0 else p_flip
+        now = np.sum((self.learner.weights(s) - u) ** 2)
+        after = sum(
+            p * np.sum((self.learner.weights(s, (x, y)) - u) ** 2)
+            for y, p in ((1.0, p_plus), (-1.0, 1 - p_plus))
+        )
+        return float(now - after)
+
+
+SIGNALS = {
+    "random": Random,
+    "optimistic": Optimistic,
+    "curiosity": Curiosity,
+    "info_gain": InfoGain,
+    "kl": KL,
+    "error_reduction": ErrorReduction,
+    "count": Count,
+    "true_progress": TrueProgress,
+}
+
+
 @dataclass
 class Trajectory:
     """Per-step records of one seed, as `experiment.StepRecord`, plus step-0 metrics."""
@@ -125,30 +295,19 @@ def run(
       true_model: u, [N, 7].
       target_noise, pick_noise, fall_noise: [T, N]; flip_noise: [T]; select_noise:
         [T, (N+1) * 6], each step's draws, as `experiment.replay_draws` returns them.
-      method: "curiosity", "optimistic" or "random".
+      method: a key of SIGNALS.
       agent: hyperparameters.
     """
     true_model = np.asarray(true_model, np.float64)
     n = true_model.shape[0]
     steps = len(flip_noise)
     world = BlockWorld(n)
-    a_mat = np.stack([agent.alpha * np.eye(N_ACTIONS + 1)] * n)
-    b = np.zeros((n, N_ACTIONS + 1))
-    probs = np.full((n + 1, N_ACTIONS, n + 1), 1.0 / (n + 1))
-    counts = np.zeros((n + 1, N_ACTIONS), int)
+    learner = Learner(n, agent)
+    signal = SIGNALS[method](learner, agent, true_model)
     policy = np.zeros(n + 1, int)
 
-    def progress(s: int, a: int) -> float:
-        x = INPUTS[a]
-        before = np.sqrt(x @ np.linalg.inv(a_mat[s]) @ x)
-        after = np.sqrt(x @ np.linalg.inv(a_mat[s] + np.outer(x, x)) @ x)
-        return before - after
-
-    observed = np.zeros((n + 1, N_ACTIONS))
-    observed[:n] = [[progress(s, a) for a in range(N_ACTIONS)] for s in range(n)]
-
     def scores() -> tuple[float, float]:
-        w = np.stack([np.linalg.solve(a_mat[s], b[s]) for s in range(n)])
+        w = np.stack([learner.weights(s) for s in range(n)])
         margin_target = np.clip(true_model @ INPUTS.T, -1, 1)
         return float(((w - true_model) ** 2).sum()), float(
             ((w @ INPUTS.T - margin_target) ** 2).sum()
@@ -160,18 +319,13 @@ def run(
     for t in range(steps):
         available = np.zeros((n + 1, N_ACTIONS), bool)
         available[sorted(world.available_states())] = True
-        if method == "random":
-            q = np.zeros((n + 1, N_ACTIONS))
+        if signal.plans:
+            reward = signal.table()
+            q, policy = policy_iteration(
+                learner.probs, reward, agent.gamma, policy, agent.lspi_max_iter
+            )
         else:
-            if method == "optimistic":
-                reward = np.zeros((n + 1, N_ACTIONS))
-                reward[:n] = counts[:n] == 0
-            elif agent.reward == "observed":
-                reward = observed
-            else:
-                reward = np.zeros((n + 1, N_ACTIONS))
-                reward[:n] = [[progress(s, a) for a in range(N_ACTIONS)] for s in range(n)]
-            q, policy = policy_iteration(probs, reward, agent.gamma, policy, agent.lspi_max_iter)
+            q = np.zeros((n + 1, N_ACTIONS))
         best = q[available].max()
         flat = choose((available & (q >= best - TIE_TOLERANCE)).reshape(-1), select_noise[t])
         s, a = divmod(flat, N_ACTIONS)
@@ -179,13 +333,9 @@ def run(
         stable, s_next = world.execute(
             s, a, true_model, target_noise[t], pick_noise[t], flip_noise[t], fall_noise[t]
         )
-        observed[s, a] = progress(s, a)
-        x = INPUTS[a]
-        a_mat[s] += np.outer(x, x)
-        b[s] += (1.0 if stable else -1.0) * x
-        counts[s, a] += 1
-        mu = agent.transition_lr if agent.transition_lr is not None else 1.0 / counts[s, a]
-        probs[s, a] = (1 - mu) * probs[s, a] + mu * np.eye(n + 1)[s_next]
+        y = 1.0 if stable else -1.0
+        signal.update(s, a, y, s_next)
+        learner.update(s, a, y, s_next, agent.transition_lr)
 
         distance, margin_error = scores()
         for key, value in zip(

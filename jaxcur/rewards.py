@@ -9,7 +9,7 @@ from jaxcur.config import N_ACTIONS
 from jaxcur.rls import RLSState
 
 
-def _with_absorbing_row(table: jnp.ndarray) -> jnp.ndarray:
+def with_absorbing_row(table: jnp.ndarray) -> jnp.ndarray:
     """Appends R[N, :] = 0: nothing can be placed on a stack of all N blocks."""
     return jnp.concatenate([table, jnp.zeros_like(table[:1])], axis=0)
 
@@ -23,11 +23,17 @@ def expected_progress(predictors: RLSState) -> jnp.ndarray:
     Returns:
       [N+1, 6].
     """
+    return with_absorbing_row(rls.progress_from_variance(variances(predictors)))
+
+
+def variances(predictors: RLSState) -> jnp.ndarray:
+    """v[s, a] = x_a^T A_s^-1 x_a for every placement height and action, [N, 6].
+
+    With x_a = e_a + e_bias it is read off A^-1 directly: A[a, a] + 2 A[a, 6] + A[6, 6].
+    """
     a_inv = predictors.a_inv
-    # v = x_a^T A^-1 x_a with x_a = e_a + e_bias, read off A^-1 directly.
     diagonal = jnp.diagonal(a_inv, axis1=-2, axis2=-1)
-    v = diagonal[:, :N_ACTIONS] + 2.0 * a_inv[:, :N_ACTIONS, N_ACTIONS] + diagonal[:, N_ACTIONS:]
-    return _with_absorbing_row(rls.progress_from_variance(v))
+    return diagonal[:, :N_ACTIONS] + 2.0 * a_inv[:, :N_ACTIONS, N_ACTIONS] + diagonal[:, N_ACTIONS:]
 
 
 def optimistic(counts: jnp.ndarray, dtype: str = "float32") -> jnp.ndarray:
@@ -36,4 +42,4 @@ def optimistic(counts: jnp.ndarray, dtype: str = "float32") -> jnp.ndarray:
     Args:
       counts: n[s, a], [N+1, 6].
     """
-    return _with_absorbing_row((counts[:-1] == 0).astype(dtype))
+    return with_absorbing_row((counts[:-1] == 0).astype(dtype))

@@ -19,9 +19,17 @@ VARIANTS = {
     "random": ("random", AgentConfig(), 8),
     "optimistic": ("optimistic", AgentConfig(), 8),
     "curiosity": ("curiosity", AgentConfig(), 8),
-    "curiosity-observed": ("curiosity", AgentConfig(reward="observed"), 8),
+    "curiosity-expected": ("curiosity", AgentConfig(reward="expected"), 8),
     "curiosity-lr0.1-gamma0.5": ("curiosity", AgentConfig(transition_lr=0.1, gamma=0.5), 8),
     "curiosity-n4-alpha0.3": ("curiosity", AgentConfig(alpha=0.3), 4),
+    "info_gain": ("info_gain", AgentConfig(), 8),
+    "kl": ("kl", AgentConfig(), 8),
+    "kl-lr0.1": ("kl", AgentConfig(transition_lr=0.1), 5),
+    "error_reduction": ("error_reduction", AgentConfig(), 8),
+    "error_reduction-alpha0.3": ("error_reduction", AgentConfig(alpha=0.3), 4),
+    "count": ("count", AgentConfig(), 8),
+    "true_progress": ("true_progress", AgentConfig(), 8),
+    "true_progress-alpha3": ("true_progress", AgentConfig(alpha=3.0, gamma=0.5), 4),
 }
 
 
