@@ -6,7 +6,8 @@ defaults:
   - override hydra/help: engine
   - _self_
 
-methods: [curiosity, optimistic, random]
+methods: [curiosity, optimistic, random]  # any registered signals
+plugins: []         # modules to import first: signals of your own
 seeds: [1, 64, 256, 1024, 4096]
 steps: 1000
 dtype: float32

@@ -8,7 +8,8 @@ defaults:
 
 interactions: 150   # block placements to play
 seed: 0             # every random draw of interaction k comes from (seed, k)
-method: curiosity   # curiosity | optimistic | random (paper §IV-A's baselines)
+method: curiosity   # any registered signal but the oracle true_progress (README: Methods)
+plugins: []         # modules to import first: signals of your own
 resume: false       # true: continue the run in hydra.run.dir where it stopped
 retries: 3          # re-perceive / re-grasp attempts before a clean stop (state saved)
 video: true         # write play.mp4 (camera frames with overlays)
@@ -18,7 +19,7 @@ agent:
   alpha: 1.0        # RLS regularizer (paper: 1)
   gamma: 0.9        # LSPI discount (paper: 0.9)
   transition_lr: null  # Eq. (1) mu: null = 1/n, or a constant in (0, 1]
-  reward: expected  # expected | observed
+  reward: observed  # observed (LP realised at the last try; SPEC §2) | expected (recomputed)
   lspi_max_iter: 50
 motor:
   travel_height: 0.12  # m, gripper height between pick and place

@@ -10,7 +10,8 @@ grid:
   alpha: [0.3, 1.0, 3.0]
   gamma: [0.5, 0.9]
   transition_lr: [null, 0.1]   # null = 1/n
-methods: [optimistic, curiosity]
+methods: [optimistic, curiosity]  # any registered signals
+plugins: []         # modules to import first: signals of your own
 seeds: 32
 steps: 1000
 seed: 0
@@ -19,7 +20,7 @@ chunk: 250
 world:
   n_blocks: 8
 agent:
-  reward: expected
+  reward: observed  # observed (LP realised at the last try; SPEC §2) | expected (recomputed)
   lspi_max_iter: 50
 progress: true
 

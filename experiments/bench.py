@@ -2,6 +2,7 @@
 
 python experiments/bench.py                         # every method x {1..4096} seeds
 python experiments/bench.py methods=[curiosity] seeds=[1024] steps=1000
+python experiments/bench.py methods=[curiosity,info_gain,kl,error_reduction,count] seeds=[1024]
 python experiments/bench.py quick=true              # CI-sized, well under a minute
 """
 
@@ -17,8 +18,16 @@ import hydra
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
-from jaxcur import benchmark, launch, store
-from jaxcur.config import DTYPES, METHODS, ConfigError, _check_int, _fail, _is_int, check_bool
+from jaxcur import benchmark, launch, signals, store
+from jaxcur.config import (
+    DTYPES,
+    ConfigError,
+    _check_int,
+    _fail,
+    _is_int,
+    check_bool,
+    check_methods,
+)
 
 log = logging.getLogger("bench")
 QUICK = {
@@ -46,6 +55,7 @@ class BenchSchema:
     # Any, not bool: OmegaConf's bool turns `yes`, `on` and 1 into true; parse wants exactly
     # true or false.
     quick: Any = False
+    plugins: list[str] = field(default_factory=list)
 
 
 ConfigStore.instance().store(name="bench_schema", node=BenchSchema)
@@ -64,14 +74,7 @@ def parse(cfg: DictConfig) -> dict:
             raise ConfigError(f"missing config key {key!r}: allowed keys are {sorted(KEYS)}")
     quick = raw.pop("quick")
     check_bool("quick", quick)
-    methods = raw["methods"]
-    if not isinstance(methods, list) or not methods:
-        _fail("methods", methods, f"expected a non-empty list drawn from {list(METHODS)}")
-    for method in methods:
-        if method not in METHODS:
-            _fail("methods", method, f"expected each method to be one of {list(METHODS)}")
-    if len(set(methods)) != len(methods):
-        _fail("methods", methods, "expected each method at most once")
+    check_methods(raw["methods"], raw["plugins"])
     seeds = raw["seeds"]
     if not isinstance(seeds, list) or not seeds or any(not _is_int(n) or n < 1 for n in seeds):
         _fail("seeds", seeds, "expected a non-empty list of integers >= 1")
@@ -97,7 +100,8 @@ def main(cfg: DictConfig) -> None:
             settings = parse(cfg)
         except ConfigError as error:
             launch.stop(f"bad config: {error}")
-        out_dir, writer = launch.begin(store.identity("bench", settings))
+        ident = store.identity("bench", signals.with_sources(settings, settings["methods"]))
+        out_dir, writer = launch.begin(ident)
         if writer is None:
             log.info("%s already holds this finished benchmark; its figures:", out_dir)
             rows = json.loads((out_dir / "bench.json").read_text())

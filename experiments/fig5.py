@@ -40,7 +40,7 @@ from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from jaxcur import launch, plots, results, store
+from jaxcur import launch, plots, results, signals, store
 from jaxcur.config import ConfigError, ExperimentConfig, check_bool
 from jaxcur.devices import use_host_cores
 from jaxcur.experiment import run_batch
@@ -62,7 +62,7 @@ class AgentSchema:
     alpha: float = 1.0
     gamma: float = 0.9
     transition_lr: Optional[float] = None  # noqa: UP045 (OmegaConf needs typing.Optional)
-    reward: str = "expected"
+    reward: str = "observed"
     lspi_max_iter: int = 50
 
 
@@ -77,6 +77,7 @@ class Fig5Schema:
     dtype: str = "float32"
     chunk: int = 250
     trace_seeds: list[int] = field(default_factory=lambda: [0])
+    plugins: list[str] = field(default_factory=list)
     progress: Any = True  # checked as exactly true/false by `parse` (bool would take 'yes')
     cores: Optional[int] = None  # noqa: UP045 (OmegaConf needs typing.Optional)
 
@@ -113,8 +114,9 @@ def use_cores(cores: int | None) -> None:
 
 
 def identity(config: ExperimentConfig) -> dict:
-    """The run's identity: its whole typed config (progress and cores only show or place it)."""
-    return store.identity("fig5", dataclasses.asdict(config))
+    """The run's identity: its whole typed config (progress and cores only show or place it),
+    and the source hash of every signal registered outside jaxcur (`signals.sources`)."""
+    return store.identity("fig5", signals.with_sources(dataclasses.asdict(config), config.methods))
 
 
 def run(

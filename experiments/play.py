@@ -48,6 +48,7 @@ TOP_KEYS = {
     "interactions",
     "seed",
     "method",
+    "plugins",
     "resume",
     "retries",
     "video",
@@ -70,6 +71,12 @@ def _typed(cls: type, raw: Any, prefix: str) -> Any:
         raise ConfigError(f"{prefix}: {error}") from None
 
 
+def _plugins(value: Any) -> tuple[str, ...]:
+    if not isinstance(value, list):
+        raise ConfigError(f"plugins={value!r} is not allowed: expected a list of module names")
+    return tuple(value)
+
+
 def play_config(cfg: DictConfig) -> PlayConfig:
     """The typed, validated config (errors name the key and value)."""
     raw = OmegaConf.to_container(cfg, resolve=True)
@@ -80,6 +87,7 @@ def play_config(cfg: DictConfig) -> PlayConfig:
         interactions=raw["interactions"],
         seed=raw["seed"],
         method=raw["method"],
+        plugins=_plugins(raw.get("plugins", [])),
         retries=raw["retries"],
         agent=_typed(AgentConfig, raw["agent"], "agent"),
         motor=_typed(MotorConfig, raw["motor"], "motor"),

@@ -21,7 +21,7 @@ import pandas as pd
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from jaxcur import launch, results, store, sweep
+from jaxcur import launch, results, signals, store, sweep
 from jaxcur.config import ConfigError, ExperimentConfig, check_bool
 from jaxcur.devices import use_host_cores
 from jaxcur.numerics import NumericsError
@@ -47,7 +47,8 @@ def main(cfg: DictConfig) -> None:
             launch.stop(f"bad config: {error}")
         use_host_cores()
         # The grid is part of what the run is: another grid is another run.
-        ident = store.identity("sweep", dataclasses.asdict(config) | {"grid": grid})
+        plain = signals.with_sources(dataclasses.asdict(config), config.methods)
+        ident = store.identity("sweep", plain | {"grid": grid})
         out_dir, writer = launch.begin(ident)
         if writer is None:
             log.info("%s already holds this finished sweep; skipping it", out_dir)

@@ -29,6 +29,7 @@ class Case:
     dtype: str
     repeats: int
     devices: int | None  # CPU devices to spread the seeds over; None = one per core
+    plugins: tuple[str, ...] = ()  # modules that register signals of their own
 
 
 def measure(case: Case) -> dict[str, Any]:
@@ -42,7 +43,11 @@ def measure(case: Case) -> dict[str, Any]:
     from jaxcur.experiment import batched, check_chunk, make_run, pad_seeds, seed_keys
 
     config = ExperimentConfig(
-        methods=(case.method,), seeds=case.seeds, steps=case.steps, dtype=case.dtype
+        methods=(case.method,),
+        seeds=case.seeds,
+        steps=case.steps,
+        dtype=case.dtype,
+        plugins=case.plugins,
     )
     with jax.enable_x64(case.dtype == "float64"):
         params = agent_params(config.agent, case.dtype)
@@ -86,11 +91,15 @@ def measure_in_child(case: Case) -> dict[str, Any]:
         return pool.apply(measure, (case,))
 
 
-def reference_rate(method: str, steps: int, dtype: str) -> float:
-    """Seed-steps per second of `jaxcur.reference` on one seed of the same work."""
+def reference_rate(method: str, steps: int, dtype: str) -> float | None:
+    """Seed-steps per second of `jaxcur.reference` on one seed of the same work (None: the
+    reference has no NumPy version of `method`, a plugin's signal)."""
     import jax
 
     from jaxcur import reference
+
+    if method not in reference.SIGNALS:
+        return None
     from jaxcur.config import AgentConfig, WorldConfig
     from jaxcur.experiment import replay_draws, seed_keys
 
@@ -104,14 +113,18 @@ def reference_rate(method: str, steps: int, dtype: str) -> float:
 def table(rows: list[dict[str, Any]]) -> str:
     """The rows as a Markdown table."""
     columns = ["method", "seeds", "steps", "devices", "seed-steps/s", "reference", "speedup"]
-    columns += ["compile s", "checks", "peak RSS MB"]
+    columns += ["compile s", "checks", "peak RSS MB", "vs curiosity"]
     lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     for r in rows:
+        ref, speedup, relative = (
+            r.get(k) for k in ("reference_seed_steps_per_s", "speedup", "vs_curiosity")
+        )
         lines.append(
             f"| {r['method']} | {r['seeds']} | {r['steps']} | {r['devices']} "
-            f"| {r['seed_steps_per_s']:,.0f} | {r['reference_seed_steps_per_s']:,.0f} "
-            f"| {r['speedup']:,.0f}x | {r['compile_s']:.1f} | {100 * r['check_share']:.1f}% "
-            f"| {r['peak_rss_mb']:,.0f} |"
+            f"| {r['seed_steps_per_s']:,.0f} | {'—' if ref is None else f'{ref:,.0f}'} "
+            f"| {'—' if speedup is None else f'{speedup:,.0f}x'} | {r['compile_s']:.1f} "
+            f"| {100 * r['check_share']:.1f}% | {r['peak_rss_mb']:,.0f} "
+            f"| {'—' if relative is None else f'{relative:.2f}'} |"
         )
     return "\n".join(lines)
 
@@ -124,22 +137,30 @@ def run(
     repeats: int,
     reference_steps: int,
     devices: int | None,
+    plugins: list[str] | tuple[str, ...] = (),
     log: Any = print,
 ) -> list[dict[str, Any]]:
-    """Every (method, seeds) case, with the reference rate and speedup added."""
+    """Every (method, seeds) case, with the reference rate and speedup added, and each
+    case's throughput relative to curiosity's at the same seeds (`vs_curiosity`) when
+    curiosity is measured too."""
     rows = []
     for method in methods:
         ref = reference_rate(method, reference_steps, dtype)
-        log(f"{method}: NumPy reference {ref:,.0f} seed-steps/s")
+        log(f"{method}: NumPy reference " + ("none" if ref is None else f"{ref:,.0f} seed-steps/s"))
         for n in seeds:
-            row = measure_in_child(Case(method, n, steps, dtype, repeats, devices))
+            case = Case(method, n, steps, dtype, repeats, devices, tuple(plugins))
+            row = measure_in_child(case)
             row["reference_seed_steps_per_s"] = ref
-            row["speedup"] = row["seed_steps_per_s"] / ref
+            row["speedup"] = None if ref is None else row["seed_steps_per_s"] / ref
             log(
                 f"{method} x {n} seeds: {row['seed_steps_per_s']:,.0f} seed-steps/s, "
                 f"compile {row['compile_s']:.1f} s, peak {row['peak_rss_mb']:,.0f} MB"
             )
             rows.append(row)
+    curiosity = {r["seeds"]: r["seed_steps_per_s"] for r in rows if r["method"] == "curiosity"}
+    for row in rows:
+        base = curiosity.get(row["seeds"])
+        row["vs_curiosity"] = None if base is None else row["seed_steps_per_s"] / base
     return rows
 
 
@@ -150,6 +171,7 @@ def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     keys = ("method", "seeds", "steps", "seed_steps_per_s", "reference_seed_steps_per_s")
     out = {k: top[k] for k in keys}
     out |= {"speedup": top["speedup"], "compile_s": top["compile_s"]}
+    out["vs_curiosity"] = top.get("vs_curiosity")
     out["check_share"] = top["check_share"]
     out["peak_rss_mb"] = top["peak_rss_mb"]
     return {k: float(np.round(v, 3)) if isinstance(v, float) else v for k, v in out.items()}

@@ -18,6 +18,11 @@ METHOD_STYLE = {
     "random": {"color": "tab:gray", "label": "random"},
     "optimistic": {"color": "tab:blue", "label": "optimistic initialization"},
     "curiosity": {"color": "tab:red", "label": "curiosity (learning progress)"},
+    "info_gain": {"color": "tab:orange", "label": "information gain"},
+    "kl": {"color": "tab:purple", "label": "KL of the transition model"},
+    "error_reduction": {"color": "tab:brown", "label": "error reduction"},
+    "count": {"color": "tab:olive", "label": "count bonus"},
+    "true_progress": {"color": "black", "label": "true progress (oracle)", "linestyle": "--"},
 }
 PANELS = (
     ("distance", r"$\sum_s \|w_s - u_s\|^2$", "Distance to the true model (paper Fig. 5)"),

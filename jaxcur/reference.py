@@ -218,7 +218,8 @@ class KL(RewardSignal):
         before = self.visits[s, a].copy()
         after = before + np.eye(self.n + 1)[s_next]
         self.visits[s, a] = after
-        c, c_new = (before + 1) / (before.sum() + self.n + 1), (after + 1) / (after.sum() + self.n + 1)
+        c = (before + 1) / (before.sum() + self.n + 1)
+        c_new = (after + 1) / (after.sum() + self.n + 1)
         return float(np.sum(c_new * np.log(c_new / c)))
 
 

@@ -32,7 +32,7 @@ import mujoco
 import numpy as np
 import pandas as pd
 
-from jaxcur import numerics, store
+from jaxcur import numerics, signals, store
 from jaxcur.agent import AgentState, make_agent
 from jaxcur.config import N_ACTIONS, AgentConfig, ConfigError, agent_params, check_alpha
 from jaxcur.experiment import tables
@@ -47,7 +47,6 @@ from jaxcur.robot.safety import SafetyConfig, SafetyMonitor
 from jaxcur.robot.seams import Arm, Camera, CameraError
 from jaxcur.robot.sim import BLOCK_SIZE, Sim
 
-METHODS = ("curiosity", "optimistic", "random")
 LOG_NAME = "interactions.parquet"
 CHECKPOINT_NAME = "checkpoint.npz"
 CALIBRATION_NAME = "calibration.json"
@@ -62,7 +61,8 @@ class PlayConfig:
 
     interactions: int = 150
     seed: int = 0
-    method: str = "curiosity"
+    method: str = "curiosity"  # any registered signal but an oracle (`jaxcur.signals`)
+    plugins: tuple[str, ...] = ()  # modules imported first: they register signals of their own
     agent: AgentConfig = dataclasses.field(default_factory=AgentConfig)
     max_height: int = 3
     retries: int = 3  # re-perceive / re-grasp attempts before a clean stop
@@ -79,8 +79,13 @@ class PlayConfig:
             value = getattr(self, key)
             if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
                 raise ConfigError(f"{key}={value!r}: expected an integer >= {minimum}")
-        if self.method not in METHODS:
-            raise ConfigError(f"method={self.method!r}: expected one of {list(METHODS)}")
+        signals.load(self.plugins)
+        if signals.get(self.method).oracle:
+            raise ConfigError(
+                f"method={self.method!r} is not allowed on a robot: it is an oracle that "
+                "reads the true model u of the simulated world, which a robot does not have; "
+                "run it in simulation (fig5.py, sweep.py, bench.py)"
+            )
         check_alpha(self.agent.alpha, DTYPE)
         if self.max_height != 3:
             raise ConfigError(
@@ -654,7 +659,8 @@ class Player:
 def identity(config: PlayConfig, robot: Mapping[str, Any]) -> dict:
     """A play run's identity: its typed config and the robot section (`video`, `frames` and
     `progress` only show the run, `resume` only says how to start it)."""
-    return store.identity("play", dataclasses.asdict(config) | {"robot": dict(robot)})
+    plain = signals.with_sources(dataclasses.asdict(config), [config.method])
+    return store.identity("play", plain | {"robot": dict(robot)})
 
 
 def open_player(

@@ -24,6 +24,7 @@ from jaxcur.signals.base import (
     register,
     sources,
     with_absorbing_row,
+    with_sources,
 )
 
 for _module in ("baselines", "curiosity", "info_gain", "kl", "error_reduction", "count"):
@@ -51,4 +52,5 @@ __all__ = [
     "register",
     "sources",
     "with_absorbing_row",
+    "with_sources",
 ]

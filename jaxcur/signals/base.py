@@ -143,7 +143,7 @@ def load(modules: Iterable[str], key: str = "plugins") -> None:
             raise ConfigError(f"{key}: {module!r} is not allowed: expected a module name")
         try:
             importlib.import_module(module)
-        except Exception as error:  # noqa: BLE001 (any failure of the user's module)
+        except Exception as error:
             raise ConfigError(
                 f"{key}: cannot import {module!r} ({type(error).__name__}: {error}); it must "
                 f"be importable from the working directory or PYTHONPATH"
@@ -166,6 +166,12 @@ def sources(methods: Iterable[str]) -> dict[str, str]:
         digest = hashlib.sha256(Path(path).read_bytes()).hexdigest() if path else "unknown"
         found[method] = f"{entry.module} sha256:{digest}"
     return found
+
+
+def with_sources(config: dict, methods: Iterable[str]) -> dict:
+    """A run's config for its identity: `signal_sources` added if a method is a plugin's."""
+    found = sources(methods)
+    return config | {"signal_sources": found} if found else config
 
 
 def pair_mask(n_states: int, s: jnp.ndarray, a: jnp.ndarray) -> jnp.ndarray:

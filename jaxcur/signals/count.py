@@ -5,13 +5,13 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from jaxcur.config import AgentConfig
-from jaxcur.signals.base import Signal, expected, register, with_absorbing_row
+from jaxcur.signals.base import Learner, Signal, expected, register, with_absorbing_row
 
 
 def count(config: AgentConfig) -> Signal:
     """R[s, a] = 1 / sqrt(1 + n[s, a]) from the transition model's visit counts."""
 
-    def table(learner):  # noqa: ANN001, ANN202
+    def table(learner: Learner) -> jnp.ndarray:
         n = learner.model.counts[:-1].astype(learner.model.probs.dtype)
         return with_absorbing_row(1.0 / jnp.sqrt(1.0 + n))
 

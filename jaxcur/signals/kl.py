@@ -70,6 +70,5 @@ register(
     "kl",
     kl,
     kind="observed",
-    cite="KL information gain of the transition estimate (Storck, Hochreiter & "
-    "Schmidhuber 1995)",
+    cite="KL information gain of the transition estimate (Storck, Hochreiter & Schmidhuber 1995)",
 )

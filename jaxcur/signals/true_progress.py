@@ -23,12 +23,6 @@ from jaxcur.ops import ordered_sum
 from jaxcur.signals.base import Context, Learner, Signal, register, with_absorbing_row
 from jaxcur.world import margins
 
-REFUSAL = (
-    "true_progress reads the true model u of the simulated world, which a robot does not "
-    "have: it is an oracle ceiling for simulation (fig5, sweeps, bench), not a method a "
-    "robot can run"
-)
-
 
 class Truth(NamedTuple):
     true_model: jnp.ndarray  # [N, 7] u
@@ -56,7 +50,10 @@ def true_progress(config: AgentConfig) -> Signal:
 
     def init(context: Context) -> Truth:
         if context.true_model is None:
-            raise ConfigError(f"method='true_progress' is not allowed here: {REFUSAL}")
+            raise ConfigError(
+                "method='true_progress' is not allowed here: it reads the true model u of "
+                "the simulated world, and none was given (a robot has none)"
+            )
         return Truth(context.true_model)
 
     return Signal(init=init, table=table, update=lambda state, transition: state)
