@@ -131,7 +131,7 @@ def test_unknown_method_lists_the_registered_signals() -> None:
 def test_registration_rules() -> None:
     with pytest.raises(ValueError, match="kind='sometimes'"):
         signals.register("odd", lambda config: None, kind="sometimes")
-    with pytest.raises(ValueError, match="'kl' is already registered by jaxcur.signals.kl"):
+    with pytest.raises(ValueError, match=r"'kl' is already registered by jaxcur\.signals\.kl"):
         signals.register("kl", lambda config: None, kind="observed")
     assert signals.BUILTIN == (
         "random",
