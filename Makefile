@@ -7,7 +7,7 @@ ARGS ?=
 # MuJoCo renders headless through Mesa's software EGL.
 export MUJOCO_GL ?= egl
 
-.PHONY: install run bench bench-robot test test-slow lint format clean
+.PHONY: install run signals bench bench-robot test test-slow lint format clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -19,6 +19,9 @@ install: $(STAMP)
 
 run: install  ## the default Fig. 5 job: 3 methods x 500 seeds x 2000 steps
 	$(BIN)/python experiments/fig5.py $(ARGS)
+
+signals: install  ## every signal of SPEC §5 side by side: 8 methods x 500 seeds x 2000 steps
+	$(BIN)/python experiments/fig5.py --config-name signals $(ARGS)
 
 bench: install  ## throughput of the engine, printed as a table and a JSON line
 	$(BIN)/python experiments/bench.py $(ARGS)

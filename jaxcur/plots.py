@@ -403,3 +403,28 @@ def best_worst_curves(
         title="mean ± 95% CI", fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.14)
     )
     return fig
+
+
+def paired(table: pd.DataFrame, until: int | None = None) -> Figure:
+    """Paired differences `method - baseline` per step with their 95% band, one panel a
+    metric (rows of `results.paired_frame` with a `metric` column); below 0: method ahead.
+
+    Args:
+      until: draw steps 1..until only (None: all).
+    """
+    metrics = list(pd.unique(table["metric"]))
+    fig, axes = plt.subplots(1, len(metrics), figsize=(5.5 * len(metrics), 4), squeeze=False)
+    comparison = str(table["comparison"].iloc[0]) if "comparison" in table else "difference"
+    for ax, metric in zip(axes[0], metrics, strict=True):
+        rows = table[table["metric"] == metric]
+        if until is not None:
+            rows = rows[rows["step"] <= until]
+        ax.plot(rows["step"], rows["mean"], color="tab:red")
+        ax.fill_between(rows["step"], rows["lo"], rows["hi"], color="tab:red", alpha=0.25, lw=0)
+        ax.axhline(0.0, color="black", linewidth=0.8)
+        ax.set_xlabel("step")
+        ax.set_ylabel(f"{metric}: {comparison}")
+        ax.set_title(f"{metric}, paired over {int(rows['n_seeds'].max())} seeds (95%)")
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig

@@ -120,6 +120,41 @@ def curves_frame(method: str, result: BatchResult) -> pd.DataFrame:
     return frame
 
 
+def paired_frame(metrics: pd.DataFrame, method: str, baseline: str, metric: str) -> pd.DataFrame:
+    """Per step, the mean over seeds of `metric` of `method` minus that of `baseline`, seed
+    by seed, with a 95% normal interval of the mean difference.
+
+    The methods of one run share their seeds, and seed i draws the same true model in every
+    method, so the difference is paired: its interval is much narrower than the two curves'
+    bands suggest. Negative = `method` is ahead (lower distance or margin error).
+
+    Args:
+      metrics: rows of `metrics_frame` for both methods (columns method, seed, step, metric).
+
+    Returns:
+      Columns step, mean, lo, hi, n_seeds.
+
+    Raises:
+      ValueError: a method is missing, or the two do not cover the same seeds and steps.
+    """
+    names = metrics["method"].astype(str)
+    sides = []
+    for name in (method, baseline):
+        rows = metrics[names == name]
+        if rows.empty:
+            raise ValueError(f"no rows of method {name!r}; methods: {sorted(set(names))}")
+        sides.append(rows.set_index(["seed", "step"])[metric].sort_index())
+    if not sides[0].index.equals(sides[1].index):
+        raise ValueError(f"{method!r} and {baseline!r} do not cover the same seeds and steps")
+    diff = (sides[0] - sides[1]).astype(np.float64)
+    grouped = diff.groupby(level="step")
+    mean, sd, n = grouped.mean(), grouped.std(ddof=1), grouped.count()
+    half = Z_95 * sd / np.sqrt(n)
+    return pd.DataFrame(
+        {"step": mean.index, "mean": mean, "lo": mean - half, "hi": mean + half, "n_seeds": n}
+    ).reset_index(drop=True)
+
+
 def tables_frame(method: str, seed_ids: list[int], result: BatchResult) -> pd.DataFrame:
     """Long table of the traced seeds' LP and P(stable) per (step from 0, height, action).
 

@@ -299,3 +299,16 @@ def test_without_a_teacher_a_jammed_choice_falls_through(tmp_path):
     rig.teacher = None
     assert not player._clear_jam(player.model, ["red"], np.random.default_rng(0), [])
     rig.sim.close()
+
+
+def test_the_loop_plays_a_signal_registered_outside_the_package(tmp_path):
+    """tests/plugins/surprise.py registers "surprise"; play runs it like a built-in."""
+    player = play(tmp_path, 3, method="surprise", plugins=("tests.plugins.surprise",))
+    log = pd.read_parquet(tmp_path / LOG_NAME)
+    assert list(log["step"]) == [0, 1, 2]
+    table = np.asarray(player.agent_state.signal.table)  # the plug-in's observed table
+    tried = set(zip(log["state"], log["action"], strict=True))
+    untried = [(h, a) for h in range(3) for a in range(6) if (h, a) not in tried]
+    assert all(table[h, a] == 1.0 for h, a in untried)  # its `first` value
+    for row in log.itertuples():
+        assert 0.0 <= table[row.state, row.action] <= 4.0  # (y - w.x)^2 of a try

@@ -104,3 +104,35 @@ def test_play_names_a_bad_safety_value_before_any_work(tmp_path: Path) -> None:
     assert "safety.margin='abc' is not allowed" in output
     assert "Traceback" not in output
     assert not (tmp_path / "interactions.parquet").exists()
+
+
+@pytest.mark.parametrize(
+    ("override", "named"),
+    [
+        (
+            "method=true_progress",
+            "method='true_progress' is not allowed on a robot: it is an oracle",
+        ),
+        ("method=curiousity", "method='curiousity' is not allowed: expected a registered signal"),
+        ("plugins=[no_such_module]", "plugins: cannot import 'no_such_module'"),
+    ],
+)
+def test_play_refuses_a_method_it_cannot_run_before_any_work(
+    tmp_path: Path, override: str, named: str
+) -> None:
+    command = [sys.executable, str(ROOT / "experiments" / "play.py"), override]
+    done = subprocess.run(
+        [*command, f"hydra.run.dir={tmp_path}"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    output = done.stdout + done.stderr
+    assert done.returncode == 2, output
+    assert named in output and "Traceback" not in output
+    if "true_progress" in override:
+        assert "a robot does not have" in output
+    if "curiousity" in override:
+        assert "'error_reduction'" in output  # the registered signals are listed
+    assert not any(tmp_path.iterdir())
