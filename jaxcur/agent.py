@@ -44,6 +44,7 @@ class Agent(NamedTuple):
     init: Callable[..., AgentState]
     act: Callable[[jnp.ndarray, AgentState, jnp.ndarray, AgentParams], tuple[AgentState, Decision]]
     observe: Callable[..., AgentState]
+    reward: Callable[[AgentState], jnp.ndarray]  # the table R[N+1, 6] the agent plans on now
 
 
 def select(noise: jnp.ndarray, q: jnp.ndarray, available: jnp.ndarray) -> tuple:
@@ -142,4 +143,4 @@ def make_agent(n_blocks: int, config: AgentConfig, method: str, dtype: str = "fl
             signal=signal.update(state.signal, seen),
         )
 
-    return Agent(init=init, act=act, observe=observe)
+    return Agent(init=init, act=act, observe=observe, reward=reward_table)

@@ -55,19 +55,31 @@ class Tables(NamedTuple):
 
     learning_progress: jnp.ndarray  # [N+1, 6], expected LP of every pair, Eq. (4)
     p_stable: jnp.ndarray  # [N, 6], predicted P(stable) of every pair
+    reward: jnp.ndarray  # [N+1, 6], the signal's table R the agent plans on next
 
 
-def tables(agent: AgentState) -> Tables:
-    """The learning-progress and prediction tables of the current predictors."""
+def tables(agent: AgentState, reward: Callable[[AgentState], jnp.ndarray]) -> Tables:
+    """The learning-progress, prediction and reward tables of the current agent.
+
+    Args:
+      reward: the agent's reward table (`Agent.reward`); for `curiosity` with the default
+        `agent.reward=observed` it is the LP realised at each pair's last try, which drops
+        exactly when the pair is tried (the paper's Fig. 7 left).
+    """
     w = jax.vmap(rls.weights)(agent.predictors)
     p_stable = jnp.clip((1.0 + world.margins(w)) / 2.0, 0.0, 1.0)
-    return Tables(learning_progress=rewards.expected_progress(agent.predictors), p_stable=p_stable)
+    return Tables(
+        learning_progress=rewards.expected_progress(agent.predictors),
+        p_stable=p_stable,
+        reward=reward(agent),
+    )
 
 
 class Run(NamedTuple):
     init: Callable[[jax.Array, AgentParams], Carry]
     advance: Callable[[Carry, AgentParams, int], tuple[Carry, StepRecord]]
     run: Callable[[jax.Array, AgentParams], tuple[jnp.ndarray, StepRecord]]
+    tables: Callable[[AgentState], Tables]
 
 
 def seed_keys(base_seed: int, seed_ids: int | Sequence[int]) -> jax.Array:
@@ -161,7 +173,7 @@ def make_run(config: ExperimentConfig, method: str, trace: bool = False) -> Run:
             margin_error=margin_error,
         )
         stepped = carry._replace(world=world_state, agent=agent_state, t=carry.t + 1)
-        return stepped, (record, tables(agent_state)) if trace else record
+        return stepped, (record, tables(agent_state, agent.reward)) if trace else record
 
     def advance(carry: Carry, params: AgentParams, n_steps: int) -> tuple[Carry, StepRecord]:
         """`n_steps` more steps; steps past `config.steps` leave the carry as it is, so every
@@ -190,7 +202,9 @@ def make_run(config: ExperimentConfig, method: str, trace: bool = False) -> Run:
         initial = jnp.stack(evaluate(carry.agent, carry.true_model))
         return initial, advance(carry, params, config.steps)[1]
 
-    return Run(init=init, advance=advance, run=run)
+    return Run(
+        init=init, advance=advance, run=run, tables=lambda state: tables(state, agent.reward)
+    )
 
 
 class BatchResult(NamedTuple):
@@ -283,7 +297,7 @@ def run_batch(
         if not trace:
             return BatchResult(initial=initial, records=records)
         records, step_tables = records
-        first = jax.device_get(jax.jit(jax.vmap(lambda c: tables(c.agent)))(carry_0))
+        first = jax.device_get(jax.jit(jax.vmap(lambda c: experiment.tables(c.agent)))(carry_0))
         step_tables = jax.tree.map(
             lambda start, rest: np.concatenate([start[: len(ids), None], rest], axis=1),
             first,

@@ -157,9 +157,13 @@ def fig6(stages: pd.DataFrame, n_blocks: int) -> Figure:
 def fig7(trace: pd.DataFrame, method: str, seed: int, heights: tuple[int, ...] = (1, 2)) -> Figure:
     """Learning progress (left) and predicted P(stable) (right) per action (paper Fig. 7).
 
+    The left panels draw the reward the agent plans on (the `reward` column: for `curiosity`
+    the learning progress as `agent.reward` reads it, by default realised at each pair's last
+    try); a trace written without it draws the expected LP (`learning_progress`).
+
     Args:
-      trace: long table with columns method, seed, step, height, action, learning_progress
-        and p_stable, one row per (method, seed, step, height, action).
+      trace: long table with columns method, seed, step, height, action, learning_progress,
+        p_stable and (optionally) reward, one row per (method, seed, step, height, action).
       method, seed: the traced run to draw.
       heights: one row of panels per height.
     """
@@ -178,19 +182,23 @@ def fig7(trace: pd.DataFrame, method: str, seed: int, heights: tuple[int, ...] =
     missing = [h for h in heights if h not in traced]
     if missing:
         raise ValueError(f"trace has no rows for heights {missing}; traced heights: {traced}")
+    left_values = "reward" if "reward" in rows and rows["reward"].notna().all() else None
+    left_label = "reward planned on" if method != "curiosity" else "learning progress"
+    if left_values is None:
+        left_values, left_label = "learning_progress", "expected learning progress"
     fig, axes = plt.subplots(
         len(heights), 2, figsize=(11, 3.4 * len(heights)), constrained_layout=True, squeeze=False
     )
     for (left, right), height in zip(axes, heights, strict=True):
         at = rows[rows["height"] == height]
-        progress = at.pivot(index="step", columns="action", values="learning_progress")
+        progress = at.pivot(index="step", columns="action", values=left_values)
         stable = at.pivot(index="step", columns="action", values="p_stable")
         for action in progress.columns:
             left.plot(progress.index, progress[action], label=f"action {action}")
             right.plot(stable.index, stable[action], label=f"action {action}")
         right.axhline(0.5, color="black", linestyle="--", linewidth=0.8, label="_p = 0.5")
-        left.set_title(f"height {height}: learning progress (Fig. 7 left)")
-        left.set_ylabel("learning progress")
+        left.set_title(f"height {height}: {left_label} (Fig. 7 left)")
+        left.set_ylabel(left_label)
         right.set_title(f"height {height}: P(stable) (Fig. 7 right)")
         right.set_ylabel("P(stable)")
         right.set_ylim(-0.02, 1.02)

@@ -156,11 +156,13 @@ def paired_frame(metrics: pd.DataFrame, method: str, baseline: str, metric: str)
 
 
 def tables_frame(method: str, seed_ids: list[int], result: BatchResult) -> pd.DataFrame:
-    """Long table of the traced seeds' LP and P(stable) per (step from 0, height, action).
+    """Long table of the traced seeds' expected LP, P(stable) and the reward the agent plans
+    on, per (step from 0, height, action).
 
     P(stable) is NaN at height N, where nothing can be placed.
     """
     progress = np.asarray(result.tables.learning_progress)  # [seeds, steps + 1, N + 1, 6]
+    reward = np.asarray(result.tables.reward)  # [seeds, steps + 1, N + 1, 6]
     p_stable = np.asarray(result.tables.p_stable)  # [seeds, steps + 1, N, 6]
     p_stable = np.concatenate([p_stable, np.full_like(p_stable[:, :, :1], np.nan)], axis=2)
     seeds, steps, heights, actions = progress.shape
@@ -174,6 +176,7 @@ def tables_frame(method: str, seed_ids: list[int], result: BatchResult) -> pd.Da
             "action": grid[3].astype(np.int32),
             "learning_progress": progress.reshape(-1),
             "p_stable": p_stable.reshape(-1),
+            "reward": reward.reshape(-1),
         }
     )
 

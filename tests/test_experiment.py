@@ -177,3 +177,14 @@ def test_traced_seed_keeps_its_run_and_records_its_tables() -> None:
     others = np.delete(np.arange(n), s)
     np.testing.assert_array_equal(progress[1, others], progress[0, others])
     assert (p_stable >= 0).all() and (p_stable <= 1).all()
+    # the reward planned on (observed LP, the default): at the prior LP until a pair is
+    # tried, and each step changes at most the pair tried (SPEC §2; the paper's Fig. 7 left)
+    reward = traced.tables.reward[0]
+    np.testing.assert_allclose(reward[0, :n], progress[0, :n], rtol=1e-6)
+    drops = 0
+    for t in range(80):
+        s, a = batch.records.state[4, t], batch.records.action[4, t]
+        changed = np.argwhere(reward[t + 1] != reward[t])
+        assert all((h, b) == (s, a) for h, b in changed), t
+        drops += len(changed) == 1 and reward[t + 1, s, a] < reward[t, s, a]
+    assert drops > 10

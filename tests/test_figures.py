@@ -73,6 +73,8 @@ def synthetic_trace() -> pd.DataFrame:
         rows,
         columns=["method", "seed", "step", "height", "action", "learning_progress", "p_stable"],
     )
+    # the reward planned on: the observed LP, which only drops when a pair is tried
+    frame["reward"] = frame["learning_progress"] ** 0.5
     return frame.astype(
         {
             "seed": np.int32,
@@ -206,11 +208,20 @@ def test_fig7_objects(trace: pd.DataFrame) -> None:
         np.testing.assert_allclose(dashed[0].get_ydata(), [0.5, 0.5])
 
 
+def test_fig7_of_a_trace_without_rewards_draws_the_expected_progress(trace: pd.DataFrame) -> None:
+    fig = plots.fig7(trace.drop(columns="reward"), "curiosity", TRACED_SEED, heights=(2,))
+    left = fig.axes[0]
+    assert left.get_title() == "height 2: expected learning progress (Fig. 7 left)"
+    want = trace[(trace["height"] == 2) & (trace["action"] == 3)].sort_values("step")
+    (line,) = [ln for ln in left.lines if ln.get_label() == "action 3"]
+    np.testing.assert_allclose(line.get_ydata(), want["learning_progress"])
+
+
 def test_fig7_lines_carry_the_trace(trace: pd.DataFrame) -> None:
     fig = plots.fig7(trace, "curiosity", TRACED_SEED, heights=(2,))
     left, right = fig.axes
     want = trace[(trace["height"] == 2) & (trace["action"] == 3)].sort_values("step")
-    for ax, column in ((left, "learning_progress"), (right, "p_stable")):
+    for ax, column in ((left, "reward"), (right, "p_stable")):
         (line,) = [ln for ln in ax.lines if ln.get_label() == "action 3"]
         np.testing.assert_array_equal(line.get_xdata(), want["step"])
         np.testing.assert_allclose(line.get_ydata(), want[column])

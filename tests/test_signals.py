@@ -209,3 +209,12 @@ def test_fig5_refuses_an_unknown_signal_naming_the_registered_ones(tmp_path: Pat
     assert "methods='surprize' is not allowed: expected a registered signal" in done.stderr
     assert "'error_reduction'" in done.stderr and "'true_progress'" in done.stderr
     assert not any((tmp_path / "run").rglob("*")), "a refused config writes nothing"
+
+
+def test_readme_shows_the_plugin_the_tests_run() -> None:
+    readme = (ROOT / "README.md").read_text()
+    section = readme[readme.index("### Add your own signal") :]
+    code = section[section.index("```python\n") + len("```python\n") :]
+    code = code[: code.index("```")]
+    assert code == (ROOT / "tests" / "plugins" / "surprise.py").read_text()
+    assert len(code.splitlines()) < 40

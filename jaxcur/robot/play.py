@@ -168,7 +168,7 @@ class Player:
         self._init = agent.init
         self._act = jax.jit(agent.act)
         self._observe = jax.jit(agent.observe)
-        self._tables = jax.jit(tables)
+        self._tables = jax.jit(lambda state: tables(state, agent.reward))
         self.safety = SafetyMonitor(rig.arm.workspace, config.safety, config.motor)
         self.rows: list[dict] = []
         self.step = 0
