@@ -37,6 +37,7 @@ class Carry(NamedTuple):
     world: WorldState
     agent: AgentState
     t: jnp.ndarray  # [] int32, steps done
+    bad_reward: jnp.ndarray  # [] int32, the first step whose reward table was not finite; -1
 
 
 class StepRecord(NamedTuple):
@@ -154,6 +155,7 @@ def make_run(config: ExperimentConfig, method: str, trace: bool = False) -> Run:
             world=world.init(n_blocks),
             agent=agent.init(params, true_model),
             t=jnp.zeros((), jnp.int32),
+            bad_reward=jnp.full((), -1, jnp.int32),
         )
 
     def step(carry: Carry, key_t: jax.Array, params: AgentParams) -> tuple[Carry, StepRecord]:
@@ -172,7 +174,12 @@ def make_run(config: ExperimentConfig, method: str, trace: bool = False) -> Run:
             distance=distance,
             margin_error=margin_error,
         )
-        stepped = carry._replace(world=world_state, agent=agent_state, t=carry.t + 1)
+        # a signal's table that is not finite would plan on garbage: remember the first step
+        finite = jnp.all(jnp.isfinite(decision.reward))
+        bad = jnp.where((carry.bad_reward < 0) & ~finite, carry.t + 1, carry.bad_reward)
+        stepped = carry._replace(
+            world=world_state, agent=agent_state, t=carry.t + 1, bad_reward=bad
+        )
         return stepped, (record, tables(agent_state, agent.reward)) if trace else record
 
     def advance(carry: Carry, params: AgentParams, n_steps: int) -> tuple[Carry, StepRecord]:
@@ -316,9 +323,9 @@ def check_chunk(
     steps_before: int,
     n_steps: int,
 ) -> None:
-    """The numerics checks at a chunk's end, on the host (`jaxcur.numerics`): the chunk's
-    metrics are finite and every RLS inverse is still the inverse of A rebuilt from the
-    counts.
+    """The numerics checks at a chunk's end, on the host (`jaxcur.numerics`): every reward
+    table planned on was finite, the chunk's metrics are finite and every RLS inverse is
+    still the inverse of A rebuilt from the counts.
 
     Args:
       carry: the batch's carry after the chunk (seeds past len(seed_ids) are padding).
@@ -332,6 +339,7 @@ def check_chunk(
       numerics.NumericsError.
     """
     n = len(seed_ids)
+    numerics.check_reward(method, np.asarray(carry.bad_reward)[:n], seed_ids)
     named = {name: np.asarray(getattr(records, name)[:n, :n_steps]) for name in CHECKED}
     numerics.check_finite(method, named, alpha, dtype, seed_ids, first_step=steps_before + 1)
     a_inv, counts = jax.device_get((carry.agent.predictors.a_inv, carry.agent.model.counts))

@@ -1,8 +1,10 @@
 """Numerics are checked, not hoped for: host-side checks of a batch run's results.
 
-Two checks, run by `experiment.run_batch` at the end of every chunk (NumPy only, on the
+Three checks, run by `experiment.run_batch` at the end of every chunk (NumPy only, on the
 host, in float64):
 
+- `check_reward`: every reward table a seed planned on was finite (the engine keeps, per
+  seed, the first step where it was not; a signal of one's own is the usual cause).
 - `check_finite`: every metric (distance, margin error) is finite.
 - `check_precision`: the RLS inverse A_s^-1 kept by Sherman-Morrison is still an inverse.
   A_s is not stored, but it is exactly reconstructable from the transition counts
@@ -129,6 +131,24 @@ def check_finite(
     raise NumericsError(
         f"{method}: {name}={value} at seed {_seed_name(seed_ids, seed)}, step "
         f"{first_step + step} with {settings(alpha, dtype)}: {_advice(dtype)}"
+    )
+
+
+def check_reward(method: str, first_bad: np.ndarray, seed_ids: Sequence[int] | None = None) -> None:
+    """Raises NumericsError if a seed planned on a reward table with a non-finite entry.
+
+    Args:
+      first_bad: per seed, the first step (from 1) whose reward table was not finite, or -1.
+    """
+    bad = np.flatnonzero(np.asarray(first_bad) >= 0)
+    if not bad.size:
+        return
+    seed = int(bad[np.argmin(np.asarray(first_bad)[bad])])
+    raise NumericsError(
+        f"{method}: the reward table of signal {method!r} held a non-finite value at seed "
+        f"{_seed_name(seed_ids, seed)}, step {int(first_bad[seed])}: the planner cannot act "
+        "on it; a signal's table must be finite for every pair (NaN or inf from its own "
+        "state or from the learner)"
     )
 
 

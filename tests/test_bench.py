@@ -78,3 +78,29 @@ def test_wrong_type_or_unknown_key_is_rejected_at_compose(
     assert named in output
     assert "Traceback" not in output
     assert not (tmp_path / "bench.json").exists()
+
+
+def test_bench_measures_any_signal_against_curiosity() -> None:
+    """A plug-in signal is benchmarked like a built-in (no NumPy reference: shown as —), and
+    each case's throughput is given relative to curiosity's at the same seed count."""
+    from jaxcur import benchmark
+
+    rows = benchmark.run(
+        methods=["curiosity", "surprise"],
+        seeds=[8],
+        steps=20,
+        dtype="float32",
+        repeats=1,
+        reference_steps=20,
+        devices=None,
+        plugins=["tests.plugins.surprise"],
+        log=lambda line: None,
+    )
+    curiosity, surprise = rows
+    assert surprise["method"] == "surprise" and surprise["reference_seed_steps_per_s"] is None
+    assert surprise["speedup"] is None and curiosity["speedup"] > 0
+    assert curiosity["vs_curiosity"] == 1.0
+    ratio = surprise["seed_steps_per_s"] / curiosity["seed_steps_per_s"]
+    assert surprise["vs_curiosity"] == ratio
+    table = benchmark.table(rows)
+    assert "| surprise | 8 | 20 |" in table and "| — | — |" in table

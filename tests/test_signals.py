@@ -218,3 +218,24 @@ def test_readme_shows_the_plugin_the_tests_run() -> None:
     code = code[: code.index("```")]
     assert code == (ROOT / "tests" / "plugins" / "surprise.py").read_text()
     assert len(code.splitlines()) < 40
+
+
+def _broken(config: AgentConfig) -> signals.Signal:
+    """A signal whose table turns NaN once five transitions have been seen."""
+
+    def table(learner: signals.Learner) -> jnp.ndarray:
+        seen = jnp.sum(learner.model.counts)
+        return jnp.where(seen >= 5, jnp.nan, 1.0) * jnp.ones(learner.model.counts.shape)
+
+    return signals.expected(table)
+
+
+def test_a_non_finite_reward_table_stops_the_run_naming_the_step() -> None:
+    from jaxcur.numerics import NumericsError
+
+    signals.register("broken", _broken, kind="expected", cite="a test's NaN signal")
+    config = ExperimentConfig(
+        world=WorldConfig(n_blocks=3), methods=("broken",), seeds=3, steps=12, chunk=12
+    )
+    with pytest.raises(NumericsError, match=r"'broken' held a non-finite value at seed 0, step 6"):
+        run_batch(config, "broken", progress=False)

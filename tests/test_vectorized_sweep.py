@@ -48,3 +48,23 @@ def test_bad_grid_is_rejected_by_name(grid: dict, named: str) -> None:
     with pytest.raises(ConfigError) as error:
         sweep.grid_points(CONFIG, grid)
     assert named in str(error.value)
+
+
+def test_a_point_of_a_signal_sweep_equals_its_separate_run() -> None:
+    """Any registered signal sweeps: kl keeps a state of its own, batched per grid point."""
+    config = dataclasses.replace(CONFIG, methods=("kl",), steps=30)
+    points = sweep.grid_points(config, {"alpha": [0.5, 2.0], "transition_lr": [None, 0.2]})
+    table = sweep.run_grid(config, "kl", points, progress=False)
+    point = points[-1]
+    alone = run_batch(
+        dataclasses.replace(config, agent=dataclasses.replace(config.agent, **point)),
+        "kl",
+        progress=False,
+    )
+    rows = table[
+        (table["alpha"] == point["alpha"]) & (table["transition_lr"] == point["transition_lr"])
+    ]
+    np.testing.assert_array_equal(
+        rows.sort_values("seed")["final_distance"], alone.records.distance[:, -1]
+    )
+    assert set(table["method"]) == {"kl"}

@@ -245,6 +245,8 @@ class Player:
             agent_state, decision = self._act(
                 noise, self.agent_state, jnp.asarray(available), self.params
             )
+            if not np.isfinite(np.asarray(decision.reward)).all():
+                numerics.check_reward(f"play {cfg.method}", np.array([k + 1]), [cfg.seed])
             chosen = (int(decision.state), int(decision.action))
             ranked = rank_pairs(np.asarray(decision.q), available, chosen, rng)
             planned = self._tables(agent_state)

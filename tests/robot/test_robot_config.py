@@ -86,19 +86,13 @@ def test_good_values_are_kept() -> None:
     assert FaultConfig().kinds == FAULT_KINDS
 
 
+def _play(*args: str) -> subprocess.CompletedProcess:
+    command = [sys.executable, str(ROOT / "experiments" / "play.py"), *args]
+    return subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=300)
+
+
 def test_play_names_a_bad_safety_value_before_any_work(tmp_path: Path) -> None:
-    done = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "experiments" / "play.py"),
-            "safety.margin=abc",
-            f"hydra.run.dir={tmp_path}",
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    done = _play("safety.margin=abc", f"hydra.run.dir={tmp_path}")
     output = done.stdout + done.stderr
     assert done.returncode == 2, output
     assert "safety.margin='abc' is not allowed" in output
@@ -120,14 +114,7 @@ def test_play_names_a_bad_safety_value_before_any_work(tmp_path: Path) -> None:
 def test_play_refuses_a_method_it_cannot_run_before_any_work(
     tmp_path: Path, override: str, named: str
 ) -> None:
-    command = [sys.executable, str(ROOT / "experiments" / "play.py"), override]
-    done = subprocess.run(
-        [*command, f"hydra.run.dir={tmp_path}"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    done = _play(override, f"hydra.run.dir={tmp_path}")
     output = done.stdout + done.stderr
     assert done.returncode == 2, output
     assert named in output and "Traceback" not in output
