@@ -12,6 +12,7 @@ seeds: [1, 64, 256, 1024, 4096]
 steps: 1000
 dtype: float32
 repeats: 3          # timed runs per case; the median is reported
+rounds: 1           # measure every case this often, the cases alternating; the median is reported
 reference_steps: 1000  # steps of the NumPy reference, on one seed
 devices: null       # CPU devices to spread the seeds over; null = one per core
 quick: false        # true: a CI-sized run (curiosity, 64 seeds, 100 steps)

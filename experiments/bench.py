@@ -56,6 +56,7 @@ class BenchSchema:
     # true or false.
     quick: Any = False
     plugins: list[str] = field(default_factory=list)
+    rounds: int = 1  # measure every case this often, alternating; report the median
 
 
 ConfigStore.instance().store(name="bench_schema", node=BenchSchema)
@@ -80,7 +81,7 @@ def parse(cfg: DictConfig) -> dict:
         _fail("seeds", seeds, "expected a non-empty list of integers >= 1")
     if len(set(seeds)) != len(seeds):
         _fail("seeds", seeds, "expected each seed count at most once")
-    for key in ("steps", "repeats", "reference_steps"):
+    for key in ("steps", "repeats", "reference_steps", "rounds"):
         _check_int(key, raw[key], 1)
     if raw["dtype"] not in DTYPES:
         _fail("dtype", raw["dtype"], f"expected one of {list(DTYPES)}")

@@ -138,25 +138,43 @@ def run(
     reference_steps: int,
     devices: int | None,
     plugins: list[str] | tuple[str, ...] = (),
+    rounds: int = 1,
     log: Any = print,
 ) -> list[dict[str, Any]]:
     """Every (method, seeds) case, with the reference rate and speedup added, and each
     case's throughput relative to curiosity's at the same seeds (`vs_curiosity`) when
-    curiosity is measured too."""
-    rows = []
+    curiosity is measured too.
+
+    With `rounds` > 1 every case is measured that many times, the cases alternating (round 1
+    of every case, then round 2, ...), and a case reports the median over its rounds (each
+    round's figure in `rounds_seed_steps_per_s`): on a shared machine whose speed drifts,
+    the cases are then compared at the same moments.
+    """
+    refs = {}
     for method in methods:
-        ref = reference_rate(method, reference_steps, dtype)
+        refs[method] = ref = reference_rate(method, reference_steps, dtype)
         log(f"{method}: NumPy reference " + ("none" if ref is None else f"{ref:,.0f} seed-steps/s"))
-        for n in seeds:
-            case = Case(method, n, steps, dtype, repeats, devices, tuple(plugins))
-            row = measure_in_child(case)
-            row["reference_seed_steps_per_s"] = ref
-            row["speedup"] = None if ref is None else row["seed_steps_per_s"] / ref
-            log(
-                f"{method} x {n} seeds: {row['seed_steps_per_s']:,.0f} seed-steps/s, "
-                f"compile {row['compile_s']:.1f} s, peak {row['peak_rss_mb']:,.0f} MB"
-            )
-            rows.append(row)
+    measured: dict[tuple[str, int], list[dict[str, Any]]] = {}
+    for round_ in range(rounds):
+        for method in methods:
+            for n in seeds:
+                case = Case(method, n, steps, dtype, repeats, devices, tuple(plugins))
+                row = measure_in_child(case)
+                measured.setdefault((method, n), []).append(row)
+                log(
+                    f"round {round_ + 1}/{rounds}: {method} x {n} seeds: "
+                    f"{row['seed_steps_per_s']:,.0f} seed-steps/s, compile "
+                    f"{row['compile_s']:.1f} s, peak {row['peak_rss_mb']:,.0f} MB"
+                )
+    rows = []
+    for (method, _), runs in measured.items():
+        rates = [r["seed_steps_per_s"] for r in runs]
+        row = dict(runs[rates.index(sorted(rates)[(len(rates) - 1) // 2])])  # a median round
+        row["seed_steps_per_s"] = statistics.median(rates)
+        row["rounds_seed_steps_per_s"] = rates
+        row["reference_seed_steps_per_s"] = ref = refs[method]
+        row["speedup"] = None if ref is None else row["seed_steps_per_s"] / ref
+        rows.append(row)
     curiosity = {r["seeds"]: r["seed_steps_per_s"] for r in rows if r["method"] == "curiosity"}
     for row in rows:
         base = curiosity.get(row["seeds"])
