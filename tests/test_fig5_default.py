@@ -7,6 +7,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from jaxcur import results
 from tests.test_fig5 import fig5
 
 
@@ -20,3 +21,9 @@ def test_default_run_orders_curiosity_optimistic_random(tmp_path: Path) -> None:
     curiosity, optimistic, random = (final.loc[m] for m in ("curiosity", "optimistic", "random"))
     assert curiosity["distance_hi"] < optimistic["distance_lo"]
     assert optimistic["distance_hi"] < random["distance_lo"]
+    # the paper's early claim, paired over the shared seeds (SPEC §2: to about step 60)
+    metrics = pd.read_parquet(tmp_path / "metrics.parquet")
+    paired = results.paired_frame(metrics, "curiosity", "optimistic", "distance")
+    paired = paired.set_index("step")
+    assert (paired.loc[10:40, "lo"] > 0).all(), "optimistic should lead early"
+    assert (paired.loc[150:, "hi"] < 0).all(), "curiosity should lead for good"
