@@ -146,6 +146,9 @@ def make_run(config: ExperimentConfig, method: str, trace: bool = False) -> Run:
     n_blocks, dtype = config.world.n_blocks, config.dtype
     agent = make_agent(n_blocks, config.agent, method, dtype)
 
+    def agent_tables(state: AgentState) -> Tables:
+        return tables(state, agent.reward)
+
     def init(key: jax.Array, params: AgentParams) -> Carry:
         key_model, key_steps = split_seed_key(key)
         true_model = world.sample_true_model(key_model, n_blocks, dtype)
@@ -180,7 +183,7 @@ def make_run(config: ExperimentConfig, method: str, trace: bool = False) -> Run:
         stepped = carry._replace(
             world=world_state, agent=agent_state, t=carry.t + 1, bad_reward=bad
         )
-        return stepped, (record, tables(agent_state, agent.reward)) if trace else record
+        return stepped, (record, agent_tables(agent_state)) if trace else record
 
     def advance(carry: Carry, params: AgentParams, n_steps: int) -> tuple[Carry, StepRecord]:
         """`n_steps` more steps; steps past `config.steps` leave the carry as it is, so every
@@ -209,9 +212,7 @@ def make_run(config: ExperimentConfig, method: str, trace: bool = False) -> Run:
         initial = jnp.stack(evaluate(carry.agent, carry.true_model))
         return initial, advance(carry, params, config.steps)[1]
 
-    return Run(
-        init=init, advance=advance, run=run, tables=lambda state: tables(state, agent.reward)
-    )
+    return Run(init=init, advance=advance, run=run, tables=agent_tables)
 
 
 class BatchResult(NamedTuple):

@@ -125,10 +125,14 @@ def true_margin(true_model: jnp.ndarray, s: jnp.ndarray, a: jnp.ndarray) -> jnp.
     return jnp.sum(jnp.where(pair, margins(true_model), 0.0))
 
 
+def flip_probability(margin: jnp.ndarray) -> jnp.ndarray:
+    """The probability that the label sign(m) is flipped, clip((1 - |m|)/2, 0, 1/2) (SPEC §1)."""
+    return jnp.clip((1.0 - jnp.abs(margin)) / 2.0, 0.0, 0.5)
+
+
 def outcome_label(margin: jnp.ndarray, flip_noise: jnp.ndarray) -> jnp.ndarray:
-    """The stable label: sign(m) (sign(0) = +1) flipped with prob. clip((1 - |m|)/2, 0, 1/2)."""
-    flip_prob = jnp.clip((1.0 - jnp.abs(margin)) / 2.0, 0.0, 0.5)
-    return (margin >= 0) != (flip_noise < flip_prob)
+    """The stable label: sign(m) (sign(0) = +1) flipped with `flip_probability(m)`."""
+    return (margin >= 0) != (flip_noise < flip_probability(margin))
 
 
 def step(

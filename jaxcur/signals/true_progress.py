@@ -21,7 +21,7 @@ from jaxcur import rls
 from jaxcur.config import N_ACTIONS, AgentConfig, ConfigError
 from jaxcur.ops import ordered_sum
 from jaxcur.signals.base import Context, Learner, Signal, register, with_absorbing_row
-from jaxcur.world import margins
+from jaxcur.world import flip_probability, margins
 
 
 class Truth(NamedTuple):
@@ -36,7 +36,7 @@ def table(learner: Learner, truth: Truth) -> jnp.ndarray:
     g = a_inv[:, :N_ACTIONS, :] + a_inv[:, N_ACTIONS:, :]  # [N, 6, 7]
     v = jnp.diagonal(g[:, :, :N_ACTIONS], axis1=1, axis2=2) + g[:, :, N_ACTIONS]  # x_a . g
     m_hat, m_true = margins(w), margins(u)  # [N, 6]
-    p_flip = jnp.clip((1.0 - jnp.abs(m_true)) / 2.0, 0.0, 0.5)
+    p_flip = flip_probability(m_true)
     mean_y = (1.0 - 2.0 * p_flip) * jnp.where(m_true >= 0, 1.0, -1.0)
     mean_e = mean_y - m_hat
     mean_e2 = 1.0 - 2.0 * m_hat * mean_y + m_hat * m_hat
