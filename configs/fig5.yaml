@@ -17,7 +17,8 @@ chunk: 250          # steps per jitted scan call (the progress bar ticks once a 
 trace_seeds: [0]    # seeds whose per-step LP and P(stable) tables go to trace.parquet (Fig. 7)
 plugins: []         # modules to import first: signals of your own (README: Add your own signal)
 world:
-  n_blocks: 8       # N: placement heights 0..N-1, states 0..N
+  n_blocks: 8       # N blocks; with max_height null, placement heights 0..N-1, states 0..N
+  max_height: null  # towers stop at this height (null = n_blocks); placement heights 0..max_height-1
 agent:
   alpha: 1.0        # RLS regularizer (paper: 1)
   gamma: 0.9        # LSPI discount (paper: 0.9)

@@ -19,6 +19,7 @@ dtype: float32
 chunk: 250
 world:
   n_blocks: 8
+  max_height: null  # towers stop at this height (null = n_blocks); placement heights 0..max_height-1
 agent:
   reward: observed  # observed (LP realised at the last try; SPEC §2) | expected (recomputed)
   lspi_max_iter: 50

@@ -40,7 +40,7 @@ from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from jaxcur import launch, plots, results, signals, store
+from jaxcur import launch, plots, results, signals, stats, store
 from jaxcur.config import ConfigError, ExperimentConfig, check_bool
 from jaxcur.devices import use_host_cores
 from jaxcur.experiment import run_batch
@@ -55,6 +55,7 @@ log = logging.getLogger("fig5")
 @dataclass
 class WorldSchema:
     n_blocks: int = 8
+    max_height: Optional[int] = None  # noqa: UP045 (OmegaConf needs typing.Optional)
 
 
 @dataclass
@@ -64,6 +65,12 @@ class AgentSchema:
     transition_lr: Optional[float] = None  # noqa: UP045 (OmegaConf needs typing.Optional)
     reward: str = "observed"
     lspi_max_iter: int = 50
+
+
+@dataclass
+class ObjectiveSchema:
+    metric: str = "final_distance"
+    method: Optional[str] = None  # noqa: UP045 (OmegaConf needs typing.Optional)
 
 
 @dataclass
@@ -80,21 +87,69 @@ class Fig5Schema:
     plugins: list[str] = field(default_factory=list)
     progress: Any = True  # checked as exactly true/false by `parse` (bool would take 'yes')
     cores: Optional[int] = None  # noqa: UP045 (OmegaConf needs typing.Optional)
+    objective: ObjectiveSchema = field(default_factory=ObjectiveSchema)
 
 
 ConfigStore.instance().store(name="fig5_schema", node=Fig5Schema)
 
 
-def parse(cfg: DictConfig) -> tuple[ExperimentConfig, bool, int | None]:
-    """The typed config, the progress flag and the core count; raises ConfigError on any
-    bad value."""
+OBJECTIVES = ("final_distance", "distance_auc")
+
+
+@dataclass(frozen=True)
+class Objective:
+    """What the entry point returns (an Optuna search minimises it): the mean over seeds of
+    `method`'s final distance, or of its distance's area under the curve over steps 1..T."""
+
+    metric: str
+    method: str
+
+    @classmethod
+    def of(cls, raw: dict, methods: tuple[str, ...]) -> Objective:
+        metric, method = raw.get("metric"), raw.get("method")
+        if metric not in OBJECTIVES:
+            raise ConfigError(
+                f"objective.metric={metric!r} is not allowed: expected one of {list(OBJECTIVES)}"
+            )
+        if method is None:
+            if len(methods) != 1:
+                raise ConfigError(
+                    f"objective.method=null needs one method, but methods={list(methods)}: "
+                    "name the method whose objective to return"
+                )
+            method = methods[0]
+        if method not in methods:
+            raise ConfigError(
+                f"objective.method={method!r} is not allowed: expected one of the run's "
+                f"methods {list(methods)}"
+            )
+        return cls(metric, method)
+
+    def value(self, curves: pd.DataFrame) -> float:
+        """From the run's curves (mean over seeds per step): the final mean, or the area
+        under the mean curve over steps 1..T (= the mean of the seeds' areas)."""
+        rows = curves[(curves["method"].astype(str) == self.method) & (curves["step"] >= 1)]
+        rows = rows.sort_values("step")
+        if self.metric == "final_distance":
+            return float(rows["distance_mean"].iloc[-1])
+        return float(stats.auc(rows["distance_mean"].to_numpy(), rows["step"].to_numpy()))
+
+
+def parse(cfg: DictConfig) -> tuple[ExperimentConfig, bool, int | None, Objective]:
+    """The typed config, the progress flag, the core count and the objective; raises
+    ConfigError on any bad value."""
     raw = OmegaConf.to_container(cfg, resolve=True)
     progress = raw.pop("progress", True)
     check_bool("progress", progress)
     cores = raw.pop("cores", None)
     if cores is not None and (isinstance(cores, bool) or not isinstance(cores, int) or cores < 1):
         raise ConfigError(f"cores={cores!r} is not allowed: expected an integer >= 1 or null")
-    return ExperimentConfig.from_dict(raw), progress, cores
+    objective = raw.pop("objective", None) or {"metric": "final_distance", "method": None}
+    config = ExperimentConfig.from_dict(raw)
+    methods = tuple(config.methods)
+    if objective.get("method") is None and len(methods) > 1:  # a plain multi-method run
+        objective = {**objective, "method": plots.default_method(list(methods))}
+    return config, progress, cores, Objective.of(objective, methods)
 
 
 def use_cores(cores: int | None) -> None:
@@ -174,20 +229,26 @@ def run(
 
 
 @hydra.main(version_base="1.3", config_path="../configs", config_name="fig5")
-def main(cfg: DictConfig) -> None:
+def main(cfg: DictConfig) -> float | None:
+    """Runs the job; returns its objective (`Objective`: what an Optuna search minimises),
+    or None for a multirun job that failed (the search records the trial as failed)."""
     logging.getLogger("jax._src.xla_bridge").setLevel(logging.WARNING)  # no TPU-probe noise
     with launch.job():
         try:
-            config, progress, cores = parse(cfg)
+            config, progress, cores, objective = parse(cfg)
         except ConfigError as error:
             launch.stop(f"bad config: {error}")
         use_cores(cores)  # one CPU device per core (or `cores` of them); seeds split over them
         hydra_config = HydraConfig.get()
         out_dir = Path(hydra_config.runtime.output_dir)
         try:
-            run(config, out_dir, progress, list(hydra_config.overrides.task))
+            curves = run(config, out_dir, progress, list(hydra_config.overrides.task))
         except (store.RunRefusedError, store.CorruptRunError, NumericsError) as error:
             launch.stop(str(error))
+        value = objective.value(curves)
+        log.info("objective: %s of %s = %.6g", objective.metric, objective.method, value)
+        return value
+    return None
 
 
 if __name__ == "__main__":

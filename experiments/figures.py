@@ -58,7 +58,8 @@ def fail(message: str) -> int:
 
 
 def n_blocks_of(config_path: Path) -> int:
-    """N from the run's config.yaml; raises ValueError naming the file on a bad one."""
+    """The placement heights H of the run's world (config.yaml: world.max_height, else
+    world.n_blocks); raises ValueError naming the file on a bad one."""
     try:
         config = yaml.safe_load(config_path.read_text())
     except (OSError, yaml.YAMLError) as error:
@@ -67,7 +68,10 @@ def n_blocks_of(config_path: Path) -> int:
     n_blocks = world.get("n_blocks") if isinstance(world, dict) else None
     if not isinstance(n_blocks, int) or isinstance(n_blocks, bool) or n_blocks < 1:
         raise ValueError(f"{config_path} has no valid world.n_blocks (got {n_blocks!r})")
-    return n_blocks
+    max_height = world.get("max_height")
+    return (
+        max_height if isinstance(max_height, int) and not isinstance(max_height, bool) else n_blocks
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -77,12 +81,12 @@ def main(argv: list[str] | None = None) -> int:
         return fail(f"run directory {run_dir} does not exist")
 
     # Imported here, not at the top: matplotlib loads slowly, and usage errors stay instant.
-    from jaxcur import plots, results, store
+    from jaxcur import compare, plots, results, stats, store
 
     try:
-        marker = store.verify(run_dir)
+        marker = compare.open_run(run_dir, "figures.py")
     except store.CorruptRunError as error:
-        return fail(f"{error}; figures are drawn from finished runs only")
+        return fail(str(error))
     if marker["kind"] != "fig5":
         print(f"note: {run_dir} is a {marker['kind']} run: {NOT_DRAWN.get(marker['kind'], '')}")
         return 0
@@ -95,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     outputs = {}
 
     try:
-        stages = plots.developmental_stages(metrics, n_blocks, window=args.window)
+        stages = stats.stage_shares(metrics, n_blocks, window=args.window)
         outputs["fig6.png"] = plots.fig6(stages, n_blocks)
     except ValueError as error:
         return fail(f"{metrics_path}: {error}")

@@ -66,7 +66,8 @@ def check_bool(key: str, value: Any) -> None:
 class WorldConfig:
     """The simulated block-world (SPEC §1)."""
 
-    n_blocks: int = 8  # N: heights 0..N, placement heights 0..N-1
+    n_blocks: int = 8  # N blocks
+    max_height: int | None = None  # H: towers stop at H; states 0..H, placements 0..H-1; None = N
 
     def __post_init__(self) -> None:
         _check_int("world.n_blocks", self.n_blocks, 2)
@@ -77,6 +78,20 @@ class WorldConfig:
                 f"expected an integer in [2, {MAX_BLOCKS}]: the compile time grows with it "
                 f"(measured 15 s at 8, 45 s at 16, 86 s at 24, 280-410 s at 32 blocks)",
             )
+        if self.max_height is not None and (
+            not _is_int(self.max_height) or not 2 <= self.max_height <= self.n_blocks
+        ):
+            _fail(
+                "world.max_height",
+                self.max_height,
+                f"expected null (= world.n_blocks) or an integer in [2, {self.n_blocks}] "
+                f"(world.n_blocks={self.n_blocks})",
+            )
+
+    @property
+    def heights(self) -> int:
+        """H, the number of placement heights: max_height, or n_blocks if it is None."""
+        return self.n_blocks if self.max_height is None else self.max_height
 
 
 @dataclasses.dataclass(frozen=True)

@@ -33,7 +33,7 @@ class Carry(NamedTuple):
     """The scan carry for one seed."""
 
     key: jax.Array  # [] typed key, root of the per-step keys
-    true_model: jnp.ndarray  # [N, 7], u
+    true_model: jnp.ndarray  # [H, 7], u (H = world.max_height, default N; SPEC §1)
     world: WorldState
     agent: AgentState
     t: jnp.ndarray  # [] int32, steps done
@@ -54,9 +54,9 @@ class StepRecord(NamedTuple):
 class Tables(NamedTuple):
     """What the agent believes after a step, for the paper's Fig. 7 (recorded on request)."""
 
-    learning_progress: jnp.ndarray  # [N+1, 6], expected LP of every pair, Eq. (4)
-    p_stable: jnp.ndarray  # [N, 6], predicted P(stable) of every pair
-    reward: jnp.ndarray  # [N+1, 6], the signal's table R the agent plans on next
+    learning_progress: jnp.ndarray  # [H+1, 6], expected LP of every pair, Eq. (4)
+    p_stable: jnp.ndarray  # [H, 6], predicted P(stable) of every pair
+    reward: jnp.ndarray  # [H+1, 6], the signal's table R the agent plans on next
 
 
 def tables(agent: AgentState, reward: Callable[[AgentState], jnp.ndarray]) -> Tables:
@@ -106,29 +106,36 @@ def step_key(key_steps: jax.Array, t: jnp.ndarray) -> jax.Array:
     return jax.random.fold_in(key_steps, t)
 
 
-def step_noise(key_t: jax.Array, n_blocks: int, dtype: str) -> tuple[WorldNoise, jnp.ndarray]:
-    """All of one step's draws from its key: the world's, and the agent's selection noise
-    [(N+1)*6].
+def step_noise(
+    key_t: jax.Array, n_blocks: int, dtype: str, max_height: int | None = None
+) -> tuple[WorldNoise, jnp.ndarray]:
+    """All of one step's draws from its key: the world's (N blocks), and the agent's
+    selection noise [(H+1)*6], H = `max_height` (default N; SPEC §1).
 
     One call to the generator per step: on CPU each call is a rolled threefry loop, so
     fewer, larger calls are much faster than one per field.
     """
+    n_heights = n_blocks if max_height is None else max_height
     n_world = world.noise_size(n_blocks)
-    size = n_world + (n_blocks + 1) * N_ACTIONS
+    size = n_world + (n_heights + 1) * N_ACTIONS
     uniform = jax.random.uniform(key_t, (size,), dtype)
     return world.noise_from_uniform(uniform[:n_world], n_blocks), uniform[n_world:]
 
 
-def replay_draws(key: jax.Array, n_blocks: int, steps: int, dtype: str) -> dict[str, np.ndarray]:
-    """Every draw seed `key` makes in `steps` steps, as host arrays for `reference.run`."""
+def replay_draws(
+    key: jax.Array, n_blocks: int, steps: int, dtype: str, max_height: int | None = None
+) -> dict[str, np.ndarray]:
+    """Every draw seed `key` makes in `steps` steps, as host arrays for `reference.run`
+    (the true model is [H, 7], H = `max_height`, default N)."""
+    n_heights = n_blocks if max_height is None else max_height
     key_model, key_steps = split_seed_key(key)
-    noise, select_noise = jax.vmap(lambda t: step_noise(step_key(key_steps, t), n_blocks, dtype))(
-        jnp.arange(steps)
-    )
+    noise, select_noise = jax.vmap(
+        lambda t: step_noise(step_key(key_steps, t), n_blocks, dtype, max_height)
+    )(jnp.arange(steps))
     draws = {f"{name}_noise": np.asarray(value) for name, value in noise._asdict().items()}
     return draws | {
         "select_noise": np.asarray(select_noise),
-        "true_model": np.asarray(world.sample_true_model(key_model, n_blocks, dtype)),
+        "true_model": np.asarray(world.sample_true_model(key_model, n_heights, dtype)),
     }
 
 
@@ -143,15 +150,16 @@ def make_run(config: ExperimentConfig, method: str, trace: bool = False) -> Run:
 
     With `trace`, each step's record is (StepRecord, Tables) instead of a StepRecord.
     """
-    n_blocks, dtype = config.world.n_blocks, config.dtype
-    agent = make_agent(n_blocks, config.agent, method, dtype)
+    n_blocks, max_height, dtype = config.world.n_blocks, config.world.max_height, config.dtype
+    n_heights = config.world.heights  # H: the agent's placement heights (SPEC §1)
+    agent = make_agent(n_heights, config.agent, method, dtype)
 
     def agent_tables(state: AgentState) -> Tables:
         return tables(state, agent.reward)
 
     def init(key: jax.Array, params: AgentParams) -> Carry:
         key_model, key_steps = split_seed_key(key)
-        true_model = world.sample_true_model(key_model, n_blocks, dtype)
+        true_model = world.sample_true_model(key_model, n_heights, dtype)
         return Carry(
             key=key_steps,
             true_model=true_model,
@@ -162,8 +170,8 @@ def make_run(config: ExperimentConfig, method: str, trace: bool = False) -> Run:
         )
 
     def step(carry: Carry, key_t: jax.Array, params: AgentParams) -> tuple[Carry, StepRecord]:
-        noise, select_noise = step_noise(key_t, n_blocks, dtype)
-        available = world.available_transitions(carry.world)
+        noise, select_noise = step_noise(key_t, n_blocks, dtype, max_height)
+        available = world.available_transitions(carry.world, max_height)
         agent_state, decision = agent.act(select_noise, carry.agent, available, params)
         s, a = decision.state, decision.action
         world_state, outcome = world.step(noise, carry.world, s, a, carry.true_model)

@@ -69,7 +69,9 @@ class FailedJobs(Callback):
     """Hydra callback: after a multirun, lists the jobs that failed and exits 1."""
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
-        shutil.rmtree(Path(config.hydra.sweep.dir) / FAILED_DIR, ignore_errors=True)
+        sweep_dir = Path(config.hydra.sweep.dir)
+        shutil.rmtree(sweep_dir / FAILED_DIR, ignore_errors=True)
+        sweep_dir.mkdir(parents=True, exist_ok=True)  # a sweeper's storage may live there
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         folder = Path(config.hydra.sweep.dir) / FAILED_DIR
@@ -81,5 +83,14 @@ class FailedJobs(Callback):
             return
         lines = [f"{len(records)} job(s) of this multirun failed:"]
         lines += [f"  job {r['job']} ({' '.join(r['overrides'])}): {r['error']}" for r in records]
+        if is_search(config):  # a search records them as failed trials and goes on
+            lines.append("(recorded as failed trials of the study; the search went on)")
+            print("\n".join(lines), file=sys.stderr)
+            return
         print("\n".join(lines), file=sys.stderr)
         sys.exit(1)
+
+
+def is_search(config: DictConfig) -> bool:
+    """Whether the multirun is an Optuna search (hydra/sweeper=optuna)."""
+    return "optuna" in str(config.hydra.sweeper.get("_target_", "")).lower()

@@ -78,48 +78,11 @@ def default_method(methods: list[str]) -> str:
     return "curiosity" if "curiosity" in methods else methods[0]
 
 
-def developmental_stages(metrics: pd.DataFrame, n_blocks: int, window: int = 1) -> pd.DataFrame:
-    """Share of placements at each height per method and step, over seeds (paper Fig. 6).
-
-    Args:
-      metrics: rows of `results.metrics_frame` (columns method, seed, step, state, ...).
-      n_blocks: N; the placement heights are 0..N-1.
-      window: width of a centered rolling mean along the steps of each method (1: none).
-
-    Returns:
-      Columns method, step and h0..h{N-1}; each row's shares sum to 1.
-    """
-    if window < 1:
-        raise ValueError(f"window={window} is not allowed: expected an integer >= 1")
-    heights = [f"h{h}" for h in range(n_blocks)]
-    states = metrics["state"].to_numpy()
-    if len(states) and (states.min() < 0 or states.max() >= n_blocks):
-        raise ValueError(
-            f"states range over {states.min()}..{states.max()}, outside 0..{n_blocks - 1}"
-            f" for n_blocks={n_blocks}"
-        )
-    frames = []
-    names = metrics["method"].astype(str)
-    for method in method_order(metrics["method"]):
-        rows = metrics[names == method]
-        counts = pd.crosstab(rows["step"].to_numpy(), rows["state"].to_numpy())
-        counts = counts.reindex(columns=range(n_blocks), fill_value=0).sort_index()
-        shares = counts.div(counts.sum(axis=1), axis=0)
-        if window > 1:
-            shares = shares.rolling(window, center=True, min_periods=1).mean()
-        shares.columns = heights
-        frame = pd.DataFrame({"method": method, "step": shares.index.astype(int)})
-        frames.append(pd.concat([frame, shares.reset_index(drop=True)], axis=1))
-    if not frames:
-        return pd.DataFrame(columns=["method", "step", *heights])
-    return pd.concat(frames, ignore_index=True)
-
-
 def fig6(stages: pd.DataFrame, n_blocks: int) -> Figure:
     """Developmental stages: share of placements at each height over steps, a panel a method.
 
     Args:
-      stages: rows of `developmental_stages` (paper Fig. 6).
+      stages: rows of `jaxcur.stats.stage_shares` (paper Fig. 6).
       n_blocks: N; one stacked band per height 0..N-1.
     """
     heights = [f"h{h}" for h in range(n_blocks)]
@@ -413,26 +376,98 @@ def best_worst_curves(
     return fig
 
 
-def paired(table: pd.DataFrame, until: int | None = None) -> Figure:
-    """Paired differences `method - baseline` per step with their 95% band, one panel a
-    metric (rows of `results.paired_frame` with a `metric` column); below 0: method ahead.
+def _style(label: str, index: int) -> dict:
+    """A group's line style: its method's (METHOD_STYLE) where the label starts with one."""
+    method = label.split(" ")[0]
+    style = dict(METHOD_STYLE.get(method, {}))
+    style.setdefault("color", plt.get_cmap("tab10")(index % 10))
+    style["label"] = label
+    return style
 
-    Args:
-      until: draw steps 1..until only (None: all).
-    """
-    metrics = list(pd.unique(table["metric"]))
-    fig, axes = plt.subplots(1, len(metrics), figsize=(5.5 * len(metrics), 4), squeeze=False)
-    comparison = str(table["comparison"].iloc[0]) if "comparison" in table else "difference"
-    for ax, metric in zip(axes[0], metrics, strict=True):
-        rows = table[table["metric"] == metric]
-        if until is not None:
-            rows = rows[rows["step"] <= until]
+
+def _grid(n: int, width: float = 4.6, height: float = 3.6) -> tuple[Figure, list]:
+    cols = min(n, 4)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(width * cols, height * rows), squeeze=False, constrained_layout=True
+    )
+    flat = list(axes.ravel())
+    for ax in flat[n:]:
+        ax.set_visible(False)
+    return fig, flat[:n]
+
+
+def compare_curves(bands: pd.DataFrame, metric: str) -> Figure:
+    """Mean curve per group with its 95% bootstrap band (rows of `compare.curve_bands`)."""
+    fig, ax = plt.subplots(figsize=(8, 4.6), constrained_layout=True)
+    for index, (group, rows) in enumerate(bands.groupby("group", sort=False)):
+        style = _style(str(group), index)
+        ax.plot(rows["step"], rows["mean"], **style)
+        ax.fill_between(rows["step"], rows["lo"], rows["hi"], color=style["color"], alpha=0.2, lw=0)
+    ax.set_xscale("log")
+    ax.set_xlabel("step (log)")
+    ax.set_ylabel(metric)
+    ax.set_title(f"{metric}: mean over seeds, 95% bootstrap band")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.15), ncol=2)
+    return fig
+
+
+def paired_differences(curves: pd.DataFrame, metric: str) -> Figure:
+    """One panel a pair: `group - baseline` per step with its 95% bootstrap band (rows of
+    `compare.paired_curves`); where the band leaves zero, one overtakes the other."""
+    pairs = list(curves.groupby(["group", "baseline"], sort=False))
+    fig, axes = _grid(len(pairs))
+    for ax, ((group, baseline), rows) in zip(axes, pairs, strict=True):
         ax.plot(rows["step"], rows["mean"], color="tab:red")
         ax.fill_between(rows["step"], rows["lo"], rows["hi"], color="tab:red", alpha=0.25, lw=0)
         ax.axhline(0.0, color="black", linewidth=0.8)
-        ax.set_xlabel("step")
-        ax.set_ylabel(f"{metric}: {comparison}")
-        ax.set_title(f"{metric}, paired over {int(rows['n_seeds'].max())} seeds (95%)")
+        ax.set_xscale("log")
+        ax.set_xlabel("step (log)")
+        kind = "paired" if rows["paired"].iloc[0] else "unpaired"
+        ax.set_title(f"{group} − {baseline}\n({kind}; < 0: {group} ahead)", fontsize="small")
+        ax.set_ylabel(f"{metric} difference")
+        ax.grid(alpha=0.3, which="both")
+    return fig
+
+
+def profiles(values: dict[str, dict[str, pd.DataFrame]], metric: str) -> Figure:
+    """Performance profiles, a panel a point: the share of seeds with `metric` at most tau,
+    with its 95% bootstrap band. values: point -> group -> frame of tau, mean, lo, hi."""
+    fig, axes = _grid(len(values))
+    for ax, (point, groups) in zip(axes, values.items(), strict=True):
+        for index, (group, rows) in enumerate(groups.items()):
+            style = _style(group, index)
+            ax.plot(rows["tau"], rows["mean"], **style)
+            ax.fill_between(
+                rows["tau"], rows["lo"], rows["hi"], color=style["color"], alpha=0.2, lw=0
+            )
+        ax.set_xlabel(f"{metric} at {point}: tau")
+        ax.set_ylabel(f"share of seeds with {metric} <= tau")
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_title(f"performance profile, {point}")
         ax.grid(alpha=0.3)
-    fig.tight_layout()
+    axes[-1].legend(fontsize="small", loc="lower right")
+    return fig
+
+
+def stage_bands(bands: pd.DataFrame) -> Figure:
+    """Developmental stages over seeds (the paper's Fig. 6 as a population), a panel a group:
+    the share of seeds placing at each height per step, 95% bootstrap bands (rows of
+    `compare.stage_bands`)."""
+    groups = list(bands.groupby("group", sort=False))
+    fig, axes = _grid(len(groups), width=5.2, height=3.8)
+    for ax, (group, rows) in zip(axes, groups, strict=True):
+        heights = sorted(rows["height"].unique())
+        colors = plt.get_cmap("viridis")([h / max(len(heights) - 1, 1) for h in heights])
+        for height, color in zip(heights, colors, strict=True):
+            line = rows[rows["height"] == height]
+            ax.plot(line["step"], line["mean"], color=color, label=f"height {height}")
+            ax.fill_between(line["step"], line["lo"], line["hi"], color=color, alpha=0.25, lw=0)
+        ax.set_title(str(group), fontsize="small")
+        ax.set_xlabel("step" if not str(group).startswith("robot") else "interaction")
+        ax.set_ylabel("share of placements at the height")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+    axes[-1].legend(fontsize="small", title="placed upon", loc="center right")
     return fig

@@ -25,14 +25,18 @@ def choose(mask: np.ndarray, noise: np.ndarray) -> int:
 
 
 class BlockWorld:
-    """Stacks as lists of block indices, bottom first."""
+    """Stacks as lists of block indices, bottom first; towers stop at `max_height` (H,
+    default n_blocks: SPEC §1)."""
 
-    def __init__(self, n_blocks: int, stacks: list[list[int]] | None = None) -> None:
+    def __init__(
+        self, n_blocks: int, stacks: list[list[int]] | None = None, max_height: int | None = None
+    ) -> None:
         self.n_blocks = n_blocks
+        self.max_height = n_blocks if max_height is None else max_height
         self.stacks = [[j] for j in range(n_blocks)] if stacks is None else stacks
 
     def available_states(self) -> set[int]:
-        return {0} | {len(stack) for stack in self.stacks if len(stack) < self.n_blocks}
+        return {0} | {len(stack) for stack in self.stacks if len(stack) < self.max_height}
 
     def execute(
         self,
@@ -79,7 +83,7 @@ def policy_iteration(
     policy: np.ndarray,
     max_iter: int,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Policy iteration on the model; height N absorbing with V(N) = 0. Returns (Q, policy)."""
+    """Policy iteration on the model; the top height absorbing with value 0. Returns (Q, policy)."""
     n = probs.shape[0] - 1
     policy = policy.copy()
     for iteration in range(max_iter):
@@ -292,17 +296,20 @@ def run(
 ) -> Trajectory:
     """One seed of the experiment, in float64, for as many steps as the draws cover.
 
+    The world holds N blocks (the noise's width) and its towers stop at H, the true
+    model's rows (world.max_height, default N; SPEC §1): the agent works over H heights.
+
     Args:
-      true_model: u, [N, 7].
+      true_model: u, [H, 7].
       target_noise, pick_noise, fall_noise: [T, N]; flip_noise: [T]; select_noise:
-        [T, (N+1) * 6], each step's draws, as `experiment.replay_draws` returns them.
+        [T, (H+1) * 6], each step's draws, as `experiment.replay_draws` returns them.
       method: a key of SIGNALS.
       agent: hyperparameters.
     """
     true_model = np.asarray(true_model, np.float64)
     n = true_model.shape[0]
     steps = len(flip_noise)
-    world = BlockWorld(n)
+    world = BlockWorld(np.shape(target_noise)[1], max_height=n)
     learner = Learner(n, agent)
     signal = SIGNALS[method](learner, agent, true_model)
     policy = np.zeros(n + 1, int)

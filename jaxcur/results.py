@@ -27,13 +27,14 @@ import numpy as np
 import pandas as pd
 import yaml
 
+from jaxcur import stats
+
 if TYPE_CHECKING:  # annotations only: this module stays free of JAX, so plots can use it
     from jaxcur.config import ExperimentConfig
     from jaxcur.experiment import BatchResult
     from jaxcur.store import Run
 
 CURVE_METRICS = ("distance", "margin_error")
-Z_95 = 1.959963984540054  # two-sided 95% normal quantile
 PACKAGES = ("jaxcur", "jax", "jaxlib", "numpy", "pandas", "pyarrow", "matplotlib", "hydra-core")
 
 
@@ -107,52 +108,12 @@ def curves_frame(method: str, result: BatchResult) -> pd.DataFrame:
         values = np.concatenate(
             [result.initial[:, i : i + 1], getattr(result.records, name)], axis=1
         ).astype(np.float64)
-        mean = values.mean(axis=0)
-        if n_seeds > 1:
-            sem = values.std(axis=0, ddof=1) / np.sqrt(n_seeds)
-        else:
-            sem = np.full_like(mean, np.nan)
-        columns |= {f"{name}_mean": mean, f"{name}_lo": mean - Z_95 * sem}
-        columns[f"{name}_hi"] = mean + Z_95 * sem
+        band = stats.normal_interval(values)
+        columns |= {f"{name}_mean": band.point, f"{name}_lo": band.lo, f"{name}_hi": band.hi}
     frame = pd.DataFrame(columns)
     frame.insert(0, "method", method)
     frame["n_seeds"] = n_seeds
     return frame
-
-
-def paired_frame(metrics: pd.DataFrame, method: str, baseline: str, metric: str) -> pd.DataFrame:
-    """Per step, the mean over seeds of `metric` of `method` minus that of `baseline`, seed
-    by seed, with a 95% normal interval of the mean difference.
-
-    The methods of one run share their seeds, and seed i draws the same true model in every
-    method, so the difference is paired: its interval is much narrower than the two curves'
-    bands suggest. Negative = `method` is ahead (lower distance or margin error).
-
-    Args:
-      metrics: rows of `metrics_frame` for both methods (columns method, seed, step, metric).
-
-    Returns:
-      Columns step, mean, lo, hi, n_seeds.
-
-    Raises:
-      ValueError: a method is missing, or the two do not cover the same seeds and steps.
-    """
-    names = metrics["method"].astype(str)
-    sides = []
-    for name in (method, baseline):
-        rows = metrics[names == name]
-        if rows.empty:
-            raise ValueError(f"no rows of method {name!r}; methods: {sorted(set(names))}")
-        sides.append(rows.set_index(["seed", "step"])[metric].sort_index())
-    if not sides[0].index.equals(sides[1].index):
-        raise ValueError(f"{method!r} and {baseline!r} do not cover the same seeds and steps")
-    diff = (sides[0] - sides[1]).astype(np.float64)
-    grouped = diff.groupby(level="step")
-    mean, sd, n = grouped.mean(), grouped.std(ddof=1), grouped.count()
-    half = Z_95 * sd / np.sqrt(n)
-    return pd.DataFrame(
-        {"step": mean.index, "mean": mean, "lo": mean - half, "hi": mean + half, "n_seeds": n}
-    ).reset_index(drop=True)
 
 
 def tables_frame(method: str, seed_ids: list[int], result: BatchResult) -> pd.DataFrame:
@@ -240,7 +201,6 @@ def finish_run(writer: Run, config: ExperimentConfig, started: float, **extra: A
 
 SWEEP_VALUES = ("final_distance", "final_margin_error", "distance_auc", "margin_error_auc")
 SWEEP_FIXED = ("run", "method", "seed", *SWEEP_VALUES)  # the sweep_table columns besides overrides
-trapezoid = getattr(np, "trapezoid", None) or np.trapz  # np.trapezoid is NumPy >= 2.0
 
 
 def natural_key(path: Path) -> list[tuple[int, int | str]]:
@@ -311,7 +271,7 @@ def run_summary(run_dir: Path) -> pd.DataFrame:
         for name in CURVE_METRICS:
             values = frame[name].to_numpy(np.float64)
             row[f"final_{name}"] = values[-1]
-            row[f"{name}_auc"] = float(trapezoid(values, steps))
+            row[f"{name}_auc"] = float(stats.auc(values, steps))
         rows.append(row)
     return pd.DataFrame(rows, columns=["method", "seed", *SWEEP_VALUES])
 
@@ -339,7 +299,7 @@ def sweep_table(root: Path, finished: list[tuple[Path, str]]) -> pd.DataFrame:
     frames, keys = [], []
     for run_dir, kind in finished:
         try:
-            parts = _sweep_points(run_dir) if kind == "sweep" else [("", {}, run_summary(run_dir))]
+            parts = sweep_points(run_dir) if kind == "sweep" else [("", {}, run_summary(run_dir))]
             base = run_overrides(run_dir)
         except (OSError, ValueError, KeyError, AttributeError) as error:
             raise ValueError(f"cannot read the finished run {run_dir}: {error}") from error
@@ -377,7 +337,7 @@ def sweep_table(root: Path, finished: list[tuple[Path, str]]) -> pd.DataFrame:
 SWEPT_KEYS = ("alpha", "gamma", "transition_lr")  # a vectorized sweep's grid (jaxcur.sweep)
 
 
-def _sweep_points(run_dir: Path) -> list[tuple[str, dict[str, Any], pd.DataFrame]]:
+def sweep_points(run_dir: Path) -> list[tuple[str, dict[str, Any], pd.DataFrame]]:
     """A vectorized sweep's rows, one (label, {'agent.alpha': ...}, rows) per grid point."""
     table = read_parquet(Path(run_dir) / "sweep.parquet")
     table["method"] = table["method"].astype(str)

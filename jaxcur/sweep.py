@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from jaxcur import results
+from jaxcur import results, stats
 from jaxcur.config import AgentParams, ConfigError, ExperimentConfig, agent_params, check_alpha
 from jaxcur.experiment import run_batch
 
@@ -75,7 +75,7 @@ def run_grid(
     for name in results.CURVE_METRICS:
         curve = getattr(records, name)
         values[f"final_{name}"] = curve[:, -1]
-        values[f"{name}_auc"] = results.trapezoid(curve, axis=1)
+        values[f"{name}_auc"] = stats.trapezoid(curve, axis=1)  # steps 1..T, unit spacing
     for key in results.SWEEP_VALUES:
         frame[key] = values[key]
     return frame

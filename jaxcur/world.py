@@ -69,9 +69,9 @@ def sample_noise(key: jax.Array, n_blocks: int, dtype: str = "float32") -> World
     return noise_from_uniform(jax.random.uniform(key, (noise_size(n_blocks),), dtype), n_blocks)
 
 
-def sample_true_model(key: jax.Array, n_blocks: int, dtype: str = "float32") -> jnp.ndarray:
-    """The true model u_s ~ U[-1, 1]^7 for each placement height s = 0..N-1."""
-    return jax.random.uniform(key, (n_blocks, FEATURE_DIM), dtype, minval=-1.0, maxval=1.0)
+def sample_true_model(key: jax.Array, n_heights: int, dtype: str = "float32") -> jnp.ndarray:
+    """The true model u_s ~ U[-1, 1]^7 for each placement height s = 0..H-1, [H, 7]."""
+    return jax.random.uniform(key, (n_heights, FEATURE_DIM), dtype, minval=-1.0, maxval=1.0)
 
 
 def features(action: jnp.ndarray, dtype: str = "float32") -> jnp.ndarray:
@@ -101,22 +101,25 @@ def signed_heights(state: WorldState) -> jnp.ndarray:
     return jnp.where(is_top(state), state.height, -state.height)
 
 
-def available_states(state: WorldState) -> jnp.ndarray:
-    """{0} plus every stack height below N, as a mask over heights 0..N, [N+1] bool."""
+def available_states(state: WorldState, max_height: int | None = None) -> jnp.ndarray:
+    """{0} plus every stack height below H, as a mask over heights 0..H, [H+1] bool.
+
+    H = `max_height` (default N = n_blocks): towers stop at height H (SPEC §1).
+    """
     n_blocks = state.height.shape[0]
-    heights = jnp.arange(n_blocks + 1, dtype=jnp.int32)
+    limit = n_blocks if max_height is None else max_height
+    heights = jnp.arange(limit + 1, dtype=jnp.int32)
     tops = is_top(state)
     present = heights == 0
     for j in range(n_blocks):  # an OR over blocks; a vmapped any-reduce is slow on CPU
         present = present | (tops[j] & (state.height[j] == heights))
-    return present & (heights < n_blocks)
+    return present & (heights < limit)
 
 
-def available_transitions(state: WorldState) -> jnp.ndarray:
-    """Every (s, a) with s available, as a mask [N+1, 6] bool."""
-    return jnp.broadcast_to(
-        available_states(state)[:, None], (state.height.shape[0] + 1, N_ACTIONS)
-    )
+def available_transitions(state: WorldState, max_height: int | None = None) -> jnp.ndarray:
+    """Every (s, a) with s available, as a mask [H+1, 6] bool (H as in `available_states`)."""
+    available = available_states(state, max_height)
+    return jnp.broadcast_to(available[:, None], (available.shape[0], N_ACTIONS))
 
 
 def true_margin(true_model: jnp.ndarray, s: jnp.ndarray, a: jnp.ndarray) -> jnp.ndarray:
@@ -149,7 +152,7 @@ def step(
       state: the configuration before the placement.
       s: placement height, an available state.
       a: action 0..5.
-      true_model: u, [N, 7].
+      true_model: u, [H, 7], H = max_height (SPEC §1).
 
     Returns:
       The new configuration and the outcome (stable, s').

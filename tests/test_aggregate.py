@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from jaxcur import plots, results, store
+from jaxcur import plots, results, stats, store
 
 ROOT = Path(__file__).resolve().parents[1]
 ALPHAS = (0.1, 1)
@@ -69,8 +69,8 @@ def write_run(run_dir: Path, run: int, wall_time: float = 1.0, done: bool = True
             mean = array.mean(axis=0)
             sem = array.std(axis=0, ddof=1) / np.sqrt(SEEDS)
             curve[f"{name}_mean"] = mean
-            curve[f"{name}_lo"] = mean - results.Z_95 * sem
-            curve[f"{name}_hi"] = mean + results.Z_95 * sem
+            curve[f"{name}_lo"] = mean - stats.Z_95 * sem
+            curve[f"{name}_hi"] = mean + stats.Z_95 * sem
         curve["n_seeds"] = SEEDS
         curves.append(curve)
     table = pd.concat(metrics, ignore_index=True)

@@ -14,6 +14,12 @@ BAD = [
     ({"world": {"n_blocks": 2.5}}, "world.n_blocks=2.5"),
     ({"world": {"n_blocks": True}}, "world.n_blocks=True"),
     ({"world": {"n_blocks": 17}}, "world.n_blocks=17"),  # compiles for minutes
+    ({"world": {"max_height": 1}}, "world.max_height=1"),
+    ({"world": {"max_height": 9}}, "world.max_height=9"),  # above n_blocks (8)
+    ({"world": {"n_blocks": 4, "max_height": 5}}, "world.max_height=5"),
+    ({"world": {"max_height": 2.5}}, "world.max_height=2.5"),
+    ({"world": {"max_height": True}}, "world.max_height=True"),
+    ({"world": {"max_height": "3"}}, "world.max_height='3'"),
     ({"agent": {"alpha": 0.0}}, "agent.alpha=0.0"),
     ({"agent": {"alpha": -1}}, "agent.alpha=-1"),
     ({"agent": {"alpha": math.nan}}, "agent.alpha=nan"),
@@ -59,6 +65,7 @@ def test_bad_value_is_rejected_by_name(raw: dict, named: str) -> None:
 def test_defaults_are_the_papers() -> None:
     config = ExperimentConfig.from_dict({})
     assert config.world == WorldConfig(n_blocks=8)
+    assert config.world.max_height is None and config.world.heights == 8
     assert config.agent == AgentConfig(alpha=1.0, gamma=0.9, transition_lr=None)
     assert config.methods == ("random", "optimistic", "curiosity")
     assert (config.seeds, config.steps) == (500, 2000)
@@ -66,7 +73,7 @@ def test_defaults_are_the_papers() -> None:
 
 def test_good_values_pass_through() -> None:
     raw = {
-        "world": {"n_blocks": 4},
+        "world": {"n_blocks": 4, "max_height": 3},
         "agent": {"alpha": 0.5, "gamma": 0.0, "transition_lr": 0.1, "reward": "observed"},
         "methods": ["curiosity"],
         "seeds": 3,
@@ -75,6 +82,7 @@ def test_good_values_pass_through() -> None:
     }
     config = ExperimentConfig.from_dict(raw)
     assert config.methods == ("curiosity",)
+    assert (config.world.max_height, config.world.heights) == (3, 3)
     assert config.agent.transition_lr == 0.1
     params = agent_params(config.agent)
     assert float(params.transition_lr) == pytest.approx(0.1)

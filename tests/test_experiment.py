@@ -30,14 +30,18 @@ VARIANTS = {
     "count": ("count", AgentConfig(), 8),
     "true_progress": ("true_progress", AgentConfig(), 8),
     "true_progress-alpha3": ("true_progress", AgentConfig(alpha=3.0, gamma=0.5), 4),
+    "curiosity-n4-h3": ("curiosity", AgentConfig(), 4),  # the robot's world (max_height 3)
+    "kl-n4-h3": ("kl", AgentConfig(), 4),
 }
+MAX_HEIGHT = {"curiosity-n4-h3": 3, "kl-n4-h3": 3}  # world.max_height; None for the others
 
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
 def test_jax_run_replays_reference(variant: str) -> None:
     method, agent, n_blocks = VARIANTS[variant]
+    max_height = MAX_HEIGHT.get(variant)
     config = ExperimentConfig(
-        world=WorldConfig(n_blocks=n_blocks),
+        world=WorldConfig(n_blocks=n_blocks, max_height=max_height),
         agent=agent,
         methods=(method,),
         seeds=2,
@@ -49,7 +53,7 @@ def test_jax_run_replays_reference(variant: str) -> None:
     result = run_batch(config, method, progress=False)
     with jax.enable_x64(True):
         keys = seed_keys(config.seed, config.seeds)
-        draws = [replay_draws(key, n_blocks, config.steps, "float64") for key in keys]
+        draws = [replay_draws(key, n_blocks, config.steps, "float64", max_height) for key in keys]
     falls = 0
     for i, seed_draws in enumerate(draws):
         ref = reference.run(**seed_draws, method=method, agent=agent)
@@ -61,12 +65,43 @@ def test_jax_run_replays_reference(variant: str) -> None:
             )
         np.testing.assert_allclose(result.initial[i], ref.initial, rtol=1e-12)
         falls += np.sum((ref.state > 0) & (ref.outcome < 0))
+        if max_height is not None:
+            assert ref.state.max() < max_height and ref.next_state.max() == max_height
     assert falls > 0, "the replay should exercise the falling rule"
 
 
 def _float32_config(**overrides) -> ExperimentConfig:
     fields = {"methods": ("curiosity",), "seeds": 256, "steps": 200, "chunk": 64} | overrides
     return ExperimentConfig(**fields)
+
+
+def test_max_height_none_equals_max_height_n_blocks() -> None:
+    config = _float32_config(seeds=8, steps=120, chunk=50, world=WorldConfig(n_blocks=5))
+    capped = dataclasses.replace(config, world=WorldConfig(n_blocks=5, max_height=5))
+    for method in ("curiosity", "random"):
+        plain = run_batch(config, method, progress=False, trace=True)
+        same = run_batch(capped, method, progress=False, trace=True)
+        np.testing.assert_array_equal(plain.initial, same.initial)
+        for a, b in zip(
+            jax.tree.leaves((plain.records, plain.tables)),
+            jax.tree.leaves((same.records, same.tables)),
+            strict=True,
+        ):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_max_height_below_n_blocks_shrinks_the_agent() -> None:
+    config = _float32_config(
+        seeds=4, steps=150, chunk=50, world=WorldConfig(n_blocks=5, max_height=3)
+    )
+    result = run_batch(config, "curiosity", progress=False, seed_ids=[0], trace=True)
+    assert result.records.state.max() < 3 and result.records.next_state.max() <= 3
+    assert result.tables.learning_progress.shape == (1, 151, 4, 6)
+    assert result.tables.p_stable.shape == (1, 151, 3, 6)
+    uncapped = run_batch(
+        dataclasses.replace(config, world=WorldConfig(n_blocks=5)), "curiosity", progress=False
+    )
+    assert uncapped.records.state.max() >= 3  # the cap, not the run, kept the agent low
 
 
 def test_same_seed_same_result() -> None:

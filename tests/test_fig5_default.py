@@ -7,7 +7,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from jaxcur import results
+from jaxcur import compare
 from tests.test_fig5 import fig5
 
 
@@ -22,8 +22,10 @@ def test_default_run_orders_curiosity_optimistic_random(tmp_path: Path) -> None:
     assert curiosity["distance_hi"] < optimistic["distance_lo"]
     assert optimistic["distance_hi"] < random["distance_lo"]
     # the paper's early claim, paired over the shared seeds (SPEC §2: to about step 60)
-    metrics = pd.read_parquet(tmp_path / "metrics.parquet")
-    paired = results.paired_frame(metrics, "curiosity", "optimistic", "distance")
+    groups, _ = compare.read_groups([tmp_path])
+    curves = compare.paired_curves(groups, resamples=2000, seed=0)
+    paired = curves[(curves["group"] == "curiosity") & (curves["baseline"] == "optimistic")]
+    assert paired["paired"].all()
     paired = paired.set_index("step")
     assert (paired.loc[10:40, "lo"] > 0).all(), "optimistic should lead early"
     assert (paired.loc[150:, "hi"] < 0).all(), "curiosity should lead for good"

@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from jaxcur import plots, store
+from jaxcur import plots, stats, store
 
 ROOT = Path(__file__).resolve().parents[1]
 N = 4
@@ -128,7 +128,7 @@ def heights() -> list[str]:
 
 
 def test_stages_shape_and_sums(metrics: pd.DataFrame) -> None:
-    stages = plots.developmental_stages(metrics, N)
+    stages = stats.stage_shares(metrics, N)
     assert list(stages.columns) == ["method", "step", *heights()]
     assert len(stages) == len(METHODS) * STEPS
     assert list(pd.unique(stages["method"])) == list(METHODS)
@@ -145,13 +145,13 @@ def test_stages_shape_and_sums(metrics: pd.DataFrame) -> None:
     ],
 )
 def test_stages_match_hand_counts(metrics: pd.DataFrame, step: int, expected: list[float]) -> None:
-    stages = plots.developmental_stages(metrics, N)
+    stages = stats.stage_shares(metrics, N)
     row = stages[(stages["method"] == "curiosity") & (stages["step"] == step)]
     np.testing.assert_allclose(row[heights()].to_numpy()[0], expected)
 
 
 def test_stages_random_matches_counts(metrics: pd.DataFrame) -> None:
-    stages = plots.developmental_stages(metrics, N)
+    stages = stats.stage_shares(metrics, N)
     rows = metrics[(metrics["method"] == "random") & (metrics["step"] == 5)]
     got = stages[(stages["method"] == "random") & (stages["step"] == 5)][heights()].to_numpy()[0]
     want = [(rows["state"] == h).mean() for h in range(N)]
@@ -159,24 +159,24 @@ def test_stages_random_matches_counts(metrics: pd.DataFrame) -> None:
 
 
 def test_stages_window_is_a_centered_mean(metrics: pd.DataFrame) -> None:
-    raw = plots.developmental_stages(metrics, N)
-    smooth = plots.developmental_stages(metrics, N, window=3)
+    raw = stats.stage_shares(metrics, N)
+    smooth = stats.stage_shares(metrics, N, window=3)
     np.testing.assert_allclose(smooth[heights()].sum(axis=1), 1.0)
     one = raw[raw["method"] == "curiosity"][heights()].to_numpy()
     got = smooth[smooth["method"] == "curiosity"][heights()].to_numpy()
     np.testing.assert_allclose(got[9], one[8:11].mean(axis=0))  # step 10: steps 9..11
     np.testing.assert_allclose(got[0], one[0:2].mean(axis=0))  # the edge averages what it has
     with pytest.raises(ValueError, match="window"):
-        plots.developmental_stages(metrics, N, window=0)
+        stats.stage_shares(metrics, N, window=0)
 
 
 def test_stages_reject_out_of_range_states(metrics: pd.DataFrame) -> None:
     with pytest.raises(ValueError, match="outside"):
-        plots.developmental_stages(metrics, N - 1)
+        stats.stage_shares(metrics, N - 1)
 
 
 def test_fig6_objects(metrics: pd.DataFrame) -> None:
-    fig = plots.fig6(plots.developmental_stages(metrics, N), N)
+    fig = plots.fig6(stats.stage_shares(metrics, N), N)
     assert len(fig.axes) == len(METHODS)
     for ax, method in zip(fig.axes, METHODS, strict=True):
         assert ax.get_title() == f"{method}: developmental stages (paper Fig. 6)"

@@ -2,6 +2,7 @@
 `step` side by side with the NumPy reference."""
 
 import copy
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -9,6 +10,7 @@ import numpy as np
 import pytest
 
 from jaxcur import reference, world
+from jaxcur.config import ConfigError, WorldConfig
 
 N_ACTIONS = 6
 
@@ -123,6 +125,78 @@ def test_available_states_on_random_configurations(n):
         expected = np.zeros(n + 1, bool)
         expected[sorted(reference.BlockWorld(n, stacks).available_states())] = True
         np.testing.assert_array_equal(available_states(from_stacks(stacks, n)), expected)
+
+
+@pytest.mark.parametrize(("n", "h"), [(4, 3), (6, 2), (6, 4), (5, 5)])
+def test_max_height_caps_the_available_states(maybe_jit, n, h):
+    rng = np.random.default_rng([n, h])
+    available_states = maybe_jit(partial(world.available_states, max_height=h))
+    transitions = maybe_jit(partial(world.available_transitions, max_height=h))
+    for _ in range(20):
+        stacks = random_stacks(rng, n)
+        state = from_stacks(stacks, n)
+        expected = np.zeros(h + 1, bool)
+        expected[sorted(reference.BlockWorld(n, stacks, max_height=h).available_states())] = True
+        mask = np.asarray(available_states(state))
+        np.testing.assert_array_equal(mask, expected)
+        assert mask[0] and not mask[h:].any()  # never a placement on a tower of height >= H
+        np.testing.assert_array_equal(transitions(state), np.repeat(mask[:, None], N_ACTIONS, 1))
+
+
+def test_max_height_none_is_n_blocks(maybe_jit):
+    n, rng = 6, np.random.default_rng(7)
+    for _ in range(10):
+        state = from_stacks(random_stacks(rng, n), n)
+        np.testing.assert_array_equal(
+            maybe_jit(world.available_states)(state),
+            maybe_jit(partial(world.available_states, max_height=n))(state),
+        )
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_rollout_with_max_height_never_exceeds_it(seed):
+    n, h, steps = 5, 3, 150
+    rng = np.random.default_rng(seed)
+    key, key_model = jax.random.split(jax.random.key(seed))
+    u = world.sample_true_model(key_model, h)
+    assert u.shape == (h, N_ACTIONS + 1)
+    step = jax.jit(world.step)
+    available_states = jax.jit(partial(world.available_states, max_height=h))
+    all_draws = jax.tree.map(
+        np.asarray, jax.vmap(world.sample_noise, (0, None))(jax.random.split(key, steps), n)
+    )
+    state = world.init(n)
+    ref = reference.BlockWorld(n, max_height=h)
+    tallest = 0
+    for t in range(steps):
+        available = np.flatnonzero(np.asarray(available_states(state)))
+        assert sorted(ref.available_states()) == available.tolist()
+        s = int(rng.choice(available))
+        assert s < h
+        a = int(rng.integers(N_ACTIONS))
+        draws = jax.tree.map(lambda leaf, t=t: leaf[t], all_draws)
+        state, outcome = step(draws, state, s, a, u)
+        stable, s_next = _replay(ref, draws, s, a, u)
+        stacks = to_stacks(state)
+        assert stacks == {tuple(stack) for stack in ref.stacks}
+        assert (bool(outcome.stable), int(outcome.next_state)) == (stable, s_next)
+        tallest = max(tallest, max(len(stack) for stack in stacks))
+        assert tallest <= h and s_next <= h
+    assert tallest == h  # the rollout did reach the cap
+
+
+@pytest.mark.parametrize("bad", [1, 6, 2.5, True, 0, -3, "3"])
+def test_bad_max_height_is_refused_by_name(bad):
+    with pytest.raises(ConfigError) as error:
+        WorldConfig(n_blocks=5, max_height=bad)
+    message = str(error.value)
+    assert f"world.max_height={bad!r}" in message and "[2, 5]" in message
+
+
+@pytest.mark.parametrize("good", [None, 2, 4, 5])
+def test_good_max_height_passes(good):
+    config = WorldConfig(n_blocks=5, max_height=good)
+    assert config.heights == (5 if good is None else good)
 
 
 @pytest.mark.parametrize("margin", [2.0, -2.0])

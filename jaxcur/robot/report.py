@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from jaxcur import plots, results
+from jaxcur import plots, results, stats
 
 HEIGHTS = (0, 1, 2)  # heights placed upon: the real run's max tower height is 3 (§IV-B)
 ACTIONS = tuple(range(6))  # action = number of on-bits of the placement's feature
@@ -97,7 +97,7 @@ def progress_figure(log: pd.DataFrame, seed: int) -> Figure:
 def _shares(log: pd.DataFrame, window: int) -> pd.DataFrame:
     """Centred rolling share of placements at each height: columns step, h0, h1, h2."""
     metrics = pd.DataFrame({"method": METHOD, "step": log["step"], "state": log["state"]})
-    return plots.developmental_stages(metrics, n_blocks=len(HEIGHTS), window=window)
+    return stats.stage_shares(metrics, n_blocks=len(HEIGHTS), window=window)
 
 
 def stages_figure(log: pd.DataFrame, window: int = 15) -> Figure:

@@ -1,0 +1,15 @@
+# The abstract world matched to the robot (paper §IV-B; jaxcur/robot): 4 blocks, towers of at
+# most 3, so placements on heights 0..2 as on the arm. python experiments/fig5.py --config-name robot_world
+defaults:
+  - fig5
+  - _self_
+
+world:
+  n_blocks: 4
+  max_height: 3
+
+hydra:
+  run:
+    dir: results/robot_world/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: results/robot_world-multirun/${now:%Y-%m-%d_%H-%M-%S}

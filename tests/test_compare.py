@@ -1,0 +1,217 @@
+"""experiments/compare.py and jaxcur.compare: every run kind read, pairing, the tables."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from jaxcur import compare, stats, store
+from tests.robot.test_play import play
+from tests.test_trust import GRID_A, SWEEP, TINY, script
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Finished runs of every kind: two fig5 runs (base seeds 0 and 1), a vectorized sweep,
+    two robot play runs, a bench run; and one unfinished fig5 run."""
+    root = tmp_path_factory.mktemp("kinds")
+    for name, seed in (("fig5", 0), ("fig5_seed1", 1)):
+        done = script(
+            "fig5",
+            *TINY,
+            "methods=[random,curiosity]",
+            f"seed={seed}",
+            f"hydra.run.dir={root / name}",
+        )
+        assert done.returncode == 0, done.stderr
+    done = script("sweep", *GRID_A, *SWEEP, f"hydra.run.dir={root / 'sweep'}")
+    assert done.returncode == 0, done.stderr
+    for seed in (1, 2):  # a stand-in run as experiments/play.py finishes it
+        player = play(root / "play" / f"s{seed}", 4, seed=seed)
+        player.writer.finish(interactions_done=4)
+    writer = store.begin(root / "bench", store.identity("bench", {"seeds": [1]}))
+    writer.write_text("bench.json", "{}\n")
+    writer.finish()
+    store.begin(root / "killed", store.identity("fig5", {"seeds": 2}))  # never finished
+    return root
+
+
+def metrics_of(run_dir: Path) -> pd.DataFrame:
+    return pd.read_parquet(run_dir / "metrics.parquet")
+
+
+def test_read_groups_reads_every_kind_and_skips_the_rest(root: Path) -> None:
+    groups, notes = compare.read_groups([root])
+    by_kind = {kind: [g for g in groups if g.kind == kind] for kind in compare.KINDS}
+    by_kind["fig5"].sort(key=lambda g: str(g.runs[0]))  # runs come in natural order
+    assert [g.label for g in by_kind["fig5"]] == [
+        f"random @ {root / 'fig5'}",
+        f"curiosity @ {root / 'fig5'}",
+        f"random @ {root / 'fig5_seed1'}",
+        f"curiosity @ {root / 'fig5_seed1'}",
+    ]
+    assert [g.label for g in by_kind["sweep"]] == [
+        "curiosity [alpha=0.3,gamma=0.9,transition_lr=None]",
+        "curiosity [alpha=1.0,gamma=0.9,transition_lr=None]",
+    ]
+    (robot,) = by_kind["play"]
+    assert robot.label == "robot curiosity" and robot.seeds.tolist() == [1, 2]
+    assert robot.states.shape == (2, 4) and robot.finals == {} and robot.n_blocks == 3
+    for run_dir in (root / "play" / "s1", root / "play" / "s2"):
+        log = pd.read_parquet(run_dir / "interactions.parquet")
+        assert log["state"].tolist() in robot.states.tolist()
+    assert any(f"skipped {root / 'bench'}: a benchmark run" in note for note in notes)
+    assert any(f"skipped unfinished run {root / 'killed'}" in note for note in notes)
+    # the values are the run's own: final distance and area per seed
+    curiosity = by_kind["fig5"][1]
+    metrics = metrics_of(root / "fig5")
+    rows = metrics[metrics["method"] == "curiosity"].sort_values(["seed", "step"])
+    final = rows[rows["step"] == rows["step"].max()]["distance"].to_numpy()
+    np.testing.assert_allclose(curiosity.at("final"), final)
+    np.testing.assert_allclose(curiosity.at(20), final)
+    by_seed = rows.pivot(index="seed", columns="step", values="distance").to_numpy()
+    np.testing.assert_allclose(curiosity.at("auc"), np.trapezoid(by_seed, np.arange(1, 21)))
+    assert curiosity.at(21) is None and by_kind["sweep"][0].at(10) is None
+    sweep = pd.read_parquet(root / "sweep" / "sweep.parquet")
+    first = sweep[sweep["alpha"] == 0.3].sort_values("seed")
+    np.testing.assert_allclose(by_kind["sweep"][0].at("final"), first["final_distance"])
+
+
+def test_pairing_follows_the_true_models(root: Path) -> None:
+    groups, _ = compare.read_groups([root])
+    fig5 = sorted((g for g in groups if g.kind == "fig5"), key=lambda g: str(g.runs[0]))
+    sweep = [g for g in groups if g.kind == "sweep"]
+    assert compare.paired(fig5[0], fig5[1])  # the methods of one run share seeds
+    assert not compare.paired(fig5[1], fig5[3])  # base seed 0 against base seed 1
+    assert compare.paired(sweep[0], sweep[1])  # grid points of one world and base seed
+    assert not compare.paired(fig5[1], sweep[0])  # 3 blocks against the sweep's 8
+
+
+def test_statistics_are_the_direct_computations(root: Path) -> None:
+    groups, _ = compare.read_groups([root / "fig5"])
+    table = compare.statistics(groups, [10, "final", "auc"], threshold=15.0, resamples=500)
+    random, curiosity = groups
+    row = table[(table["table"] == "aggregate") & (table["group"] == "curiosity")]
+    final = row[(row["point"] == "final") & (row["statistic"] == "mean")].iloc[0]
+    assert final["value"] == pytest.approx(curiosity.at("final").mean())
+    assert final["n_seeds"] == 3
+    iqm = row[(row["point"] == "step 10") & (row["statistic"] == "iqm")].iloc[0]
+    assert iqm["value"] == pytest.approx(stats.iqm(curiosity.at(10)))
+    diff = table[(table["table"] == "difference") & (table["statistic"] == "mean")]
+    at_final = diff[diff["point"] == "final"].iloc[0]
+    assert (at_final["group"], at_final["baseline"], at_final["paired"]) == (
+        "curiosity",
+        "random",
+        True,
+    )
+    assert at_final["value"] == pytest.approx((curiosity.at("final") - random.at("final")).mean())
+    reach = table[table["table"] == "steps_to_reach"].set_index("group")
+    for group in groups:
+        steps = stats.steps_to_reach(group.curves, group.steps, 15.0)
+        assert reach.loc[group.label, "value"] == pytest.approx(np.median(steps))
+    improvement = table[table["table"] == "improvement"]
+    assert improvement["value"].between(0, 1).all()
+
+
+def test_crossover_names_the_overtaking_step() -> None:
+    curve = pd.DataFrame(
+        {
+            "group": "b",
+            "baseline": "a",
+            "step": [1, 2, 3, 4, 5, 6],
+            "lo": [0.1, 0.2, -0.5, -0.9, -0.8, -0.7],
+            "hi": [0.5, 0.6, 0.1, -0.1, 0.05, -0.2],
+        }
+    )
+    assert compare.crossover(curve) == (
+        "a significantly ahead at 2 steps in 1..2; b significantly ahead at every step from 6"
+    )
+
+
+def run_compare(*args: str | Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, str(ROOT / "experiments" / "compare.py"), *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+    )
+
+
+def test_cli_writes_a_verified_comparison(root: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    done = run_compare(root / "fig5", root / "play", "--resamples", "300", "--out", out)
+    assert done.returncode == 0, done.stderr
+    assert "comparing 3 group(s): random (3 seeds), curiosity (3 seeds), robot curiosity" in (
+        done.stdout
+    )
+    assert "| curiosity − random | yes |" in done.stdout
+    marker = store.verify(out)
+    assert marker["kind"] == "compare"
+    expected = {"stats.csv", "stats.md", "curves.csv", "curves.png", "paired.csv", "paired.png"}
+    assert expected | {"profiles.png", "stages.csv", "stages.png"} == set(marker["files"])
+    table = pd.read_csv(out / "stats.csv")
+    assert set(table["table"]) == {
+        "aggregate",
+        "difference",
+        "improvement",
+        "steps_to_reach",
+        "reached",
+    }
+    assert (out / "stats.md").read_text() in done.stdout
+    stages = pd.read_csv(out / "stages.csv")
+    robot = stages[stages["group"] == "robot curiosity"]
+    assert sorted(robot["height"].unique()) == [0, 1, 2]
+    sums = robot.groupby("step")["mean"].sum()
+    np.testing.assert_allclose(sums, 1.0)
+    again = run_compare(root / "fig5", root / "play", "--resamples", "300", "--out", out)
+    assert again.returncode == 0 and "already holds this comparison" in again.stdout
+    other = run_compare(root / "fig5", "--resamples", "300", "--out", out)
+    assert other.returncode == 2 and "holds a finished run of another config" in other.stderr
+    assert store.verify(out) == marker
+
+
+def test_cli_refuses_bad_input_before_any_work(root: Path, tmp_path: Path) -> None:
+    for args, message in (
+        (["--steps", "0"], "'0' is not allowed: expected a step"),
+        (["--threshold", "nan"], "'nan' is not allowed: expected a finite number"),
+        (["--resamples", "-3"], "'-3' is not allowed: expected an integer >= 1"),
+        (["--metric", "speed"], "invalid choice: 'speed'"),
+    ):
+        done = run_compare(root / "fig5", *args, "--out", tmp_path / "x")
+        assert done.returncode == 2 and message in done.stderr, done.stderr
+    missing = run_compare(tmp_path / "nowhere", "--out", tmp_path / "x")
+    assert missing.returncode == 2 and "does not exist" in missing.stderr
+    nothing = run_compare(root / "bench", "--out", tmp_path / "x")
+    assert nothing.returncode == 2 and "has seeds to compare" in nothing.stderr
+    assert not (tmp_path / "x").exists()
+
+
+def test_cli_names_a_changed_file(root: Path, tmp_path: Path) -> None:
+    copy = tmp_path / "copy"
+    subprocess.run(["cp", "-r", str(root / "fig5"), str(copy)], check=True)
+    (copy / "curves.csv").write_text("step\n0\n")
+    done = run_compare(copy, "--out", tmp_path / "x")
+    assert done.returncode == 2
+    assert f"{copy / 'curves.csv'} does not match its size" in done.stderr
+    assert "compare.py reads finished runs only" in done.stderr
+
+
+def test_against_compares_each_method_with_one(root: Path) -> None:
+    groups, _ = compare.read_groups([root / "sweep"])
+    labels = [g.label for g in groups]
+    pairs = compare.pairs(groups, labels[1])
+    assert [(a.label, b.label) for a, b in pairs] == [(labels[0], labels[1])]
+    assert len(compare.pairs(groups)) == 1
+    with pytest.raises(ValueError, match="--against 'nope' is not allowed: expected one of"):
+        compare.pairs(groups, "nope")
+    done = run_compare(root / "fig5", "--against", "nope", "--out", root / "never")
+    assert done.returncode == 2 and "--against 'nope' is not allowed" in done.stderr
+    assert not (root / "never").exists()

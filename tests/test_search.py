@@ -1,0 +1,88 @@
+"""The Optuna search (configs/search.yaml): objectives returned, failed trials recorded."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import optuna
+import pandas as pd
+import pytest
+import yaml
+
+from tests.test_trust import script
+
+TINY = ("seeds=3", "steps=12", "world.n_blocks=3", "chunk=6")
+
+
+@pytest.fixture(scope="module")
+def study_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 4-trial study whose alpha choices include one the config refuses (a failed trial)."""
+    root = tmp_path_factory.mktemp("search")
+    done = script(
+        "fig5",
+        "--config-name=search",
+        "-m",
+        *TINY,
+        "hydra.sweeper.n_trials=4",
+        "agent.alpha=choice(1e-46,0.5,2.0)",
+        f"hydra.sweep.dir={root}",
+    )
+    assert done.returncode == 0, done.stderr
+    assert "recorded as failed trials of the study; the search went on" in done.stderr
+    return root
+
+
+def test_the_study_is_stored_with_its_best_parameters(study_dir: Path) -> None:
+    study = optuna.load_study(study_name="search", storage=f"sqlite:///{study_dir / 'study.db'}")
+    states = [trial.state for trial in study.trials]
+    assert len(states) == 4
+    failed = [t for t in study.trials if t.state == optuna.trial.TrialState.FAIL]
+    complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert failed and all(t.params["agent.alpha"] == 1e-46 for t in failed)
+    assert len(failed) + len(complete) == 4
+    best = yaml.safe_load((study_dir / "optimization_results.yaml").read_text())
+    assert best["best_value"] == pytest.approx(min(t.value for t in complete))
+    assert best["best_params"] == study.best_trial.params
+    # each complete trial's value is its run's objective: the mean final distance over seeds
+    for trial in complete:
+        curves = pd.read_csv(study_dir / str(trial.number) / "curves.csv")
+        final = curves[curves["step"] == 12]["distance_mean"].iloc[0]
+        assert trial.value == pytest.approx(final)
+        metrics = pd.read_parquet(study_dir / str(trial.number) / "metrics.parquet")
+        seeds = metrics[metrics["step"] == 12]["distance"].to_numpy(np.float64)
+        assert trial.value == pytest.approx(seeds.mean(), rel=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("objective.metric=speed", "objective.metric='speed' is not allowed"),
+        ("objective.method=kl", "objective.method='kl' is not allowed"),
+    ],
+)
+def test_a_bad_objective_is_refused_before_any_work(
+    override: str, message: str, tmp_path: Path
+) -> None:
+    done = script("fig5", *TINY, "methods=[curiosity]", override, f"hydra.run.dir={tmp_path}")
+    assert done.returncode == 2 and message in done.stderr, done.stderr
+    assert not any(tmp_path.iterdir())
+
+
+def test_the_area_objective_is_the_mean_of_the_seeds_areas(tmp_path: Path) -> None:
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+    from fig5 import Objective
+
+    done = script("fig5", *TINY, "methods=[random,curiosity]", f"hydra.run.dir={tmp_path}")
+    assert done.returncode == 0, done.stderr
+    curves = pd.read_csv(tmp_path / "curves.csv")
+    metrics = pd.read_parquet(tmp_path / "metrics.parquet")
+    rows = metrics[metrics["method"] == "random"].sort_values(["seed", "step"])
+    by_seed = rows.pivot(index="seed", columns="step", values="distance").to_numpy(np.float64)
+    area = np.trapezoid(by_seed, np.arange(1, 13), axis=1).mean()
+    objective = Objective.of({"metric": "distance_auc", "method": "random"}, ("random",))
+    assert objective.value(curves) == pytest.approx(area, rel=1e-5)
+    with pytest.raises(Exception, match="needs one method"):
+        Objective.of({"metric": "final_distance", "method": None}, ("random", "curiosity"))
