@@ -7,7 +7,7 @@ ARGS ?=
 # MuJoCo renders headless through Mesa's software EGL.
 export MUJOCO_GL ?= egl
 
-.PHONY: install run signals bench bench-robot test test-slow lint format clean
+.PHONY: install run signals search bench bench-robot test test-slow lint format clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,6 +22,9 @@ run: install  ## the default Fig. 5 job: 3 methods x 500 seeds x 2000 steps
 
 signals: install  ## every signal of SPEC §5 side by side: 8 methods x 500 seeds x 2000 steps
 	$(BIN)/python experiments/fig5.py --config-name signals $(ARGS)
+
+search: install  ## Optuna search over alpha, gamma and mu for curiosity: 20 trials (configs/search.yaml)
+	$(BIN)/python experiments/fig5.py --config-name search -m $(ARGS)
 
 bench: install  ## throughput of the engine, printed as a table and a JSON line
 	$(BIN)/python experiments/bench.py $(ARGS)

@@ -21,6 +21,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from jaxcur.cli import fail
+
 HEATMAPS = ("final_distance", "distance_auc")
 KINDS = ("fig5", "sweep")  # the run kinds with per-seed results (play runs are skipped)
 OUT = "aggregate"  # the folder under DIR that gets the outputs (never a run's own files)
@@ -33,11 +35,6 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "--method", help="method for best_worst.png (default: curiosity if run, else the first)"
     )
     return parser.parse_args(argv)
-
-
-def fail(message: str) -> int:
-    print(f"error: {message}", file=sys.stderr)
-    return 2
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -37,6 +37,8 @@ import hashlib
 import sys
 from pathlib import Path
 
+from jaxcur.cli import fail, positive_int
+
 DEFAULT_STEPS = ("100", "500", "final")
 
 
@@ -51,16 +53,6 @@ def point(text: str) -> int | str:
         raise argparse.ArgumentTypeError(
             f"{text!r} is not allowed: expected a step (an integer >= 1) or 'final'"
         )
-    return value
-
-
-def positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: expected an integer >= 1")
     return value
 
 
@@ -121,11 +113,6 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "--out", type=Path, help="output directory (default results/compare/<date_time>)"
     )
     return parser.parse_args(argv)
-
-
-def fail(message: str) -> int:
-    print(f"error: {message}", file=sys.stderr)
-    return 2
 
 
 def main(argv: list[str] | None = None) -> int:

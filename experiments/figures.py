@@ -20,18 +20,13 @@ from pathlib import Path
 
 import yaml
 
+from jaxcur.cli import fail, positive_int
+
 TRACE_NOTE = "rerun experiments/fig5.py with trace_seeds=[0]"
 NOT_DRAWN = {
     "sweep": "a vectorized sweep keeps final values only; nothing to draw (aggregate.py reads it)",
     "play": "a play run draws its own fig6.png and fig7.png when it finishes",
 }
-
-
-def positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} is not allowed: expected an integer >= 1")
-    return value
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -50,11 +45,6 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="centered rolling mean over this many steps for Fig. 6 (default 1: none)",
     )
     return parser.parse_args(argv)
-
-
-def fail(message: str) -> int:
-    print(f"error: {message}", file=sys.stderr)
-    return 2
 
 
 def n_blocks_of(config_path: Path) -> int:

@@ -463,21 +463,21 @@ def paired_curves(
 
 def crossover(curve: pd.DataFrame) -> str:
     """Where one of a pair overtakes the other, in words, from `paired_curves` rows of one
-    pair: the steps where the baseline is significantly ahead, and the step from which the
-    group is significantly ahead at every later step."""
+    pair (the steps evaluated, `curve_steps`): the steps where the baseline is significantly
+    ahead, and the step from which the group is significantly ahead at every later step."""
     group, baseline = curve["group"].iloc[0], curve["baseline"].iloc[0]
-    ahead = curve.loc[curve["lo"] > 0, "step"].to_numpy()
+    steps = curve["step"].to_numpy()
+    ahead = steps[(curve["lo"] > 0).to_numpy()]
     behind = (curve["hi"] < 0).to_numpy()
     tail = np.minimum.accumulate(behind[::-1])[::-1]
     parts = []
     if ahead.size:
         parts.append(
-            f"{baseline} significantly ahead at {ahead.size} steps in {ahead[0]}..{ahead[-1]}"
+            f"{baseline} significantly ahead at {ahead.size} of the {len(steps)} steps "
+            f"evaluated, between steps {ahead[0]} and {ahead[-1]}"
         )
     if tail.any():
-        parts.append(
-            f"{group} significantly ahead at every step from {curve['step'].to_numpy()[tail][0]}"
-        )
+        parts.append(f"{group} significantly ahead at every step evaluated from {steps[tail][0]}")
     else:
         parts.append(f"{group} not significantly ahead for good by the last step")
     return "; ".join(parts)

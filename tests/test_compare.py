@@ -131,7 +131,8 @@ def test_crossover_names_the_overtaking_step() -> None:
         }
     )
     assert compare.crossover(curve) == (
-        "a significantly ahead at 2 steps in 1..2; b significantly ahead at every step from 6"
+        "a significantly ahead at 2 of the 6 steps evaluated, between steps 1 and 2; "
+        "b significantly ahead at every step evaluated from 6"
     )
 
 

@@ -17,15 +17,16 @@ TINY = ("seeds=3", "steps=12", "world.n_blocks=3", "chunk=6")
 
 @pytest.fixture(scope="module")
 def study_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A 4-trial study whose alpha choices include one the config refuses (a failed trial)."""
+    """A 5-trial study whose alpha choices include one the config refuses. The sampler is
+    seeded (configs/search.yaml), so the draws are fixed: trial 3 draws it and fails."""
     root = tmp_path_factory.mktemp("search")
     done = script(
         "fig5",
         "--config-name=search",
         "-m",
         *TINY,
-        "hydra.sweeper.n_trials=4",
-        "agent.alpha=choice(1e-46,0.5,2.0)",
+        "hydra.sweeper.n_trials=5",
+        "agent.alpha=choice(1e-46,2.0)",
         f"hydra.sweep.dir={root}",
     )
     assert done.returncode == 0, done.stderr
@@ -36,11 +37,13 @@ def study_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_the_study_is_stored_with_its_best_parameters(study_dir: Path) -> None:
     study = optuna.load_study(study_name="search", storage=f"sqlite:///{study_dir / 'study.db'}")
     states = [trial.state for trial in study.trials]
-    assert len(states) == 4
+    assert len(states) == 5
     failed = [t for t in study.trials if t.state == optuna.trial.TrialState.FAIL]
     complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     assert failed and all(t.params["agent.alpha"] == 1e-46 for t in failed)
-    assert len(failed) + len(complete) == 4
+    assert len(failed) + len(complete) == 5
+    # the study went on after the failure: a later trial completed
+    assert max(t.number for t in complete) > min(t.number for t in failed)
     best = yaml.safe_load((study_dir / "optimization_results.yaml").read_text())
     assert best["best_value"] == pytest.approx(min(t.value for t in complete))
     assert best["best_params"] == study.best_trial.params
