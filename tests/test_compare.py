@@ -20,7 +20,8 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def root(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Finished runs of every kind: two fig5 runs (base seeds 0 and 1), a vectorized sweep,
-    two robot play runs, a bench run; and one unfinished fig5 run."""
+    two robot play runs, a bench, a perception_eval and a compare run; and one unfinished
+    fig5 run."""
     root = tmp_path_factory.mktemp("kinds")
     for name, seed in (("fig5", 0), ("fig5_seed1", 1)):
         done = script(
@@ -36,9 +37,10 @@ def root(tmp_path_factory: pytest.TempPathFactory) -> Path:
     for seed in (1, 2):  # a stand-in run as experiments/play.py finishes it
         player = play(root / "play" / f"s{seed}", 4, seed=seed)
         player.writer.finish(interactions_done=4)
-    writer = store.begin(root / "bench", store.identity("bench", {"seeds": [1]}))
-    writer.write_text("bench.json", "{}\n")
-    writer.finish()
+    for kind in ("bench", "perception_eval", "compare"):  # kinds without seeds' results
+        writer = store.begin(root / kind, store.identity(kind, {"seeds": [1]}))
+        writer.write_text("out.json", "{}\n")
+        writer.finish()
     store.begin(root / "killed", store.identity("fig5", {"seeds": 2}))  # never finished
     return root
 
@@ -68,6 +70,8 @@ def test_read_groups_reads_every_kind_and_skips_the_rest(root: Path) -> None:
         log = pd.read_parquet(run_dir / "interactions.parquet")
         assert log["state"].tolist() in robot.states.tolist()
     assert any(f"skipped {root / 'bench'}: a benchmark run" in note for note in notes)
+    assert any(f"skipped {root / 'perception_eval'}: a perception" in note for note in notes)
+    assert any(f"skipped {root / 'compare'}: a comparison" in note for note in notes)
     assert any(f"skipped unfinished run {root / 'killed'}" in note for note in notes)
     # the values are the run's own: final distance and area per seed
     curiosity = by_kind["fig5"][1]
