@@ -210,6 +210,21 @@ def _play_groups(play: list[tuple[Path, dict]]) -> tuple[list[Group], list[str]]
         logs = [
             results.read_parquet(d / "interactions.parquet", ["step", "state"]) for d, _ in runs
         ]
+        # one seed counts once: of runs of one config and seed, the longest is kept
+        kept: dict[int, int] = {}
+        for i, (_, marker) in enumerate(runs):
+            seed = int(marker["config"].get("seed", 0))
+            if seed in kept:
+                longer, shorter = sorted((kept[seed], i), key=lambda j: -len(logs[j]))
+                notes.append(
+                    f"play runs {runs[longer][0]} and {runs[shorter][0]} have one config and "
+                    f"seed {seed}; only {runs[longer][0]} counts"
+                )
+                kept[seed] = longer
+            else:
+                kept[seed] = i
+        order = sorted(kept.values())
+        runs, logs = [runs[i] for i in order], [logs[i] for i in order]
         length = min(len(log) for log in logs)
         if length == 0:
             notes.append(f"skipped play runs {[str(d) for d, _ in runs]}: a log has no rows")

@@ -220,3 +220,12 @@ def test_against_compares_each_method_with_one(root: Path) -> None:
     done = run_compare(root / "fig5", "--against", "nope", "--out", root / "never")
     assert done.returncode == 2 and "--against 'nope' is not allowed" in done.stderr
     assert not (root / "never").exists()
+
+
+def test_a_play_seed_counts_once(root: Path, tmp_path: Path) -> None:
+    copy = tmp_path / "again"
+    subprocess.run(["cp", "-r", str(root / "play" / "s1"), str(copy)], check=True)
+    groups, notes = compare.read_groups([root / "play", copy])
+    (robot,) = groups
+    assert robot.seeds.tolist() == [1, 2] and robot.states.shape == (2, 4)
+    assert any("have one config and seed 1; only" in note for note in notes)
