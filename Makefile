@@ -18,20 +18,20 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 run: install  ## the default Fig. 5 job: 3 methods x 500 seeds x 2000 steps
-	$(BIN)/python experiments/fig5.py $(ARGS)
+	$(BIN)/jaxcur-fig5 $(ARGS)
 
 signals: install  ## every signal of SPEC §5 side by side: 8 methods x 500 seeds x 2000 steps
-	$(BIN)/python experiments/fig5.py --config-name signals $(ARGS)
+	$(BIN)/jaxcur-fig5 --config-name signals $(ARGS)
 
 search: install  ## Optuna search over alpha, gamma and mu for curiosity: 20 trials (configs/search.yaml)
-	$(BIN)/python experiments/fig5.py --config-name search -m $(ARGS)
+	$(BIN)/jaxcur-fig5 --config-name search -m $(ARGS)
 
 bench: install  ## throughput of the engine, printed as a table and a JSON line
-	$(BIN)/python experiments/bench.py $(ARGS)
+	$(BIN)/jaxcur-bench $(ARGS)
 
 bench-robot: install  ## host compute per frame and per interaction, and the sim's wall time
-	$(BIN)/python experiments/perception_eval.py
-	$(BIN)/python experiments/play.py interactions=50 video=false progress=false
+	$(BIN)/jaxcur-perception-eval
+	$(BIN)/jaxcur-play interactions=50 video=false progress=false
 
 test: install  ## the fast suite (heavy cases are marked slow)
 	$(BIN)/python -m pytest -q $(ARGS)

@@ -13,7 +13,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxcur import lspi, rls, signals, transition
+from jaxcur import lspi, rewards, rls, signals, transition, world
 from jaxcur.config import N_ACTIONS, TIE_TOLERANCE, AgentConfig, AgentParams
 from jaxcur.ops import pick
 from jaxcur.rls import RLSState
@@ -29,6 +29,31 @@ class AgentState(NamedTuple):
     model: TransitionModel  # probs [N+1, 6, N+1], counts [N+1, 6]
     policy: jnp.ndarray  # [N+1] int32, the last LSPI policy (warm start)
     signal: Any  # the signal's own state (a NamedTuple; `jaxcur.signals`)
+
+
+class Tables(NamedTuple):
+    """What the agent believes after a step, for the paper's Fig. 7 (recorded on request)."""
+
+    learning_progress: jnp.ndarray  # [H+1, 6], expected LP of every pair, Eq. (4)
+    p_stable: jnp.ndarray  # [H, 6], predicted P(stable) of every pair
+    reward: jnp.ndarray  # [H+1, 6], the signal's table R the agent plans on next
+
+
+def tables(agent: AgentState, reward: Callable[[AgentState], jnp.ndarray]) -> Tables:
+    """The learning-progress, prediction and reward tables of the current agent.
+
+    Args:
+      reward: the agent's reward table (`Agent.reward`); for `curiosity` with the default
+        `agent.reward=observed` it is the LP realised at each pair's last try, which drops
+        exactly when the pair is tried (the paper's Fig. 7 left).
+    """
+    w = jax.vmap(rls.weights)(agent.predictors)
+    p_stable = jnp.clip((1.0 + world.margins(w)) / 2.0, 0.0, 1.0)
+    return Tables(
+        learning_progress=rewards.expected_progress(agent.predictors),
+        p_stable=p_stable,
+        reward=reward(agent),
+    )
 
 
 class Decision(NamedTuple):

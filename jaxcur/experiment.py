@@ -19,8 +19,8 @@ from jax.sharding import Mesh
 from jax.sharding import PartitionSpec as P
 from tqdm.auto import tqdm
 
-from jaxcur import metrics, numerics, rewards, rls, world
-from jaxcur.agent import AgentState, make_agent
+from jaxcur import metrics, numerics, rls, world
+from jaxcur.agent import AgentState, Tables, make_agent, tables
 from jaxcur.config import N_ACTIONS, AgentParams, ExperimentConfig, agent_params
 from jaxcur.devices import seed_devices
 from jaxcur.world import WorldNoise, WorldState
@@ -49,31 +49,6 @@ class StepRecord(NamedTuple):
     next_state: jnp.ndarray  # [] int32
     distance: jnp.ndarray  # [] after the step
     margin_error: jnp.ndarray  # [] after the step
-
-
-class Tables(NamedTuple):
-    """What the agent believes after a step, for the paper's Fig. 7 (recorded on request)."""
-
-    learning_progress: jnp.ndarray  # [H+1, 6], expected LP of every pair, Eq. (4)
-    p_stable: jnp.ndarray  # [H, 6], predicted P(stable) of every pair
-    reward: jnp.ndarray  # [H+1, 6], the signal's table R the agent plans on next
-
-
-def tables(agent: AgentState, reward: Callable[[AgentState], jnp.ndarray]) -> Tables:
-    """The learning-progress, prediction and reward tables of the current agent.
-
-    Args:
-      reward: the agent's reward table (`Agent.reward`); for `curiosity` with the default
-        `agent.reward=observed` it is the LP realised at each pair's last try, which drops
-        exactly when the pair is tried (the paper's Fig. 7 left).
-    """
-    w = jax.vmap(rls.weights)(agent.predictors)
-    p_stable = jnp.clip((1.0 + world.margins(w)) / 2.0, 0.0, 1.0)
-    return Tables(
-        learning_progress=rewards.expected_progress(agent.predictors),
-        p_stable=p_stable,
-        reward=reward(agent),
-    )
 
 
 class Run(NamedTuple):

@@ -73,10 +73,7 @@ def test_a_bad_objective_is_refused_before_any_work(
 
 
 def test_the_area_objective_is_the_mean_of_the_seeds_areas(tmp_path: Path) -> None:
-    import sys
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
-    from fig5 import Objective
+    from jaxcur.apps.fig5 import Objective
 
     done = script("fig5", *TINY, "methods=[random,curiosity]", f"hydra.run.dir={tmp_path}")
     assert done.returncode == 0, done.stderr

@@ -82,7 +82,7 @@ def comparable(table: pd.DataFrame, sweep_dir: Path) -> pd.DataFrame:
 def test_thread_flags_are_accepted_by_this_jaxlib() -> None:
     # XLA aborts the process on an unknown XLA_FLAGS entry, so run them for real.
     code = (
-        "import sys; sys.path.insert(0, 'experiments'); import fig5; fig5.use_cores(1); "
+        "from jaxcur.apps import fig5; fig5.use_cores(1); "
         "import os, jax, jax.numpy as jnp; "
         "assert len(jax.devices()) == 1, jax.devices(); "
         "from jaxcur.devices import THREAD_FLAGS; "

@@ -216,11 +216,7 @@ def test_help_lists_only_what_each_entry_point_accepts() -> None:
 
 
 def load_fig5():
-    spec = importlib.util.spec_from_file_location("fig5_entry", ROOT / "experiments" / "fig5.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
+    return importlib.import_module("jaxcur.apps.fig5")
 
 
 class Crash(BaseException):

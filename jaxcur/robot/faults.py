@@ -19,7 +19,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from jaxcur.config import _fail, _is_real
+from jaxcur.config import fail, is_real
 from jaxcur.robot.sim import BLOCK_SIZE, Sim, SimArm, SimCamera, spaced
 
 FAULT_KINDS = ("grasp_slip", "block_knocked", "perception_miss", "camera_fail")
@@ -33,19 +33,19 @@ class FaultConfig:
     kinds: tuple[str, ...] = FAULT_KINDS
 
     def __post_init__(self) -> None:
-        if not _is_real(self.rate) or not 0.0 <= self.rate <= 1.0:
-            _fail("faults.rate", self.rate, "expected a probability: a finite number in [0, 1]")
+        if not is_real(self.rate) or not 0.0 <= self.rate <= 1.0:
+            fail("faults.rate", self.rate, "expected a probability: a finite number in [0, 1]")
         if not isinstance(self.kinds, (list, tuple)) or not self.kinds:
-            _fail(
+            fail(
                 "faults.kinds",
                 self.kinds,
                 f"expected a non-empty list drawn from {list(FAULT_KINDS)}",
             )
         for kind in self.kinds:
             if not isinstance(kind, str) or kind not in FAULT_KINDS:
-                _fail("faults.kinds", kind, f"expected each kind to be one of {list(FAULT_KINDS)}")
+                fail("faults.kinds", kind, f"expected each kind to be one of {list(FAULT_KINDS)}")
         if len(set(self.kinds)) != len(self.kinds):
-            _fail("faults.kinds", list(self.kinds), "expected each kind at most once")
+            fail("faults.kinds", list(self.kinds), "expected each kind at most once")
         object.__setattr__(self, "kinds", tuple(self.kinds))  # a list given: frozen, hashable
 
 

@@ -52,8 +52,8 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Protocol
 
-from jaxcur.config import ConfigError, _check_real, _is_int, _is_real
-from jaxcur.config import _fail as _config_fail
+from jaxcur.config import ConfigError, check_real, is_int, is_real
+from jaxcur.config import fail as _config_fail
 from jaxcur.robot.seams import DEFAULT_WORKSPACE, ArmError, Workspace
 
 KNI_SUCCESS = 1  # kni_wrapper.h: enum {ERR_NONE = 0, ERR_SUCCESS = 1}
@@ -276,40 +276,40 @@ class KatanaConfig:
         if not isinstance(self.base, BasePose):
             _fail("base", self.base, "expected a BasePose (x, y, z in metres, yaw in radians)")
         for key in ("x", "y", "z", "yaw"):
-            _check_real(f"katana.base.{key}", getattr(self.base, key))
+            check_real(f"katana.base.{key}", getattr(self.base, key))
         if not isinstance(self.workspace, Workspace):
             _fail("workspace", self.workspace, "expected a Workspace")
-        if len(self.park) != 4 or not all(_is_real(v) for v in self.park):
+        if len(self.park) != 4 or not all(is_real(v) for v in self.park):
             _fail("park", self.park, "expected 4 finite numbers (x, y, z metres, yaw)")
         if not self.workspace.contains(*self.park[:3]):
             _fail("park", self.park, f"expected a point inside the workspace {self.workspace}")
-        if not _is_int(self.velocity) or not 1 <= self.velocity <= 180:
+        if not is_int(self.velocity) or not 1 <= self.velocity <= 180:
             _fail("velocity", self.velocity, "expected an integer in [1, 180] (kni_wrapper.h)")
         if self.acceleration not in (1, 2) or isinstance(self.acceleration, bool):
             _fail("acceleration", self.acceleration, "expected 1 or 2 (kni_wrapper.h)")
-        if not _is_real(self.pitch) or not math.pi / 2 < self.pitch <= math.pi:
+        if not is_real(self.pitch) or not math.pi / 2 < self.pitch <= math.pi:
             _fail("pitch", self.pitch, "expected radians in (pi/2, pi]: the gripper points down")
-        if not _is_real(self.yaw_offset):
+        if not is_real(self.yaw_offset):
             _fail("yaw_offset", self.yaw_offset, "expected a finite number (radians)")
         if not isinstance(self.calibrate, bool):
             _fail("calibrate", self.calibrate, "expected true or false")
-        if not _is_int(self.gripper_axis) or self.gripper_axis < 1:
+        if not is_int(self.gripper_axis) or self.gripper_axis < 1:
             _fail("gripper_axis", self.gripper_axis, "expected an integer >= 1 (1-based axis)")
         for key in ("gripper_open_encoder", "gripper_closed_encoder"):
-            if not _is_int(getattr(self, key)):
+            if not is_int(getattr(self, key)):
                 _fail(key, getattr(self, key), "expected an integer (encoder counts)")
         if self.gripper_open_encoder == self.gripper_closed_encoder:
             _fail("gripper_closed_encoder", self.gripper_closed_encoder, "expected != open")
         for key in ("grasp_margin", "gripper_tolerance"):
-            if not _is_int(getattr(self, key)) or getattr(self, key) < 0:
+            if not is_int(getattr(self, key)) or getattr(self, key) < 0:
                 _fail(key, getattr(self, key), "expected an integer >= 0 (encoder counts)")
         span = abs(self.gripper_open_encoder - self.gripper_closed_encoder)
         if self.grasp_margin >= span:
             _fail("grasp_margin", self.grasp_margin, f"expected < |open - closed| = {span}")
         for key in ("gripper_poll_s", "gripper_timeout_s"):
-            if not _is_real(getattr(self, key)) or not getattr(self, key) > 0:
+            if not is_real(getattr(self, key)) or not getattr(self, key) > 0:
                 _fail(key, getattr(self, key), "expected a number > 0 (seconds)")
-        if not _is_real(self.gripper_min_s) or self.gripper_min_s < 0:
+        if not is_real(self.gripper_min_s) or self.gripper_min_s < 0:
             _fail("gripper_min_s", self.gripper_min_s, "expected a number >= 0 (seconds)")
 
     @classmethod

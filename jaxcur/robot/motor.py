@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from jaxcur.config import _fail, _is_real
+from jaxcur.config import fail, is_real
 from jaxcur.robot.seams import Arm
 from jaxcur.robot.sim import BLOCK_SIZE
 
@@ -27,21 +27,21 @@ class MotorConfig:
 
     def __post_init__(self) -> None:
         low = BLOCK_SIZE * 4  # above a 3-stack carrying a block
-        if not _is_real(self.travel_height) or not low <= self.travel_height <= 0.3:
-            _fail(
+        if not is_real(self.travel_height) or not low <= self.travel_height <= 0.3:
+            fail(
                 "motor.travel_height",
                 self.travel_height,
                 f"expected a finite number of metres in [{low:g}, 0.3] (above a 3-stack "
                 "carrying a block)",
             )
-        if not _is_real(self.release_gap) or not 0.0 <= self.release_gap <= 0.01:
-            _fail(
+        if not is_real(self.release_gap) or not 0.0 <= self.release_gap <= 0.01:
+            fail(
                 "motor.release_gap",
                 self.release_gap,
                 "expected a finite number of metres in [0, 0.01]",
             )
-        if not _is_real(self.place_yaw) or not -math.pi <= self.place_yaw <= math.pi:
-            _fail(
+        if not is_real(self.place_yaw) or not -math.pi <= self.place_yaw <= math.pi:
+            fail(
                 "motor.place_yaw",
                 self.place_yaw,
                 "expected a finite number of radians in [-pi, pi]",

@@ -30,14 +30,10 @@ from typing import Any
 import cv2
 import numpy as np
 
-from jaxcur.config import ConfigError, _fail
+from jaxcur.config import ConfigError, fail, is_int
 from jaxcur.robot.seams import IMAGE_SHAPE
 
 CHANNELS = ("L", "a", "b")
-
-
-def _is_int(value: Any) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,11 +51,11 @@ class ColourRule:
             ok = (
                 isinstance(value, (tuple, list))
                 and len(value) == 2
-                and all(_is_int(v) for v in value)
+                and all(is_int(v) for v in value)
                 and 0 <= value[0] <= value[1] <= 255
             )
             if not ok:
-                _fail(
+                fail(
                     f"{key}.{channel}",
                     value,
                     "expected a range [lo, hi] of integers with 0 <= lo <= hi <= 255",
@@ -115,19 +111,19 @@ class PerceptionConfig:
 
     def __post_init__(self) -> None:
         if not isinstance(self.rules, Mapping) or not self.rules:
-            _fail("perception.rules", self.rules, "expected a non-empty mapping colour -> rule")
+            fail("perception.rules", self.rules, "expected a non-empty mapping colour -> rule")
         for colour, rule in self.rules.items():
             if not isinstance(colour, str) or not colour:
-                _fail("perception.rules", colour, "expected colour names to be non-empty strings")
+                fail("perception.rules", colour, "expected colour names to be non-empty strings")
             if not isinstance(rule, ColourRule):
-                _fail(f"perception.rules.{colour}", rule, "expected a ColourRule")
+                fail(f"perception.rules.{colour}", rule, "expected a ColourRule")
             rule.check(f"perception.rules.{colour}")
-        if not _is_int(self.close_size) or self.close_size < 1 or self.close_size % 2 == 0:
-            _fail("perception.close_size", self.close_size, "expected an odd integer >= 1")
-        if not _is_int(self.max_hole_area) or self.max_hole_area < 0:
-            _fail("perception.max_hole_area", self.max_hole_area, "expected an integer >= 0")
-        if not _is_int(self.min_area) or self.min_area < 1:
-            _fail("perception.min_area", self.min_area, "expected an integer >= 1")
+        if not is_int(self.close_size) or self.close_size < 1 or self.close_size % 2 == 0:
+            fail("perception.close_size", self.close_size, "expected an odd integer >= 1")
+        if not is_int(self.max_hole_area) or self.max_hole_area < 0:
+            fail("perception.max_hole_area", self.max_hole_area, "expected an integer >= 0")
+        if not is_int(self.min_area) or self.min_area < 1:
+            fail("perception.min_area", self.min_area, "expected an integer >= 1")
 
     @classmethod
     def from_dict(cls, raw: Mapping[str, Any]) -> PerceptionConfig:
@@ -137,7 +133,7 @@ class PerceptionConfig:
         null is dropped); unknown keys are rejected by name.
         """
         if not isinstance(raw, Mapping):
-            _fail("perception", raw, "expected a mapping of keys to values")
+            fail("perception", raw, "expected a mapping of keys to values")
         raw = dict(raw)
         names = {f.name for f in dataclasses.fields(cls)}
         for key in raw:
@@ -148,13 +144,13 @@ class PerceptionConfig:
         rules: dict[str, ColourRule] = dict(DEFAULT_RULES)
         given = raw.pop("rules", None) or {}
         if not isinstance(given, Mapping):
-            _fail("perception.rules", given, "expected a mapping colour -> {L, a, b}")
+            fail("perception.rules", given, "expected a mapping colour -> {L, a, b}")
         for colour, spec in given.items():
             if spec is None:
                 rules.pop(colour, None)
                 continue
             if not isinstance(spec, Mapping) or not set(spec) <= set(CHANNELS):
-                _fail(
+                fail(
                     f"perception.rules.{colour}",
                     spec,
                     f"expected a mapping with keys among {list(CHANNELS)}",

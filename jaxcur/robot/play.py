@@ -33,9 +33,8 @@ import numpy as np
 import pandas as pd
 
 from jaxcur import numerics, signals, store
-from jaxcur.agent import AgentState, make_agent
+from jaxcur.agent import AgentState, make_agent, tables
 from jaxcur.config import N_ACTIONS, AgentConfig, ConfigError, agent_params, check_alpha
-from jaxcur.experiment import tables
 from jaxcur.results import read_parquet
 from jaxcur.robot import attention, memory, motor, perception
 from jaxcur.robot.calibration import Calibration

@@ -17,7 +17,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from jaxcur.config import _fail, _is_real
+from jaxcur.config import fail, is_real
 from jaxcur.robot.memory import BlockBelief, WorldModel, block_footprint, rectangle
 from jaxcur.robot.motor import MotorConfig, grasp_yaw, grasp_z, release_z
 from jaxcur.robot.seams import Workspace
@@ -34,8 +34,8 @@ class SafetyConfig:
     def __post_init__(self) -> None:
         for key in ("margin", "nudge"):
             value = getattr(self, key)
-            if not _is_real(value) or not 0.0 <= value <= 0.01:
-                _fail(f"safety.{key}", value, "expected a finite number of metres in [0, 0.01]")
+            if not is_real(value) or not 0.0 <= value <= 0.01:
+                fail(f"safety.{key}", value, "expected a finite number of metres in [0, 0.01]")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -100,10 +100,7 @@ def test_a_fresh_run_clears_a_run_killed_before_its_first_log_row(tmp_path: Path
 
 
 def load_entry_point():
-    spec = importlib.util.spec_from_file_location("play_entry", ROOT / "experiments" / "play.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return importlib.import_module("jaxcur.apps.play")
 
 
 def test_a_frame_that_cannot_be_written_fails_the_run(tmp_path, monkeypatch, capsys) -> None:

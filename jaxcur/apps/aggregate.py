@@ -1,0 +1,113 @@
+"""Aggregates finished runs (a Hydra multirun of fig5.py, vectorized sweeps) into one table.
+
+    python experiments/fig5.py -m agent.alpha=0.1,1 agent.gamma=0.5,0.9 hydra.sweep.dir=DIR
+    python experiments/aggregate.py DIR
+    python experiments/aggregate.py DIR --method optimistic
+
+Finds the finished runs under DIR (any depth; a run is finished once it holds DONE.json;
+unfinished ones are listed as skipped), verifies each against its manifest (a missing or
+changed file stops with exit 2, naming it), reads the fig5 runs and the grid points of
+experiments/sweep.py runs (play runs are skipped with a note), and writes into DIR/aggregate/:
+sweep.parquet (one row per run or grid point, method and seed: the overrides, final values
+and areas under the curves), heatmap_final_distance.png and heatmap_distance_auc.png (mean
+over seeds over the swept grid, one panel a method) and best_worst.png (the distance curves
+of the fig5 runs with the lowest and highest mean final distance, for one method). Exits 2
+if DIR does not exist or holds no finished run to aggregate, naming it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from jaxcur.cli import fail
+
+HEATMAPS = ("final_distance", "distance_auc")
+KINDS = ("fig5", "sweep")  # the run kinds with per-seed results (play runs are skipped)
+OUT = "aggregate"  # the folder under DIR that gets the outputs (never a run's own files)
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("dir", type=Path, help="sweep directory (hydra.sweep.dir) of fig5.py")
+    parser.add_argument(
+        "--method", help="method for best_worst.png (default: curiosity if run, else the first)"
+    )
+    return parser.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    root: Path = args.dir
+    if not root.is_dir():
+        return fail(f"sweep directory {root} does not exist")
+
+    # Imported here, not at the top: matplotlib loads slowly, and usage errors stay instant.
+    import pandas as pd
+
+    from jaxcur import plots, results, store
+
+    finished, unfinished = store.finished_runs(root)
+    for run_dir in unfinished:
+        print(f"skipped unfinished run {run_dir} (no {store.DONE})")
+    runs = []
+    for run_dir in finished:
+        try:
+            kind = store.verify(run_dir)["kind"]
+        except store.CorruptRunError as error:
+            return fail(str(error))
+        if kind in KINDS:
+            runs.append((run_dir, kind))
+        else:
+            print(f"note: skipped {run_dir}: a {kind} run has no seeds' results to aggregate")
+    print(f"found {len(runs)} finished run(s) to aggregate under {root}")
+    if not runs:
+        return fail(f"{root} holds no finished run to aggregate (fig5 or sweep, with {store.DONE})")
+    try:
+        table = results.sweep_table(root, runs)
+    except ValueError as error:
+        return fail(str(error))
+    if table.empty:
+        return fail(f"the finished runs under {root} hold no rows")
+    methods = plots.method_order(table["method"])
+    method = args.method or plots.default_method(methods)
+    if method not in methods:
+        return fail(f"no finished run of {root} has method {method!r}; methods: {methods}")
+    out = root / OUT
+    path = out / "sweep.parquet"
+    results.write_atomic(path, lambda tmp: table.to_parquet(tmp, index=False))
+    print(f"wrote {path} ({len(table)} rows)")
+
+    def save(figure, path: Path) -> None:
+        plots.save_png(figure, path)
+        print(f"wrote {path}")
+
+    swept = plots.swept_keys(table)
+    print(f"swept keys: {', '.join(swept) if swept else 'none'}")
+    for value in HEATMAPS:
+        save(plots.sweep_heatmaps(table, value), out / f"heatmap_{value}.png")
+
+    with_curves = {run_dir.relative_to(root).as_posix() for run_dir, kind in runs if kind == "fig5"}
+    chosen = table[(table["method"] == method) & table["run"].isin(with_curves)]
+    if chosen.empty:
+        print(f"note: no best_worst.png: no fig5 run (with curves) has method {method!r}")
+        return 0
+    finals = chosen.groupby("run", sort=False)["final_distance"].mean()
+    best, worst = str(finals.idxmin()), str(finals.idxmax())
+    labels = {run: results.override_label(root / run) or run for run in (best, worst)}
+    if best != worst and labels[best] == labels[worst]:
+        labels = {run: f"{run}: {label}" for run, label in labels.items()}
+    try:
+        curves = {labels[run]: pd.read_csv(root / run / "curves.csv") for run in (best, worst)}
+    except (OSError, ValueError) as error:
+        return fail(f"cannot read the curves of {root / best} or {root / worst}: {error}")
+    print(f"{method}: best run {best} (mean final distance {finals[best]:.4g})")
+    print(f"{method}: worst run {worst} (mean final distance {finals[worst]:.4g})")
+    figure = plots.best_worst_curves(curves, labels[best], labels[worst], method)
+    save(figure, out / "best_worst.png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

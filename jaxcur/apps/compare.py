@@ -1,0 +1,247 @@
+"""Compares finished runs over seeds with rliable's statistics: intervals, IQM, P(improvement).
+
+    python experiments/compare.py results/fig5/<date_time>
+    python experiments/compare.py results/signals/<date_time> --threshold 6 --against curiosity
+    python experiments/compare.py results/robot_world/<date_time> results/play/* --until 60
+    python experiments/compare.py results/play/* --window 9          # robot play runs, a seed each
+    python experiments/compare.py DIR_A DIR_B --out results/compare/a_vs_b
+
+Reads the finished runs at or under each DIR (fig5 runs, vectorized sweeps, robot play runs;
+bench and perception_eval runs and unfinished runs are skipped with a note; a finished run
+whose files do not match its manifest stops it with exit 2, naming the file). Per method
+(a fig5 method, a sweep's method at a grid point, or the play runs of one config, a seed a
+run) and per point (chosen steps, default 100, 500 and the final step, and the area under the
+curve), it computes with `jaxcur.stats`:
+
+- the mean and the IQM with 95% stratified percentile-bootstrap intervals;
+- for every pair (or each method against `--against METHOD`), the difference (paired over
+  seeds that share a true model: same world, dtype and base seed; otherwise unpaired) and
+  the probability of improvement, with intervals;
+- the steps each seed takes to bring the metric to `--threshold`, median and share reached.
+
+It prints stats.md and writes into OUT (default results/compare/<date_time>, a run of the
+results store, kind "compare", identified by its inputs' manifests and these options):
+stats.csv (every statistic), stats.md (the tables, to paste into a paper), curves.png (mean
+curves with bootstrap bands), paired.png (each pair's difference over steps with its band:
+where it crosses zero, one overtakes the other), profiles.png (performance profiles at each
+point), stages.png and stages.csv (the share of seeds placing at each height per step, the
+paper's Fig. 6 as a population) and paired.csv, curves.csv. Exits 2 on bad options, a
+missing DIR, nothing to compare, or an output directory that holds another run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import hashlib
+import sys
+from pathlib import Path
+
+from jaxcur.cli import fail, positive_int
+
+DEFAULT_STEPS = ("100", "500", "final")
+
+
+def point(text: str) -> int | str:
+    if text == "final":
+        return text
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not allowed: expected a step (an integer >= 1) or 'final'"
+        )
+    return value
+
+
+def finite_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if value != value or value in (float("inf"), float("-inf")):
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: expected a finite number")
+    return value
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("dirs", type=Path, nargs="+", help="run directories, or roots of runs")
+    parser.add_argument(
+        "--steps",
+        type=point,
+        nargs="+",
+        default=[point(s) for s in DEFAULT_STEPS],
+        help="steps of the table (integers, or 'final'; default: 100 500 final); AUC is added",
+    )
+    parser.add_argument(
+        "--metric",
+        default="distance",
+        choices=("distance", "margin_error"),
+        help="the lower-is-better metric compared (default: distance)",
+    )
+    parser.add_argument(
+        "--threshold",
+        type=finite_float,
+        default=8.0,
+        help="steps to bring the metric to at most this (default 8)",
+    )
+    parser.add_argument(
+        "--resamples", type=positive_int, default=2000, help="bootstrap resamples (default 2000)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="the bootstrap's seed (default 0)")
+    parser.add_argument(
+        "--window",
+        type=positive_int,
+        default=1,
+        help="centred rolling mean over this many steps for stages.png (default 1: none)",
+    )
+    parser.add_argument(
+        "--against",
+        metavar="METHOD",
+        help="compare each method with this one only (default: every pair)",
+    )
+    parser.add_argument(
+        "--until",
+        type=positive_int,
+        help="compare steps 1..UNTIL only ('final' and AUC end there; e.g. the length of the "
+        "robot runs set beside a fig5 run)",
+    )
+    parser.add_argument(
+        "--out", type=Path, help="output directory (default results/compare/<date_time>)"
+    )
+    return parser.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    for path in args.dirs:
+        if not path.is_dir():
+            return fail(f"{path} does not exist or is not a directory")
+
+    # Imported here, not at the top: matplotlib and scipy load slowly; usage errors stay instant.
+    import numpy as np
+    import pandas as pd
+
+    from jaxcur import compare, plots, stats, store
+
+    try:
+        groups, notes = compare.read_groups(args.dirs, args.metric)
+    except (FileNotFoundError, store.CorruptRunError, ValueError) as error:
+        return fail(str(error))
+    if args.until is not None:
+        try:
+            groups = [group.until(args.until) for group in groups]
+        except ValueError as error:
+            return fail(str(error))
+    for note in notes:
+        print(f"note: {note}")
+    if args.against is not None and args.against not in [g.label for g in groups]:
+        return fail(
+            f"--against {args.against!r} is not allowed: "
+            f"expected one of {[g.label for g in groups]}"
+        )
+    if not groups:
+        return fail(f"no finished run under {', '.join(map(str, args.dirs))} has seeds to compare")
+    print(
+        f"comparing {len(groups)} group(s): "
+        + ", ".join(f"{g.label} ({len(g.seeds)} seeds)" for g in groups)
+    )
+
+    out = args.out or Path("results/compare") / datetime.datetime.now().strftime(
+        "%Y-%m-%d_%H-%M-%S"
+    )
+    inputs = sorted(
+        {
+            (str(run), hashlib.sha256((run / store.DONE).read_bytes()).hexdigest())
+            for group in groups
+            for run in group.runs
+        }
+    )
+    options = {
+        k: (str(v) if isinstance(v, Path) else v)
+        for k, v in vars(args).items()
+        if k not in ("dirs", "out")
+    }
+    ident = store.identity("compare", {"inputs": [list(i) for i in inputs], **options})
+    try:
+        writer = store.begin(out, ident)
+    except (store.RunRefusedError, store.CorruptRunError) as error:
+        return fail(str(error))
+    if writer is None:
+        print(f"{out} already holds this comparison:\n")
+        print((out / "stats.md").read_text())
+        return 0
+
+    kw = {"resamples": args.resamples, "seed": args.seed}
+    points = [*args.steps, "auc"]
+    final_steps = {int(g.steps[-1]) for g in groups if g.steps is not None and g.curves is not None}
+    points = [
+        p for p in points if not (isinstance(p, int) and p in final_steps and "final" in points)
+    ]
+    table = compare.statistics(groups, points, args.threshold, against=args.against, **kw)
+    curves = [g for g in groups if g.curves is not None]
+    paired = compare.paired_curves(groups, against=args.against, **kw)
+    text = compare.markdown(table, args.metric, args.threshold)
+    if not paired.empty:
+        lines = [
+            compare.crossover(rows) for _, rows in paired.groupby(["group", "baseline"], sort=False)
+        ]
+        text += (
+            f"\n### {args.metric}: who overtakes whom (95% bootstrap band of the difference)\n\n"
+        )
+        text += "".join(f"- {line}\n" for line in lines)
+    outputs = {
+        "stats.csv": lambda tmp: table.to_csv(tmp, index=False),
+        "stats.md": lambda tmp: tmp.write_text(text),
+    }
+    figures = {}
+    if curves:
+        bands = pd.concat([compare.curve_bands(g, **kw) for g in curves], ignore_index=True)
+        outputs["curves.csv"] = lambda tmp: bands.to_csv(tmp, index=False)
+        figures["curves.png"] = plots.compare_curves(bands, args.metric)
+    if not paired.empty:
+        outputs["paired.csv"] = lambda tmp: paired.to_csv(tmp, index=False)
+        figures["paired.png"] = plots.paired_differences(paired, args.metric)
+    with_values = [g for g in groups if g.finals]
+    if with_values:
+        profile_values = {}
+        for p in points:
+            present = [(g, g.at(p)) for g in with_values if g.at(p) is not None]
+            if not present:
+                continue
+            pooled = np.concatenate([v for _, v in present])
+            taus = np.linspace(pooled.min(), pooled.max(), 101)
+            profile_values[compare.point_name(p)] = {
+                g.label: pd.DataFrame(
+                    {"tau": taus, **stats.profile(v, taus, **kw)._asdict()}
+                ).rename(columns={"point": "mean"})
+                for g, v in present
+            }
+        figures["profiles.png"] = plots.profiles(profile_values, args.metric)
+    staged = [g for g in groups if g.states is not None]
+    if staged:
+        stage_frames = []
+        for g in staged:
+            stage_frames.append(compare.stage_bands(g, args.window, **kw))
+        stages = pd.concat(stage_frames, ignore_index=True)
+        outputs["stages.csv"] = lambda tmp: stages.to_csv(tmp, index=False)
+        figure = plots.stage_bands(stages)
+        for ax, g in zip(figure.axes, staged, strict=False):
+            ax.set_title(f"{g.label} ({len(g.seeds)} seeds)", fontsize="small")
+        figures["stages.png"] = figure
+    for name, write in outputs.items():
+        writer.write(name, write)
+    for name, figure in figures.items():
+        plots.save_png(figure, writer.path(name))
+    writer.finish()
+    print()
+    print(text)
+    print(f"wrote {', '.join(sorted([*outputs, *figures]))} into {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

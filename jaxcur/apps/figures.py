@@ -1,0 +1,129 @@
+"""Draws the paper's Fig. 6 and Fig. 7 from a run directory written by experiments/fig5.py.
+
+    python experiments/figures.py results/fig5/<date_time>
+    python experiments/figures.py DIR --method curiosity --seed 0 --window 25
+
+Writes DIR/fig6.png (share of placements at each height over steps, one panel a method)
+and, where the run traced some seeds (DIR/trace.parquet), DIR/fig7.png (learning progress
+and predicted P(stable) of every action at heights 1 and 2, for one method and seed).
+Draws only from a finished run whose files match its manifest (DONE.json), and enters the
+figures into that manifest. Other run kinds (sweep, play) are skipped with a note. Exits 2
+on an unfinished run, or a missing, changed or unreadable input, naming it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from functools import partial
+from pathlib import Path
+
+import yaml
+
+from jaxcur.cli import fail, positive_int
+
+TRACE_NOTE = "rerun experiments/fig5.py with trace_seeds=[0]"
+NOT_DRAWN = {
+    "sweep": "a vectorized sweep keeps final values only; nothing to draw (aggregate.py reads it)",
+    "play": "a play run draws its own fig6.png and fig7.png when it finishes",
+}
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("dir", type=Path, help="run directory written by experiments/fig5.py")
+    parser.add_argument(
+        "--method", help="method for Fig. 7 (default: curiosity if traced, else the first)"
+    )
+    parser.add_argument(
+        "--seed", type=int, help="seed for Fig. 7 (default: the smallest traced seed)"
+    )
+    parser.add_argument(
+        "--window",
+        type=positive_int,
+        default=1,
+        help="centered rolling mean over this many steps for Fig. 6 (default 1: none)",
+    )
+    return parser.parse_args(argv)
+
+
+def n_blocks_of(config_path: Path) -> int:
+    """The placement heights H of the run's world (config.yaml: world.max_height, else
+    world.n_blocks); raises ValueError naming the file on a bad one."""
+    try:
+        config = yaml.safe_load(config_path.read_text())
+    except (OSError, yaml.YAMLError) as error:
+        raise ValueError(f"cannot read {config_path}: {error}") from error
+    world = config.get("world") if isinstance(config, dict) else None
+    n_blocks = world.get("n_blocks") if isinstance(world, dict) else None
+    if not isinstance(n_blocks, int) or isinstance(n_blocks, bool) or n_blocks < 1:
+        raise ValueError(f"{config_path} has no valid world.n_blocks (got {n_blocks!r})")
+    max_height = world.get("max_height")
+    return (
+        max_height if isinstance(max_height, int) and not isinstance(max_height, bool) else n_blocks
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    run_dir: Path = args.dir
+    if not run_dir.is_dir():
+        return fail(f"run directory {run_dir} does not exist")
+
+    # Imported here, not at the top: matplotlib loads slowly, and usage errors stay instant.
+    from jaxcur import compare, plots, results, stats, store
+
+    try:
+        marker = compare.open_run(run_dir, "figures.py")
+    except store.CorruptRunError as error:
+        return fail(str(error))
+    if marker["kind"] != "fig5":
+        print(f"note: {run_dir} is a {marker['kind']} run: {NOT_DRAWN.get(marker['kind'], '')}")
+        return 0
+    metrics_path = run_dir / "metrics.parquet"
+    try:
+        n_blocks = n_blocks_of(run_dir / "config.yaml")
+        metrics = results.read_parquet(metrics_path, columns=["method", "seed", "step", "state"])
+    except (ValueError, OSError) as error:
+        return fail(str(error))
+    outputs = {}
+
+    try:
+        stages = stats.stage_shares(metrics, n_blocks, window=args.window)
+        outputs["fig6.png"] = plots.fig6(stages, n_blocks)
+    except ValueError as error:
+        return fail(f"{metrics_path}: {error}")
+
+    trace_path = run_dir / "trace.parquet"
+    if trace_path.is_file():
+        try:
+            trace = results.read_parquet(trace_path)
+        except (ValueError, OSError) as error:
+            return fail(f"cannot read {trace_path}: {error}")
+        if trace.empty:
+            return fail(f"{trace_path} has no rows; to record a trace, {TRACE_NOTE}")
+        method = args.method or plots.default_method(plots.method_order(trace["method"]))
+        seed = args.seed
+        if seed is None:
+            seeds = trace.loc[trace["method"].astype(str) == method, "seed"]
+            seed = int(seeds.min()) if len(seeds) else 0  # no rows: fig7 names the method
+        try:
+            outputs["fig7.png"] = plots.fig7(trace, method, seed)
+        except ValueError as error:
+            return fail(f"{trace_path}: {error}")
+        print(f"fig7: method {method}, seed {seed}")
+    else:
+        print(f"note: no {trace_path}, so no Fig. 7; to record a trace, {TRACE_NOTE}")
+    # The figures enter the run's manifest: verified with it, and never left behind as strays.
+    store.add_outputs(
+        run_dir,
+        {name: partial(plots.save_png, figure) for name, figure in outputs.items()},
+        by="experiments/figures.py",
+    )
+    for name in outputs:
+        print(f"wrote {run_dir / name}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

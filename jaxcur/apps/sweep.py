@@ -1,0 +1,85 @@
+"""A vectorized sweep: a grid of (alpha, gamma, transition_lr) x seeds in one jitted call.
+
+    python experiments/sweep.py
+    python experiments/sweep.py 'grid.alpha=[0.1,1,10]' 'grid.gamma=[0.9]' seeds=64 steps=2000
+
+Writes sweep.parquet into the run directory: one row per grid point, method and seed, with
+the final distance, final margin error and the area under each curve; plus config.yaml
+(with the grid), meta.json and, last, DONE.json (the manifest: jaxcur.store). The grid is
+part of the run's identity: a finished directory of the same config and grid is skipped on
+rerun, one of another is refused (exit 2) before anything is written.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+
+import hydra
+import pandas as pd
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from jaxcur import launch, results, signals, store, sweep
+from jaxcur.config import ConfigError, ExperimentConfig, check_bool
+from jaxcur.devices import use_host_cores
+from jaxcur.numerics import NumericsError
+
+log = logging.getLogger("sweep")
+
+
+@hydra.main(version_base="1.3", config_path="../configs", config_name="sweep")
+def main(cfg: DictConfig) -> None:
+    logging.getLogger("jax._src.xla_bridge").setLevel(logging.WARNING)
+    with launch.job():
+        raw = OmegaConf.to_container(cfg, resolve=True)
+        grid, progress = raw.pop("grid"), raw.pop("progress")
+        try:
+            check_bool("progress", progress)
+            if not isinstance(grid, dict) or not grid:
+                raise ConfigError(
+                    f"grid={grid!r} is not allowed: expected keys {list(sweep.SWEPT)}"
+                )
+            config = ExperimentConfig.from_dict(raw | {"trace_seeds": []})
+            points = sweep.grid_points(config, grid)
+        except ConfigError as error:
+            launch.stop(f"bad config: {error}")
+        use_host_cores()
+        # The grid is part of what the run is: another grid is another run.
+        plain = signals.with_sources(dataclasses.asdict(config), config.methods)
+        ident = store.identity("sweep", plain | {"grid": grid})
+        out_dir, writer = launch.begin(ident)
+        if writer is None:
+            log.info("%s already holds this finished sweep; skipping it", out_dir)
+            return
+        try:
+            run(config, grid, points, writer, progress, list(HydraConfig.get().overrides.task))
+        except NumericsError as error:
+            launch.stop(str(error))
+
+
+def run(
+    config: ExperimentConfig,
+    grid: dict,
+    points: list[dict],
+    writer: store.Run,
+    progress: bool,
+    overrides: list[str],
+) -> None:
+    """Runs every grid point of every method and writes sweep.parquet through `writer`."""
+    started = time.perf_counter()
+    log.info("%d grid points x %d seeds x %d steps", len(points), config.seeds, config.steps)
+    table = pd.concat(
+        [sweep.run_grid(config, method, points, progress) for method in config.methods],
+        ignore_index=True,
+    )
+    writer.write("sweep.parquet", lambda tmp: table.to_parquet(tmp))
+    results.finish_run(writer, config, started, grid=grid, overrides=overrides)
+    summary = table.groupby(["method", *sweep.SWEPT], dropna=False)["final_distance"].mean()
+    log.info("mean final distance:\n%s", summary.to_string())
+    log.info("wrote %s", writer.dir)
+
+
+if __name__ == "__main__":
+    main()

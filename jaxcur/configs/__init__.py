@@ -1,0 +1,1 @@
+"""The Hydra schemas read these YAML files (`pkg://jaxcur.configs`); they ship with the package."""
