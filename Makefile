@@ -7,7 +7,7 @@ ARGS ?=
 # MuJoCo renders headless through Mesa's software EGL.
 export MUJOCO_GL ?= egl
 
-.PHONY: install run signals search bench bench-robot test test-slow lint format clean
+.PHONY: install run signals search bench bench-robot test test-slow lint check-install format clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -39,9 +39,24 @@ test: install  ## the fast suite (heavy cases are marked slow)
 test-slow: install  ## only the heavy cases
 	$(BIN)/python -m pytest -q -m slow $(ARGS)
 
-lint: install
+lint: install  ## ruff (lint + format) and mypy (jaxcur/, settings in pyproject.toml)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(BIN)/mypy
+
+# `pip install .` (the engine alone: no robot extra) into a fresh venv, then the main job
+# from another directory: the configs ship inside the package and the console scripts work.
+CHECK_DIR ?= /tmp/jaxcur-install-check
+check-install:
+	rm -rf $(CHECK_DIR) && mkdir -p $(CHECK_DIR)/elsewhere
+	$(PYTHON) -m venv $(CHECK_DIR)/venv
+	$(CHECK_DIR)/venv/bin/python -m pip install --quiet --upgrade pip
+	rm -rf build && $(CHECK_DIR)/venv/bin/python -m pip install --quiet . && rm -rf build
+	! $(CHECK_DIR)/venv/bin/python -c "import mujoco" 2>/dev/null  # the engine has no MuJoCo
+	cd $(CHECK_DIR)/elsewhere && ../venv/bin/jaxcur-fig5 seeds=10 steps=50 progress=false \
+		hydra.run.dir=$(CHECK_DIR)/elsewhere/run
+	test -f $(CHECK_DIR)/elsewhere/run/DONE.json
+	rm -rf $(CHECK_DIR)
 
 format: install
 	$(BIN)/ruff check --fix .

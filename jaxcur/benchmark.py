@@ -16,7 +16,7 @@ import multiprocessing
 import resource
 import statistics
 import time
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -58,7 +58,8 @@ def measure(case: Case) -> dict[str, Any]:
         alpha = np.asarray(params.alpha)[: case.seeds]
         carry, _ = jax.block_until_ready(init(seed_keys(config.seed, seed_ids), params))
         start = time.perf_counter()
-        compiled = advance.lower(carry, params).compile()
+        # `batched` gives jax.jit functions, typed as plain callables there
+        compiled = cast("jax.stages.Wrapped", advance).lower(carry, params).compile()
         compile_s = time.perf_counter() - start
         times, checks = [], []
         for _ in range(case.repeats):

@@ -1,4 +1,5 @@
-"""What the argparse entry points in `experiments/` share: argument types and the error exit.
+"""What the argparse entry points (jaxcur-aggregate, jaxcur-figures, jaxcur-compare) share:
+the parser, argument types and the error exit.
 
 Kept free of heavy imports, so a usage error is reported at once.
 """
@@ -7,6 +8,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+
+
+def argument_parser(prog: str, doc: str | None) -> argparse.ArgumentParser:
+    """The entry point's parser: named `prog` (its console script, as in usage lines and the
+    provenance it records) and described by the first line of its module docstring `doc`."""
+    return argparse.ArgumentParser(prog=prog, description=(doc or "").splitlines()[0])
 
 
 def fail(message: str) -> int:

@@ -1,4 +1,4 @@
-"""Comparisons over seeds of finished runs of any kind (experiments/compare.py).
+"""Comparisons over seeds of finished runs of any kind (jaxcur-compare).
 
 `read_groups` turns finished runs into *groups*: one method of a fig5 run (curves over
 steps), one method at one grid point of a vectorized sweep (final values and areas only), or
@@ -114,7 +114,7 @@ def find_runs(dirs: Iterable[Path]) -> tuple[list[tuple[Path, dict]], list[str]]
             if run_dir.resolve() in seen:
                 continue
             seen.add(run_dir.resolve())
-            marker = open_run(run_dir, "compare.py")
+            marker = open_run(run_dir, "jaxcur-compare")
             if marker["kind"] in KINDS:
                 found.append((run_dir, marker))
             else:
@@ -144,7 +144,7 @@ def _by_seed(rows: pd.DataFrame, column: str, n: int, t: int) -> np.ndarray:
 
 def _fig5_groups(run_dir: Path, marker: dict, metric: str) -> list[Group]:
     config = marker["config"]
-    columns = ["method", "seed", "step", metric, "state"]
+    columns = [*results.ROW_KEYS, metric, "state"]
     metrics = results.read_parquet(run_dir / "metrics.parquet", columns=columns)
     metrics["method"] = metrics["method"].astype(str)
     groups = []
@@ -364,7 +364,7 @@ def statistics(
             x, y = group.at(point), baseline.at(point)
             if x is None or y is None:
                 continue
-            kw = {"paired": is_paired, "resamples": resamples, "seed": seed}
+            kw: dict[str, Any] = {"paired": is_paired, "resamples": resamples, "seed": seed}
             for name in stats.STATISTICS:
                 interval = stats.difference(x, y, name, **kw)
                 add(
@@ -391,6 +391,7 @@ def statistics(
     for group in with_values:
         if group.curves is None:
             continue
+        assert group.steps is not None  # a group with curves has their steps
         reach = stats.steps_to_reach(group.curves, group.steps, threshold).astype(np.float64)
         median = stats.bootstrap([reach], np.median, resamples=resamples, seed=seed)
         add(
@@ -425,6 +426,7 @@ def curve_steps(steps: np.ndarray, dense: int = 100, points: int = 120) -> np.nd
 
 def curve_bands(group: Group, resamples: int, seed: int) -> pd.DataFrame:
     """The mean curve of a group with its bootstrap band: columns group, step, mean, lo, hi."""
+    assert group.steps is not None and group.curves is not None, "a group with curves"
     keep = np.isin(group.steps, curve_steps(group.steps))
     band = stats.bootstrap([group.curves[:, keep]], stats.mean, resamples=resamples, seed=seed)
     return pd.DataFrame(
@@ -449,6 +451,9 @@ def paired_curves(
     if against is not None and against not in [g.label for g in with_curves]:
         return pd.DataFrame()
     for group, baseline in pairs(with_curves, against):
+        # groups with curves have their steps
+        assert group.steps is not None and group.curves is not None
+        assert baseline.steps is not None and baseline.curves is not None
         if not np.array_equal(group.steps, baseline.steps):
             continue
         keep = np.isin(group.steps, curve_steps(group.steps))
@@ -501,6 +506,7 @@ def crossover(curve: pd.DataFrame) -> str:
 def stage_bands(group: Group, window: int, resamples: int, seed: int) -> pd.DataFrame:
     """The share of seeds placing at each height per step with bootstrap bands: columns
     group, step, height, mean, lo, hi."""
+    assert group.steps is not None and group.states is not None, "a group with states"
     keep = np.isin(group.steps, curve_steps(group.steps))
     bands = stats.stage_bands(
         group.states, group.n_blocks, window, keep, resamples=resamples, seed=seed

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from functools import partial
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -21,12 +21,11 @@ from tqdm.auto import tqdm
 
 from jaxcur import metrics, numerics, rls, world
 from jaxcur.agent import AgentState, Tables, make_agent, tables
-from jaxcur.config import N_ACTIONS, AgentParams, ExperimentConfig, agent_params
+from jaxcur.config import CURVE_METRICS, N_ACTIONS, AgentParams, ExperimentConfig, agent_params
 from jaxcur.devices import seed_devices
 from jaxcur.world import WorldNoise, WorldState
 
 SEED_GROUP = 128  # seeds a device advances together (see `batched`)
-CHECKED = ("distance", "margin_error")  # the metrics `check_chunk` requires to be finite
 
 
 class Carry(NamedTuple):
@@ -53,12 +52,13 @@ class StepRecord(NamedTuple):
 
 class Run(NamedTuple):
     init: Callable[[jax.Array, AgentParams], Carry]
-    advance: Callable[[Carry, AgentParams, int], tuple[Carry, StepRecord]]
-    run: Callable[[jax.Array, AgentParams], tuple[jnp.ndarray, StepRecord]]
+    # the record, or (record, tables) where the run traces its seeds
+    advance: Callable[[Carry, AgentParams, int], tuple[Carry, Any]]
+    run: Callable[[jax.Array, AgentParams], tuple[jnp.ndarray, Any]]
     tables: Callable[[AgentState], Tables]
 
 
-def seed_keys(base_seed: int, seed_ids: int | Sequence[int]) -> jax.Array:
+def seed_keys(base_seed: int, seed_ids: int | Sequence[int] | np.ndarray) -> jax.Array:
     """Seed i's key is fold_in(key(base_seed), i), whatever the batch it runs in.
 
     Args:
@@ -144,7 +144,7 @@ def make_run(config: ExperimentConfig, method: str, trace: bool = False) -> Run:
             bad_reward=jnp.full((), -1, jnp.int32),
         )
 
-    def step(carry: Carry, key_t: jax.Array, params: AgentParams) -> tuple[Carry, StepRecord]:
+    def step(carry: Carry, key_t: jax.Array, params: AgentParams) -> tuple[Carry, Any]:
         noise, select_noise = step_noise(key_t, n_blocks, dtype, max_height)
         available = world.available_transitions(carry.world, max_height)
         agent_state, decision = agent.act(select_noise, carry.agent, available, params)
@@ -168,11 +168,11 @@ def make_run(config: ExperimentConfig, method: str, trace: bool = False) -> Run:
         )
         return stepped, (record, agent_tables(agent_state)) if trace else record
 
-    def advance(carry: Carry, params: AgentParams, n_steps: int) -> tuple[Carry, StepRecord]:
+    def advance(carry: Carry, params: AgentParams, n_steps: int) -> tuple[Carry, Any]:
         """`n_steps` more steps; steps past `config.steps` leave the carry as it is, so every
         chunk of a run can have one shape (one compilation)."""
 
-        def masked_step(carry: Carry, key_t: jax.Array) -> tuple[Carry, StepRecord]:
+        def masked_step(carry: Carry, key_t: jax.Array) -> tuple[Carry, Any]:
             stepped, record = step(carry, key_t, params)
             active = carry.t < config.steps
             return jax.tree.map(
@@ -266,7 +266,7 @@ def run_batch(
         carry_0 = carry
         alpha = np.asarray(params.alpha)[: len(ids)]
         initial = np.asarray(initial)[: len(ids)]
-        named = {"distance": initial[:, :1], "margin_error": initial[:, 1:]}
+        named = {name: initial[:, i : i + 1] for i, name in enumerate(CURVE_METRICS)}
         numerics.check_finite(method, named, alpha, config.dtype, ids, first_step=0)
         chunks = []
         with tqdm(
@@ -324,7 +324,7 @@ def check_chunk(
     """
     n = len(seed_ids)
     numerics.check_reward(method, np.asarray(carry.bad_reward)[:n], seed_ids)
-    named = {name: np.asarray(getattr(records, name)[:n, :n_steps]) for name in CHECKED}
+    named = {name: np.asarray(getattr(records, name)[:n, :n_steps]) for name in CURVE_METRICS}
     numerics.check_finite(method, named, alpha, dtype, seed_ids, first_step=steps_before + 1)
     a_inv, counts = jax.device_get((carry.agent.predictors.a_inv, carry.agent.model.counts))
     step = steps_before + n_steps
@@ -340,7 +340,7 @@ def batched(experiment: Run, chunk: int) -> tuple[Callable, Callable]:
         initial = jax.vmap(lambda c: jnp.stack(evaluate(c.agent, c.true_model)))(carry)
         return carry, initial
 
-    def advance(carry: Carry, params: AgentParams) -> tuple[Carry, StepRecord]:
+    def advance(carry: Carry, params: AgentParams) -> tuple[Carry, Any]:
         # Run the device's seeds as consecutive groups of at most SEED_GROUP: a vmapped
         # policy iteration loops until its slowest seed converges, and a small group's
         # working set stays in cache.
@@ -350,7 +350,7 @@ def batched(experiment: Run, chunk: int) -> tuple[Callable, Callable]:
             lambda x: x.reshape((n_seeds // group, group, *x.shape[1:])), (carry, params)
         )
         step = jax.vmap(experiment.advance, in_axes=(0, 0, None))
-        carry, records = jax.lax.map(lambda c_p: step(*c_p, chunk), grouped)
+        carry, records = jax.lax.map(lambda c_p: step(c_p[0], c_p[1], chunk), grouped)
         return jax.tree.map(lambda x: x.reshape((n_seeds, *x.shape[2:])), (carry, records))
 
     devices = seed_devices()

@@ -1,4 +1,4 @@
-"""What every Hydra entry point in `experiments/` shares at its edge: stopping on an error.
+"""What every Hydra entry point (jaxcur.apps) shares at its edge: stopping on an error.
 
 A single run that cannot go on prints the reason and exits with code 2. In a multirun
 (`-m`), the same error fails only its own job: the job records it and returns, the other

@@ -16,7 +16,7 @@ contiguous vector that XLA vectorizes, instead of a strided slice of a batch-maj
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -52,7 +52,7 @@ def solve_dominant(m: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
             for j in range(k + 1, n):
                 a[i][j] = a[i][j] - factor * a[k][j]
             rhs[i] = rhs[i] - factor * rhs[k]
-    x = [None] * n
+    x: list[Any] = [None] * n
     for i in reversed(range(n)):
         total = rhs[i]
         for j in range(i + 1, n):

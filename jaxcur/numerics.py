@@ -51,7 +51,10 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-N_ACTIONS = 6  # as jaxcur.config.N_ACTIONS, repeated so this module needs no JAX
+from jaxcur.config import N_ACTIONS
+
+SeedIds = Sequence[int] | np.ndarray | None  # the batch's seed indices; None = 0..n-1
+
 TOLERANCE = 1.0  # max |A A^-1 - I| allowed; see the module docstring for the measurement
 HEADROOM = 2.0**10  # factor of room kept between 1/alpha^2 and the dtype's normal range
 
@@ -65,9 +68,9 @@ def features() -> np.ndarray:
     return np.hstack([np.eye(N_ACTIONS), np.ones((N_ACTIONS, 1))])
 
 
-def settings(alpha: float, dtype: str) -> str:
+def settings(alpha: ArrayLike, dtype: str) -> str:
     """The settings a numerical failure depends on, as config overrides."""
-    return f"agent.alpha={float(alpha):.6g}, dtype={dtype}"
+    return f"agent.alpha={float(np.asarray(alpha)):.6g}, dtype={dtype}"
 
 
 def _advice(dtype: str) -> str:
@@ -93,7 +96,7 @@ def _per_seed(alpha: ArrayLike, n_seeds: int) -> np.ndarray:
     return np.broadcast_to(np.asarray(alpha, np.float64), (n_seeds,))
 
 
-def _seed_name(seed_ids: Sequence[int] | None, index: int) -> int:
+def _seed_name(seed_ids: SeedIds, index: int) -> int:
     return index if seed_ids is None else int(seed_ids[index])
 
 
@@ -102,7 +105,7 @@ def check_finite(
     metrics: Mapping[str, np.ndarray],
     alpha: ArrayLike,
     dtype: str,
-    seed_ids: Sequence[int] | None = None,
+    seed_ids: SeedIds = None,
     first_step: int = 0,
 ) -> None:
     """Raises NumericsError at the first non-finite metric (earliest step, then seed).
@@ -134,7 +137,7 @@ def check_finite(
     )
 
 
-def check_reward(method: str, first_bad: np.ndarray, seed_ids: Sequence[int] | None = None) -> None:
+def check_reward(method: str, first_bad: np.ndarray, seed_ids: SeedIds = None) -> None:
     """Raises NumericsError if a seed planned on a reward table with a non-finite entry.
 
     Args:
@@ -198,7 +201,7 @@ def check_precision(
     alpha: ArrayLike,
     dtype: str,
     step: int,
-    seed_ids: Sequence[int] | None = None,
+    seed_ids: SeedIds = None,
     tolerance: float = TOLERANCE,
 ) -> None:
     """Raises NumericsError if some A_s^-1 is no longer the inverse of A_s within tolerance.
@@ -220,6 +223,6 @@ def check_precision(
     seed, height = np.unravel_index(np.argmax(residual), residual.shape)
     raise NumericsError(
         f"{method}: the RLS inverse A^-1 lost precision (max |A·A^-1 - I| = "
-        f"{residual[seed, height]:.3g} > {tolerance:g} at seed {_seed_name(seed_ids, seed)}, "
+        f"{residual[seed, height]:.3g} > {tolerance:g} at seed {_seed_name(seed_ids, int(seed))}, "
         f"height {height}, step {step}) with {settings(alpha[seed], dtype)}: {_advice(dtype)}"
     )

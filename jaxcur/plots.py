@@ -7,6 +7,7 @@ import matplotlib
 matplotlib.use("Agg")
 
 import os
+from typing import Any
 
 import matplotlib.pyplot as plt
 import pandas as pd
@@ -269,7 +270,7 @@ def sweep_heatmaps(table: pd.DataFrame, value: str) -> Figure:
         constrained_layout=True,
         squeeze=False,
     )
-    axes = list(axes[0])
+    axes = list(axes[0])  # type: ignore[assignment]
     if len(keys) == 2:
         _draw_heatmaps(fig, axes, methods, means, keys, levels, value)
     else:
@@ -379,7 +380,7 @@ def best_worst_curves(
 def _style(label: str, index: int) -> dict:
     """A group's line style: its method's (METHOD_STYLE) where the label starts with one."""
     method = label.split(" ")[0]
-    style = dict(METHOD_STYLE.get(method, {}))
+    style: dict[str, Any] = dict(METHOD_STYLE.get(method, {}))
     style.setdefault("color", plt.get_cmap("tab10")(index % 10))
     style["label"] = label
     return style

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jaxcur.config import N_ACTIONS, TIE_TOLERANCE, AgentConfig
+from jaxcur.config import CURVE_METRICS, N_ACTIONS, TIE_TOLERANCE, AgentConfig
 
 INPUTS = np.concatenate([np.eye(N_ACTIONS), np.ones((N_ACTIONS, 1))], axis=1)  # x_a as rows
 
@@ -66,6 +66,7 @@ class BlockWorld:
         if s == 0:
             self.stacks.append([picked])
             return stable, 1
+        assert target is not None  # s > 0: the stack placed on
         if stable:
             target.append(picked)
             return stable, s + 1
@@ -321,7 +322,7 @@ def run(
             ((w @ INPUTS.T - margin_target) ** 2).sum()
         )
 
-    out = {key: np.zeros(steps) for key in ("distance", "margin_error")}
+    out = {key: np.zeros(steps) for key in CURVE_METRICS}
     out |= {key: np.zeros(steps, int) for key in ("state", "action", "outcome", "next_state")}
     initial = np.array(scores())
     for t in range(steps):

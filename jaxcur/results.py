@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import io
 import itertools
 import json
@@ -28,13 +29,16 @@ import pandas as pd
 import yaml
 
 from jaxcur import stats
+from jaxcur.config import CURVE_METRICS, SWEPT
 
 if TYPE_CHECKING:  # annotations only: this module stays free of JAX, so plots can use it
     from jaxcur.config import ExperimentConfig
     from jaxcur.experiment import BatchResult
     from jaxcur.store import Run
 
-CURVE_METRICS = ("distance", "margin_error")
+ROW_KEYS = ("method", "seed", "step")  # what a row of metrics.parquet or trace.parquet is of
+# trace.parquet's values per (method, seed, step, height, action), read by plots.fig7
+TRACE_VALUES = ("learning_progress", "p_stable", "reward")
 PACKAGES = ("jaxcur", "jax", "jaxlib", "numpy", "pandas", "pyarrow", "matplotlib", "hydra-core")
 
 
@@ -80,11 +84,12 @@ def write_json(path: str | os.PathLike, data: Any) -> None:
 def metrics_frame(method: str, result: BatchResult) -> pd.DataFrame:
     """One row per (seed, step) of one method, steps counted from 1 (SPEC §3)."""
     seeds, steps = result.records.state.shape
-    columns = {
-        "method": pd.Categorical([method] * (seeds * steps)),
-        "seed": np.repeat(np.arange(seeds, dtype=np.int32), steps),
-        "step": np.tile(np.arange(1, steps + 1, dtype=np.int32), seeds),
-    }
+    keys = (
+        pd.Categorical([method] * (seeds * steps)),
+        np.repeat(np.arange(seeds, dtype=np.int32), steps),
+        np.tile(np.arange(1, steps + 1, dtype=np.int32), seeds),
+    )
+    columns = dict(zip(ROW_KEYS, keys, strict=True))
     for name, values in result.records._asdict().items():
         columns[name] = np.asarray(values).reshape(-1)
     return pd.DataFrame(columns)
@@ -122,23 +127,23 @@ def tables_frame(method: str, seed_ids: list[int], result: BatchResult) -> pd.Da
 
     P(stable) is NaN at height N, where nothing can be placed.
     """
+    assert result.tables is not None, "tables_frame needs a batch run with trace=True"
     progress = np.asarray(result.tables.learning_progress)  # [seeds, steps + 1, N + 1, 6]
     reward = np.asarray(result.tables.reward)  # [seeds, steps + 1, N + 1, 6]
     p_stable = np.asarray(result.tables.p_stable)  # [seeds, steps + 1, N, 6]
     p_stable = np.concatenate([p_stable, np.full_like(p_stable[:, :, :1], np.nan)], axis=2)
     seeds, steps, heights, actions = progress.shape
     grid = np.indices((seeds, steps, heights, actions)).reshape(4, -1)
+    keys = (
+        pd.Categorical([method] * grid.shape[1]),
+        np.asarray(seed_ids, np.int32)[grid[0]],
+        grid[1].astype(np.int32),
+    )
+    values = (progress.reshape(-1), p_stable.reshape(-1), reward.reshape(-1))
     return pd.DataFrame(
-        {
-            "method": pd.Categorical([method] * grid.shape[1]),
-            "seed": np.asarray(seed_ids, np.int32)[grid[0]],
-            "step": grid[1].astype(np.int32),
-            "height": grid[2].astype(np.int32),
-            "action": grid[3].astype(np.int32),
-            "learning_progress": progress.reshape(-1),
-            "p_stable": p_stable.reshape(-1),
-            "reward": reward.reshape(-1),
-        }
+        dict(zip(ROW_KEYS, keys, strict=True))
+        | {"height": grid[2].astype(np.int32), "action": grid[3].astype(np.int32)}
+        | dict(zip(TRACE_VALUES, values, strict=True))
     )
 
 
@@ -199,7 +204,12 @@ def finish_run(writer: Run, config: ExperimentConfig, started: float, **extra: A
 # --- Sweeps: many run directories under one root (Hydra multirun) -----------------------------
 
 
-SWEEP_VALUES = ("final_distance", "final_margin_error", "distance_auc", "margin_error_auc")
+# a seed's summary of each curve metric: its value at the last step, its area over steps 1..T
+# ("final_distance", "final_margin_error", "distance_auc", "margin_error_auc")
+SWEEP_VALUES = (
+    *(f"final_{name}" for name in CURVE_METRICS),
+    *(f"{name}_auc" for name in CURVE_METRICS),
+)
 SWEEP_FIXED = ("run", "method", "seed", *SWEEP_VALUES)  # the sweep_table columns besides overrides
 
 
@@ -217,25 +227,36 @@ def natural_key(path: Path) -> list[tuple[int, int | str]]:
 def parse_override(text: str) -> tuple[str, Any] | None:
     """('agent.alpha', 0.1) from 'agent.alpha=0.1'; None for Hydra's own keys or a deletion.
 
-    The value is read as YAML ('null' -> None, '0.1' -> 0.1, 'true' -> True), and '1e-3',
-    which YAML 1.1 leaves a string, as a float; lists, maps and the like stay strings.
+    Read by Hydra's own override parser, so a value means what it meant on the command line:
+    'null' -> None, '0.1' and '1e-3' -> floats, 'true' -> True, "'1'" (quoted) -> the string
+    '1'; a list, a map or a sweep ('1,2', 'interval(0,1)') is kept as the text it was
+    written as, a single column value. Text Hydra cannot parse is kept as written too.
     """
-    if "=" not in text:
-        return None  # '~key' deletes a key: nothing to tabulate
-    key, raw = text.split("=", 1)
-    key = key.strip().lstrip("+")
-    if not key or key == "hydra" or key.startswith("hydra."):
-        return None
+    from hydra.errors import HydraException
+
     try:
-        value = yaml.safe_load(raw)
-    except yaml.YAMLError:
-        value = raw
-    if isinstance(value, str):
-        with contextlib.suppress(ValueError):
-            value = float(value)
-    if value is not None and not isinstance(value, (bool, int, float, str)):
-        value = raw
-    return key, value
+        (override,) = _override_parser().parse_overrides([text])
+    except HydraException:
+        if "=" not in text:
+            return None
+        key, raw = text.split("=", 1)
+        key = key.strip().lstrip("+~")
+        return None if not key or key.split(".")[0].split("/")[0] == "hydra" else (key, raw)
+    if override.is_delete() or override.is_hydra_override():
+        return None
+    if not override.is_sweep_override():
+        value = override.value()
+        if value is None or isinstance(value, (bool, int, float, str)):
+            return override.key_or_group, value
+    return override.key_or_group, override.input_line.split("=", 1)[1].strip()
+
+
+@functools.cache
+def _override_parser() -> Any:
+    """Hydra's override parser (imported on first use: Hydra loads slowly)."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    return OverridesParser.create()
 
 
 def run_overrides(run_dir: Path) -> dict[str, Any]:
@@ -260,7 +281,7 @@ def _kind(value: Any) -> str:
 
 def run_summary(run_dir: Path) -> pd.DataFrame:
     """One row per (method, seed) of a run: final values and areas under its curves."""
-    columns = ["method", "seed", "step", *CURVE_METRICS]
+    columns = [*ROW_KEYS, *CURVE_METRICS]
     metrics = read_parquet(Path(run_dir) / "metrics.parquet", columns=columns)
     metrics["method"] = metrics["method"].astype(str)
     metrics = metrics.sort_values(["method", "seed", "step"], kind="stable")
@@ -290,7 +311,7 @@ def sweep_table(root: Path, finished: list[tuple[Path, str]]) -> pd.DataFrame:
     outputs enter it, so two identical sweeps give equal tables.
 
     `finished` lists the verified finished runs to read as (directory, kind), kind "fig5"
-    (metrics.parquet) or "sweep" (experiments/sweep.py's sweep.parquet).
+    (metrics.parquet) or "sweep" (jaxcur-sweep's sweep.parquet).
 
     Raises:
       ValueError: a finished run's files are missing or unreadable, naming the run.
@@ -334,20 +355,17 @@ def sweep_table(root: Path, finished: list[tuple[Path, str]]) -> pd.DataFrame:
     return table
 
 
-SWEPT_KEYS = ("alpha", "gamma", "transition_lr")  # a vectorized sweep's grid (jaxcur.sweep)
-
-
 def sweep_points(run_dir: Path) -> list[tuple[str, dict[str, Any], pd.DataFrame]]:
     """A vectorized sweep's rows, one (label, {'agent.alpha': ...}, rows) per grid point."""
     table = read_parquet(Path(run_dir) / "sweep.parquet")
     table["method"] = table["method"].astype(str)
     points = []
-    for values, frame in table.groupby(list(SWEPT_KEYS), sort=False, dropna=False):
+    for values, frame in table.groupby(list(SWEPT), sort=False, dropna=False):
         point = {
             f"agent.{key}": None if value is None or pd.isna(value) else float(value)
-            for key, value in zip(SWEPT_KEYS, values, strict=True)
+            for key, value in zip(SWEPT, values, strict=True)
         }
-        label = ",".join(f"{key}={point[f'agent.{key}']}" for key in SWEPT_KEYS)
+        label = ",".join(f"{key}={point[f'agent.{key}']}" for key in SWEPT)
         rows = frame.sort_values(["method", "seed"], kind="stable")[
             ["method", "seed", *SWEEP_VALUES]
         ]

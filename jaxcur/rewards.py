@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import jax.numpy as jnp
+from jax.typing import DTypeLike
 
 from jaxcur import rls
 from jaxcur.config import N_ACTIONS
@@ -36,7 +37,7 @@ def variances(predictors: RLSState) -> jnp.ndarray:
     return diagonal[:, :N_ACTIONS] + 2.0 * a_inv[:, :N_ACTIONS, N_ACTIONS] + diagonal[:, N_ACTIONS:]
 
 
-def optimistic(counts: jnp.ndarray, dtype: str = "float32") -> jnp.ndarray:
+def optimistic(counts: jnp.ndarray, dtype: DTypeLike = "float32") -> jnp.ndarray:
     """R-max-like baseline of paper §IV-A: 1 for pairs never tried, else 0.
 
     Args:

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable, Sequence
-from typing import NamedTuple
+from typing import NamedTuple, cast
 
 import numpy as np
 import pandas as pd
@@ -29,7 +29,7 @@ CONFIDENCE = 0.95
 Z_95 = 1.959963984540054  # two-sided 95% normal quantile
 RESAMPLES = 2000  # bootstrap resamples (rliable's figures use 2000 for curves)
 BATCH_ELEMENTS = 20_000_000  # resampled values held at once (~160 MB of float64)
-trapezoid = getattr(np, "trapezoid", None) or np.trapz  # np.trapezoid is NumPy >= 2.0
+trapezoid = np.trapezoid
 
 
 class Interval(NamedTuple):
@@ -192,7 +192,8 @@ def steps_to_reach(curves: np.ndarray, steps: np.ndarray, threshold: float) -> n
 
 def auc(values: np.ndarray, steps: np.ndarray) -> np.ndarray:
     """Trapezoidal area under each seed's curve over `steps` (values: [seeds, steps])."""
-    return trapezoid(np.asarray(values, np.float64), np.asarray(steps, np.float64), axis=-1)
+    area = trapezoid(np.asarray(values, np.float64), np.asarray(steps, np.float64), axis=-1)
+    return cast(np.ndarray, area)  # a float64 for one curve
 
 
 def stage_shares(metrics: pd.DataFrame, n_blocks: int, window: int = 1) -> pd.DataFrame:

@@ -266,6 +266,7 @@ def begin(run_dir: Path, ident: dict) -> Run | None:
     run_dir = Path(run_dir)
     state, marker = read_marker(run_dir)
     if state == "finished":
+        assert marker is not None  # a finished run has its marker
         if same_identity(marker, ident):
             verify(run_dir)
             return None
@@ -277,6 +278,7 @@ def begin(run_dir: Path, ident: dict) -> Run | None:
     if state == "foreign":
         raise RunRefusedError(_foreign_message(run_dir))
     if state == "running":
+        assert marker is not None  # a running run has its marker
         remove_run_files(run_dir, marker)
     run_dir.mkdir(parents=True, exist_ok=True)
     return Run(run_dir, ident)
@@ -339,6 +341,7 @@ def verify(run_dir: Path) -> dict:
     state, marker = read_marker(run_dir)
     if state != "finished":
         raise CorruptRunError(f"{run_dir} holds no finished run (no {DONE})")
+    assert marker is not None  # a finished run has its marker
     files = marker["files"]
     if not isinstance(files, dict):
         raise CorruptRunError(f"{run_dir / DONE} has no file checksums")

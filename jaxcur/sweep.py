@@ -8,9 +8,8 @@ point, bit for bit.
 from __future__ import annotations
 
 import dataclasses
-import itertools
-from collections.abc import Mapping, Sequence
-from typing import Any
+from collections.abc import Sequence
+from typing import cast
 
 import jax
 import jax.numpy as jnp
@@ -18,31 +17,13 @@ import numpy as np
 import pandas as pd
 
 from jaxcur import results, stats
-from jaxcur.config import AgentParams, ConfigError, ExperimentConfig, agent_params, check_alpha
+from jaxcur.config import (
+    SWEPT,
+    AgentParams,
+    ExperimentConfig,
+    agent_params,
+)
 from jaxcur.experiment import run_batch
-
-SWEPT = results.SWEPT_KEYS  # the numeric AgentConfig fields a grid may span
-
-
-def grid_points(config: ExperimentConfig, grid: Mapping[str, Sequence[Any]]) -> list[dict]:
-    """Every combination of the grid's values, each checked as an AgentConfig and its
-    alpha against config.dtype (`config.check_alpha`).
-
-    Args:
-      config: supplies the values of the fields the grid leaves out.
-      grid: field name -> list of values, for fields in SWEPT.
-    """
-    for key, values in grid.items():
-        if key not in SWEPT:
-            raise ConfigError(f"unknown grid key {key!r}: allowed keys are {list(SWEPT)}")
-        if isinstance(values, str) or not isinstance(values, Sequence) or not values:
-            raise ConfigError(f"grid.{key}={values!r} is not allowed: expected a non-empty list")
-    keys = list(grid)
-    points = [dict(zip(keys, values, strict=True)) for values in itertools.product(*grid.values())]
-    for point in points:
-        agent = dataclasses.replace(config.agent, **point)  # raises ConfigError naming a bad value
-        check_alpha(agent.alpha, config.dtype)  # and an alpha the dtype cannot hold
-    return points
 
 
 def run_grid(
@@ -61,7 +42,10 @@ def run_grid(
             *(jnp.repeat(jnp.stack(field), config.seeds) for field in zip(*per_point, strict=True))
         )
     seed_ids = np.tile(np.arange(config.seeds), len(points))
-    result = run_batch(config, method, progress=progress, params=params, seed_ids=seed_ids)
+    # an int array, which run_batch takes as it takes a sequence of ints (np.asarray)
+    result = run_batch(
+        config, method, progress=progress, params=params, seed_ids=cast(Sequence[int], seed_ids)
+    )
     records = result.records
     frame = pd.DataFrame(
         {

@@ -182,7 +182,37 @@ def test_parse_override() -> None:
         "[random,curiosity]",
     )
     assert results.parse_override("hydra.job.chdir=false") is None
+    assert results.parse_override("hydra/launcher=joblib") is None
     assert results.parse_override("~agent.alpha") is None
+    assert results.parse_override("~agent.alpha=1") is None
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("agent.transition_lr=null", ("agent.transition_lr", None)),  # null is None
+        ("agent.alpha=10", ("agent.alpha", 10)),
+        ("agent.alpha=1.5e2", ("agent.alpha", 150.0)),  # YAML 1.1 read this as a string
+        ("agent.gamma=.5", ("agent.gamma", 0.5)),
+        ("progress=true", ("progress", True)),
+        ("tag='1'", ("tag", "1")),  # quoted: a string, not a number
+        ("tag='null'", ("tag", "null")),
+        ('name="two words"', ("name", "two words")),
+        ("grid.alpha=[0.3, 1]", ("grid.alpha", "[0.3, 1]")),  # a list: its text
+        ("world={n_blocks:4}", ("world", "{n_blocks:4}")),
+        ("agent.alpha=0.1,1,10", ("agent.alpha", "0.1,1,10")),  # a sweep: its text
+        ("agent.gamma=interval(0,1)", ("agent.gamma", "interval(0,1)")),
+        (
+            "agent.alpha=tag(log, interval(0.01, 100))",
+            ("agent.alpha", "tag(log, interval(0.01, 100))"),
+        ),
+        ("seeds=[1,", ("seeds", "[1,")),  # not Hydra's grammar: kept as written
+    ],
+)
+def test_parse_override_reads_values_as_hydra_does(text: str, expected: tuple) -> None:
+    key, value = results.parse_override(text)
+    assert (key, value) == expected
+    assert type(value) is type(expected[1])  # 10 stays an int, '1' a string
 
 
 def test_clashing_and_mixed_overrides(tmp_path: Path) -> None:

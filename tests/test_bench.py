@@ -67,7 +67,7 @@ def test_bad_value_exits_2_naming_it(tmp_path: Path, override: str, named: str) 
 
 @pytest.mark.parametrize(
     ("override", "named"),
-    [("foo=1", "Key 'foo' not in 'BenchSchema'"), ("steps=abc", "full_key: steps")],
+    [("foo=1", "Key 'foo' not in 'BenchConfig'"), ("steps=abc", "full_key: steps")],
 )
 def test_wrong_type_or_unknown_key_is_rejected_at_compose(
     tmp_path: Path, override: str, named: str

@@ -206,7 +206,7 @@ def test_cli_names_a_changed_file(root: Path, tmp_path: Path) -> None:
     done = run_compare(copy, "--out", tmp_path / "x")
     assert done.returncode == 2
     assert f"{copy / 'curves.csv'} does not match its size" in done.stderr
-    assert "compare.py reads finished runs only" in done.stderr
+    assert "jaxcur-compare reads finished runs only" in done.stderr
 
 
 def test_against_compares_each_method_with_one(root: Path) -> None:
@@ -229,3 +229,15 @@ def test_a_play_seed_counts_once(root: Path, tmp_path: Path) -> None:
     (robot,) = groups
     assert robot.seeds.tolist() == [1, 2] and robot.states.shape == (2, 4)
     assert any("have one config and seed 1; only" in note for note in notes)
+
+
+def test_the_cli_offers_the_metrics_that_have_curves() -> None:
+    """jaxcur-compare lists --metric's choices before importing pandas (usage errors stay
+    instant): they are the results' curve metrics."""
+    from jaxcur import config
+    from jaxcur.apps import compare as app
+
+    assert app.parse_args(["d"]).metric in config.CURVE_METRICS
+    with pytest.raises(SystemExit):
+        app.parse_args(["d", "--metric", "reward"])
+    assert app.parse_args(["d", "--metric", "margin_error"]).metric == "margin_error"

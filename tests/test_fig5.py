@@ -135,7 +135,7 @@ def test_bad_override_stops_before_any_work(tmp_path: Path, override: str, named
 
 @pytest.mark.parametrize(
     ("override", "named"),
-    [("seeds=abc", "full_key: seeds"), ("agent.alhpa=1", "Key 'alhpa' not in 'AgentSchema'")],
+    [("seeds=abc", "full_key: seeds"), ("agent.alhpa=1", "Key 'alhpa' not in 'AgentConfig'")],
 )
 def test_wrong_type_or_unknown_key_is_rejected_at_compose(
     tmp_path: Path, override: str, named: str

@@ -258,7 +258,7 @@ def test_cli_writes_both_figures(run_dir: Path) -> None:
     assert f"method curiosity, seed {TRACED_SEED}" in done.stdout  # the defaults
     assert not list(run_dir.glob(".*.tmp")), "no temporary files are left behind"
     files = store.verify(run_dir)["files"]  # the figures enter the run's manifest
-    assert files["fig6.png"]["by"] == files["fig7.png"]["by"] == "experiments/figures.py"
+    assert files["fig6.png"]["by"] == files["fig7.png"]["by"] == "jaxcur-figures"
     assert figures(run_dir).returncode == 0  # drawn again: still a verified run
 
 

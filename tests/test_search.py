@@ -74,6 +74,7 @@ def test_a_bad_objective_is_refused_before_any_work(
 
 def test_the_area_objective_is_the_mean_of_the_seeds_areas(tmp_path: Path) -> None:
     from jaxcur.apps.fig5 import Objective
+    from jaxcur.config import ConfigError, Fig5Config, ObjectiveConfig
 
     done = script("fig5", *TINY, "methods=[random,curiosity]", f"hydra.run.dir={tmp_path}")
     assert done.returncode == 0, done.stderr
@@ -82,7 +83,15 @@ def test_the_area_objective_is_the_mean_of_the_seeds_areas(tmp_path: Path) -> No
     rows = metrics[metrics["method"] == "random"].sort_values(["seed", "step"])
     by_seed = rows.pivot(index="seed", columns="step", values="distance").to_numpy(np.float64)
     area = np.trapezoid(by_seed, np.arange(1, 13), axis=1).mean()
-    objective = Objective.of({"metric": "distance_auc", "method": "random"}, ("random",))
+    auc = ObjectiveConfig(metric="distance_auc", method="random")
+    objective = Objective.of(Fig5Config(methods=("random", "curiosity"), objective=auc))
+    assert objective == Objective("distance_auc", "random")
     assert objective.value(curves) == pytest.approx(area, rel=1e-5)
-    with pytest.raises(Exception, match="needs one method"):
-        Objective.of({"metric": "final_distance", "method": None}, ("random", "curiosity"))
+    final = curves[(curves["method"] == "curiosity") & (curves["step"] == 12)]["distance_mean"]
+    # objective.method null, several methods: the one the figures show (curiosity if run)
+    default = Objective.of(Fig5Config(methods=("random", "curiosity")))
+    assert default == Objective("final_distance", "curiosity")
+    assert default.value(curves) == pytest.approx(float(final.iloc[0]))
+    assert Objective.of(Fig5Config(methods=("random",))).method == "random"
+    with pytest.raises(ConfigError, match=r"objective\.method='kl' is not allowed"):
+        Fig5Config(methods=("random",), objective=ObjectiveConfig(method="kl"))

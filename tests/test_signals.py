@@ -211,9 +211,9 @@ def test_fig5_refuses_an_unknown_signal_naming_the_registered_ones(tmp_path: Pat
     assert not any((tmp_path / "run").rglob("*")), "a refused config writes nothing"
 
 
-def test_readme_shows_the_plugin_the_tests_run() -> None:
-    readme = (ROOT / "README.md").read_text()
-    section = readme[readme.index("### Add your own signal") :]
+def test_the_docs_show_the_plugin_the_tests_run() -> None:
+    docs = (ROOT / "docs" / "signals.md").read_text()
+    section = docs[docs.index("## Add your own signal") :]
     code = section[section.index("```python\n") + len("```python\n") :]
     code = code[: code.index("```")]
     assert code == (ROOT / "tests" / "plugins" / "surprise.py").read_text()

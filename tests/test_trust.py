@@ -18,7 +18,7 @@ import pandas as pd
 import pytest
 
 from jaxcur import store
-from jaxcur.config import ExperimentConfig
+from jaxcur.config import ExperimentConfig, from_mapping
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"} | {"MUJOCO_GL": "egl"}
@@ -75,7 +75,7 @@ def test_a_sweep_with_another_grid_is_refused_and_keeps_its_table(tmp_path: Path
     before = snapshot(tmp_path)
     other = script("sweep", *GRID_B, *SWEEP, f"hydra.run.dir={tmp_path}")
     assert other.returncode == 2
-    assert "grid.alpha: [0.3, 1] there, [10, 100] now" in other.stderr
+    assert "grid.alpha: [0.3, 1.0] there, [10.0, 100.0] now" in other.stderr
     assert snapshot(tmp_path) == before
     table = pd.read_parquet(tmp_path / "sweep.parquet")
     assert sorted(table["alpha"].unique()) == [0.3, 1.0]
@@ -223,6 +223,11 @@ class Crash(BaseException):
     """A crash at an output (BaseException: nothing in the run may catch it)."""
 
 
+# what fig5.run writes before DONE.json (run A traces a seed): metrics.parquet, curves.csv,
+# trace.parquet, fig5.png, config.yaml, meta.json
+N_OUTPUTS = 6
+
+
 def crash_at_finish(self, **info):
     raise Crash("finish")
 
@@ -230,17 +235,25 @@ def crash_at_finish(self, **info):
 def test_a_crash_at_any_output_then_another_run_gives_that_run_alone(tmp_path, monkeypatch):
     """In process, crashing A at its k-th output for every k (the files A leaves differ)."""
     fig5 = load_fig5()
-    a = ExperimentConfig.from_dict(
-        {"seeds": 3, "steps": 12, "world": {"n_blocks": 3}, "methods": ["random"], "chunk": 6}
+    a = from_mapping(
+        ExperimentConfig,
+        {"seeds": 3, "steps": 12, "world": {"n_blocks": 3}, "methods": ["random"], "chunk": 6},
     )
-    b = ExperimentConfig.from_dict(
-        {"seeds": 2, "steps": 8, "world": {"n_blocks": 3}, "methods": ["random"], "trace_seeds": []}
+    b = from_mapping(
+        ExperimentConfig,
+        {
+            "seeds": 2,
+            "steps": 8,
+            "world": {"n_blocks": 3},
+            "methods": ["random"],
+            "trace_seeds": [],
+        },
     )
     fig5.run(b, tmp_path / "fresh", progress=False)
     expected = {k: v for k, v in snapshot(tmp_path / "fresh").items() if k not in VOLATILE}
     real_path = store.Run.path
-    # A writes 6 outputs; k < 6 crashes at the k-th, k = 6 at finish
-    for k in [*sorted(random.Random(0).sample(range(6), 3)), 6]:
+    # A writes N_OUTPUTS outputs; k < N_OUTPUTS crashes at the k-th, k = N_OUTPUTS at finish
+    for k in [*sorted(random.Random(0).sample(range(N_OUTPUTS), 3)), N_OUTPUTS]:
         calls = []
 
         def crashing(self, name, calls=calls, k=k):
@@ -250,7 +263,7 @@ def test_a_crash_at_any_output_then_another_run_gives_that_run_alone(tmp_path, m
             return real_path(self, name)
 
         monkeypatch.setattr(store.Run, "path", crashing)
-        if k == 6:
+        if k == N_OUTPUTS:
             monkeypatch.setattr(store.Run, "finish", crash_at_finish)
         with pytest.raises(Crash):
             fig5.run(a, tmp_path / str(k), progress=False)

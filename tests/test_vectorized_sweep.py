@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from jaxcur import sweep
-from jaxcur.config import ConfigError, ExperimentConfig
+from jaxcur.config import ConfigError, ExperimentConfig, grid_points
 from jaxcur.experiment import run_batch
 
 CONFIG = ExperimentConfig(methods=("curiosity",), seeds=3, steps=40, chunk=20, trace_seeds=())
@@ -16,7 +16,7 @@ GRID = {"alpha": [0.5, 2.0], "gamma": [0.5, 0.9], "transition_lr": [None, 0.2]}
 
 
 def test_grid_points_equal_separate_runs() -> None:
-    points = sweep.grid_points(CONFIG, GRID)
+    points = grid_points(CONFIG, GRID)
     assert len(points) == 8
     table = sweep.run_grid(CONFIG, "curiosity", points, progress=False)
     assert len(table) == 8 * CONFIG.seeds
@@ -46,14 +46,14 @@ def test_grid_points_equal_separate_runs() -> None:
 )
 def test_bad_grid_is_rejected_by_name(grid: dict, named: str) -> None:
     with pytest.raises(ConfigError) as error:
-        sweep.grid_points(CONFIG, grid)
+        grid_points(CONFIG, grid)
     assert named in str(error.value)
 
 
 def test_a_point_of_a_signal_sweep_equals_its_separate_run() -> None:
     """Any registered signal sweeps: kl keeps a state of its own, batched per grid point."""
     config = dataclasses.replace(CONFIG, methods=("kl",), steps=30)
-    points = sweep.grid_points(config, {"alpha": [0.5, 2.0], "transition_lr": [None, 0.2]})
+    points = grid_points(config, {"alpha": [0.5, 2.0], "transition_lr": [None, 0.2]})
     table = sweep.run_grid(config, "kl", points, progress=False)
     point = points[-1]
     alone = run_batch(

@@ -1,13 +1,13 @@
-"""Aggregates finished runs (a Hydra multirun of fig5.py, vectorized sweeps) into one table.
+"""Aggregates finished runs (a Hydra multirun of jaxcur-fig5, vectorized sweeps) into one table.
 
-    python experiments/fig5.py -m agent.alpha=0.1,1 agent.gamma=0.5,0.9 hydra.sweep.dir=DIR
-    python experiments/aggregate.py DIR
-    python experiments/aggregate.py DIR --method optimistic
+    jaxcur-fig5 -m agent.alpha=0.1,1 agent.gamma=0.5,0.9 hydra.sweep.dir=DIR
+    jaxcur-aggregate DIR
+    jaxcur-aggregate DIR --method optimistic
 
 Finds the finished runs under DIR (any depth; a run is finished once it holds DONE.json;
 unfinished ones are listed as skipped), verifies each against its manifest (a missing or
 changed file stops with exit 2, naming it), reads the fig5 runs and the grid points of
-experiments/sweep.py runs (play runs are skipped with a note), and writes into DIR/aggregate/:
+jaxcur-sweep runs (play runs are skipped with a note), and writes into DIR/aggregate/:
 sweep.parquet (one row per run or grid point, method and seed: the overrides, final values
 and areas under the curves), heatmap_final_distance.png and heatmap_distance_auc.png (mean
 over seeds over the swept grid, one panel a method) and best_worst.png (the distance curves
@@ -21,7 +21,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from jaxcur.cli import fail
+from jaxcur.cli import argument_parser, fail
+
+PROG = "jaxcur-aggregate"  # its console script: usage lines and the provenance it records
 
 HEATMAPS = ("final_distance", "distance_auc")
 KINDS = ("fig5", "sweep")  # the run kinds with per-seed results (play runs are skipped)
@@ -29,8 +31,8 @@ OUT = "aggregate"  # the folder under DIR that gets the outputs (never a run's o
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("dir", type=Path, help="sweep directory (hydra.sweep.dir) of fig5.py")
+    parser = argument_parser(PROG, __doc__)
+    parser.add_argument("dir", type=Path, help="sweep directory (hydra.sweep.dir) of jaxcur-fig5")
     parser.add_argument(
         "--method", help="method for best_worst.png (default: curiosity if run, else the first)"
     )

@@ -1,10 +1,10 @@
 """Compares finished runs over seeds with rliable's statistics: intervals, IQM, P(improvement).
 
-    python experiments/compare.py results/fig5/<date_time>
-    python experiments/compare.py results/signals/<date_time> --threshold 6 --against curiosity
-    python experiments/compare.py results/robot_world/<date_time> results/play/* --until 60
-    python experiments/compare.py results/play/* --window 9          # robot play runs, a seed each
-    python experiments/compare.py DIR_A DIR_B --out results/compare/a_vs_b
+    jaxcur-compare results/fig5/<date_time>
+    jaxcur-compare results/signals/<date_time> --threshold 6 --against curiosity
+    jaxcur-compare results/robot_world/<date_time> results/play/* --until 60
+    jaxcur-compare results/play/* --window 9          # robot play runs, a seed each
+    jaxcur-compare DIR_A DIR_B --out results/compare/a_vs_b
 
 Reads the finished runs at or under each DIR (fig5 runs, vectorized sweeps, robot play runs;
 bench and perception_eval runs and unfinished runs are skipped with a note; a finished run
@@ -37,7 +37,10 @@ import hashlib
 import sys
 from pathlib import Path
 
-from jaxcur.cli import fail, positive_int
+from jaxcur.cli import argument_parser, fail, positive_int
+from jaxcur.config import CURVE_METRICS  # not via jaxcur.results: pandas loads slowly
+
+PROG = "jaxcur-compare"  # its console script: usage lines and the provenance it records
 
 DEFAULT_STEPS = ("100", "500", "final")
 
@@ -67,7 +70,7 @@ def finite_float(text: str) -> float:
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argument_parser(PROG, __doc__)
     parser.add_argument("dirs", type=Path, nargs="+", help="run directories, or roots of runs")
     parser.add_argument(
         "--steps",
@@ -79,7 +82,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--metric",
         default="distance",
-        choices=("distance", "margin_error"),
+        choices=CURVE_METRICS,
         help="the lower-is-better metric compared (default: distance)",
     )
     parser.add_argument(
@@ -209,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
     if with_values:
         profile_values = {}
         for p in points:
-            present = [(g, g.at(p)) for g in with_values if g.at(p) is not None]
+            present = [(g, v) for g in with_values if (v := g.at(p)) is not None]
             if not present:
                 continue
             pooled = np.concatenate([v for _, v in present])

@@ -1,7 +1,7 @@
 """Reproduces the paper's Fig. 5: random vs optimistic initialization vs curiosity.
 
-    python experiments/fig5.py                       # 3 methods x 500 seeds x 2000 steps
-    python experiments/fig5.py seeds=50 steps=500 agent.gamma=0.5 hydra.run.dir=/tmp/run
+    jaxcur-fig5                       # 3 methods x 500 seeds x 2000 steps
+    jaxcur-fig5 seeds=50 steps=500 agent.gamma=0.5 hydra.run.dir=/tmp/run
 
 Writes into the run directory: metrics.parquet (one row per method, seed and step),
 curves.csv (mean and 95% interval per method and step), trace.parquet (the traced seeds'
@@ -13,8 +13,8 @@ Sweeps run one job per combination of overrides (`-m`), one after another by def
 through a launcher: `hydra/launcher=joblib` (parallel processes on this machine),
 `hydra/launcher=submitit_local`, or `hydra/launcher=slurm` (configs/hydra/launcher/slurm.yaml):
 
-    python experiments/fig5.py -m agent.alpha=0.1,1,10
-    python experiments/fig5.py -m hydra/launcher=joblib hydra.launcher.n_jobs=4 cores=2 \
+    jaxcur-fig5 -m agent.alpha=0.1,1,10
+    jaxcur-fig5 -m hydra/launcher=joblib hydra.launcher.n_jobs=4 cores=2 \
         agent.alpha=0.1,1,10,100
 
 `cores` is what one job may use of the machine: null (the default) = every core, one CPU
@@ -29,9 +29,8 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, cast
 
 import hydra
 import jax
@@ -41,89 +40,35 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from jaxcur import launch, plots, results, signals, stats, store
-from jaxcur.config import ConfigError, ExperimentConfig, check_bool
+from jaxcur.config import ConfigError, ExperimentConfig, Fig5Config, from_mapping, schema
 from jaxcur.devices import use_host_cores
 from jaxcur.experiment import run_batch
 from jaxcur.numerics import NumericsError
 
 log = logging.getLogger("fig5")
 
-
-# Structured configs: Hydra checks every override against these at compose time, so a
-# wrong type or an unknown key is rejected there, naming it; the value ranges are checked
-# next by jaxcur.config's frozen configs, before any work starts.
-@dataclass
-class WorldSchema:
-    n_blocks: int = 8
-    max_height: Optional[int] = None  # noqa: UP045 (OmegaConf needs typing.Optional)
+# The schema is Fig5Config itself: Hydra checks every override's key and type against it
+# when it composes, so a wrong type or an unknown key is refused there, naming it; the value
+# ranges are checked next by Fig5Config (`parse`), before any work starts.
+ConfigStore.instance().store(name="fig5_schema", node=schema(Fig5Config))
 
 
-@dataclass
-class AgentSchema:
-    alpha: float = 1.0
-    gamma: float = 0.9
-    transition_lr: Optional[float] = None  # noqa: UP045 (OmegaConf needs typing.Optional)
-    reward: str = "observed"
-    lspi_max_iter: int = 50
-
-
-@dataclass
-class ObjectiveSchema:
-    metric: str = "final_distance"
-    method: Optional[str] = None  # noqa: UP045 (OmegaConf needs typing.Optional)
-
-
-@dataclass
-class Fig5Schema:
-    world: WorldSchema = field(default_factory=WorldSchema)
-    agent: AgentSchema = field(default_factory=AgentSchema)
-    methods: list[str] = field(default_factory=lambda: ["random", "optimistic", "curiosity"])
-    seeds: int = 500
-    steps: int = 2000
-    seed: int = 0
-    dtype: str = "float32"
-    chunk: int = 250
-    trace_seeds: list[int] = field(default_factory=lambda: [0])
-    plugins: list[str] = field(default_factory=list)
-    progress: Any = True  # checked as exactly true/false by `parse` (bool would take 'yes')
-    cores: Optional[int] = None  # noqa: UP045 (OmegaConf needs typing.Optional)
-    objective: ObjectiveSchema = field(default_factory=ObjectiveSchema)
-
-
-ConfigStore.instance().store(name="fig5_schema", node=Fig5Schema)
-
-
-OBJECTIVES = ("final_distance", "distance_auc")
-
-
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class Objective:
     """What the entry point returns (an Optuna search minimises it): the mean over seeds of
     `method`'s final distance, or of its distance's area under the curve over steps 1..T."""
 
-    metric: str
+    metric: str  # one of config.OBJECTIVES
     method: str
 
     @classmethod
-    def of(cls, raw: dict, methods: tuple[str, ...]) -> Objective:
-        metric, method = raw.get("metric"), raw.get("method")
-        if metric not in OBJECTIVES:
-            raise ConfigError(
-                f"objective.metric={metric!r} is not allowed: expected one of {list(OBJECTIVES)}"
-            )
+    def of(cls, config: Fig5Config) -> Objective:
+        """`config.objective`, its method resolved: None is the run's only method or, of
+        several, the one its figures show (`plots.default_method`)."""
+        method = config.objective.method
         if method is None:
-            if len(methods) != 1:
-                raise ConfigError(
-                    f"objective.method=null needs one method, but methods={list(methods)}: "
-                    "name the method whose objective to return"
-                )
-            method = methods[0]
-        if method not in methods:
-            raise ConfigError(
-                f"objective.method={method!r} is not allowed: expected one of the run's "
-                f"methods {list(methods)}"
-            )
-        return cls(metric, method)
+            method = plots.default_method(list(config.methods))
+        return cls(config.objective.metric, method)
 
     def value(self, curves: pd.DataFrame) -> float:
         """From the run's curves (mean over seeds per step): the final mean, or the area
@@ -135,21 +80,9 @@ class Objective:
         return float(stats.auc(rows["distance_mean"].to_numpy(), rows["step"].to_numpy()))
 
 
-def parse(cfg: DictConfig) -> tuple[ExperimentConfig, bool, int | None, Objective]:
-    """The typed config, the progress flag, the core count and the objective; raises
-    ConfigError on any bad value."""
-    raw = OmegaConf.to_container(cfg, resolve=True)
-    progress = raw.pop("progress", True)
-    check_bool("progress", progress)
-    cores = raw.pop("cores", None)
-    if cores is not None and (isinstance(cores, bool) or not isinstance(cores, int) or cores < 1):
-        raise ConfigError(f"cores={cores!r} is not allowed: expected an integer >= 1 or null")
-    objective = raw.pop("objective", None) or {"metric": "final_distance", "method": None}
-    config = ExperimentConfig.from_dict(raw)
-    methods = tuple(config.methods)
-    if objective.get("method") is None and len(methods) > 1:  # a plain multi-method run
-        objective = {**objective, "method": plots.default_method(list(methods))}
-    return config, progress, cores, Objective.of(objective, methods)
+def parse(cfg: DictConfig) -> Fig5Config:
+    """The typed job config of a composed Hydra config; raises ConfigError on a bad value."""
+    return from_mapping(Fig5Config, cast(dict[str, Any], OmegaConf.to_container(cfg, resolve=True)))
 
 
 def use_cores(cores: int | None) -> None:
@@ -235,14 +168,15 @@ def main(cfg: DictConfig) -> float | None:
     logging.getLogger("jax._src.xla_bridge").setLevel(logging.WARNING)  # no TPU-probe noise
     with launch.job():
         try:
-            config, progress, cores, objective = parse(cfg)
+            job = parse(cfg)
         except ConfigError as error:
             launch.stop(f"bad config: {error}")
-        use_cores(cores)  # one CPU device per core (or `cores` of them); seeds split over them
+        config, objective = job.experiment, Objective.of(job)
+        use_cores(job.cores)  # one CPU device per core (or `cores` of them); seeds split over them
         hydra_config = HydraConfig.get()
         out_dir = Path(hydra_config.runtime.output_dir)
         try:
-            curves = run(config, out_dir, progress, list(hydra_config.overrides.task))
+            curves = run(config, out_dir, job.progress, list(hydra_config.overrides.task))
         except (store.RunRefusedError, store.CorruptRunError, NumericsError) as error:
             launch.stop(str(error))
         value = objective.value(curves)

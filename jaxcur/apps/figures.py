@@ -1,7 +1,7 @@
-"""Draws the paper's Fig. 6 and Fig. 7 from a run directory written by experiments/fig5.py.
+"""Draws the paper's Fig. 6 and Fig. 7 from a run directory written by jaxcur-fig5.
 
-    python experiments/figures.py results/fig5/<date_time>
-    python experiments/figures.py DIR --method curiosity --seed 0 --window 25
+    jaxcur-figures results/fig5/<date_time>
+    jaxcur-figures DIR --method curiosity --seed 0 --window 25
 
 Writes DIR/fig6.png (share of placements at each height over steps, one panel a method)
 and, where the run traced some seeds (DIR/trace.parquet), DIR/fig7.png (learning progress
@@ -20,18 +20,20 @@ from pathlib import Path
 
 import yaml
 
-from jaxcur.cli import fail, positive_int
+from jaxcur.cli import argument_parser, fail, positive_int
 
-TRACE_NOTE = "rerun experiments/fig5.py with trace_seeds=[0]"
+PROG = "jaxcur-figures"  # its console script: usage lines and the provenance it records
+
+TRACE_NOTE = "rerun jaxcur-fig5 with trace_seeds=[0]"
 NOT_DRAWN = {
-    "sweep": "a vectorized sweep keeps final values only; nothing to draw (aggregate.py reads it)",
+    "sweep": "a vectorized sweep keeps final values only: nothing to draw (see jaxcur-aggregate)",
     "play": "a play run draws its own fig6.png and fig7.png when it finishes",
 }
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("dir", type=Path, help="run directory written by experiments/fig5.py")
+    parser = argument_parser(PROG, __doc__)
+    parser.add_argument("dir", type=Path, help="run directory written by jaxcur-fig5")
     parser.add_argument(
         "--method", help="method for Fig. 7 (default: curiosity if traced, else the first)"
     )
@@ -58,6 +60,7 @@ def n_blocks_of(config_path: Path) -> int:
     n_blocks = world.get("n_blocks") if isinstance(world, dict) else None
     if not isinstance(n_blocks, int) or isinstance(n_blocks, bool) or n_blocks < 1:
         raise ValueError(f"{config_path} has no valid world.n_blocks (got {n_blocks!r})")
+    assert isinstance(world, dict)  # n_blocks came from it
     max_height = world.get("max_height")
     return (
         max_height if isinstance(max_height, int) and not isinstance(max_height, bool) else n_blocks
@@ -74,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     from jaxcur import compare, plots, results, stats, store
 
     try:
-        marker = compare.open_run(run_dir, "figures.py")
+        marker = compare.open_run(run_dir, PROG)
     except store.CorruptRunError as error:
         return fail(str(error))
     if marker["kind"] != "fig5":
@@ -83,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     metrics_path = run_dir / "metrics.parquet"
     try:
         n_blocks = n_blocks_of(run_dir / "config.yaml")
-        metrics = results.read_parquet(metrics_path, columns=["method", "seed", "step", "state"])
+        metrics = results.read_parquet(metrics_path, columns=[*results.ROW_KEYS, "state"])
     except (ValueError, OSError) as error:
         return fail(str(error))
     outputs = {}
@@ -118,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     store.add_outputs(
         run_dir,
         {name: partial(plots.save_png, figure) for name, figure in outputs.items()},
-        by="experiments/figures.py",
+        by=PROG,
     )
     for name in outputs:
         print(f"wrote {run_dir / name}")

@@ -5,9 +5,10 @@
     python experiments/perception_eval.py scenes=10 seed=3 perception.min_area=120
 
 Calibrates the stand-in's camera from checkerboard views (`calibrate_sim`), renders
-`scenes` random arrangements (`jaxcur.robot.scenes.random_scene`: blocks on the table,
-touching, stacked), runs the per-frame pipeline (`process_frame`) on each snapshot and scores
-it against the sim's segmentation. Prints one row per scene, then as its last line one JSON
+`scenes` random arrangements (`jaxcur.robot.simtools.scenes.random_scene`: blocks on the
+table, touching, stacked), runs the per-frame pipeline the play loop runs
+(`jaxcur.robot.pipeline.frame`, in `process_frame`) on each snapshot and scores it against
+the sim's segmentation. Prints one row per scene, then as its last line one JSON
 object: scenes, detection_recall, false_detections, centroid_err_px_max, angle_err_deg_max,
 calib_err_mm_max (the detected centroid of every visible block with nothing on it, mapped
 to the table at its true top height, against its true xy) and ms_per_frame_median (the
@@ -27,8 +28,7 @@ import json
 import logging
 import statistics
 import time
-from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import hydra
 import numpy as np
@@ -37,49 +37,24 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
 from jaxcur import launch, store
-from jaxcur.config import ConfigError, _check_int, _fail
-from jaxcur.robot import attention, memory, scenes
-from jaxcur.robot.calibration import Calibration, calibrate_sim
-from jaxcur.robot.memory import WorldModel
-from jaxcur.robot.perception import DEFAULT_RULES, Detection, PerceptionConfig, detect
-from jaxcur.robot.scenes import VISIBLE_PIXELS, Layout
-from jaxcur.robot.sim import BLOCK_SIZE, Sim, SimCamera, SimConfig
+from jaxcur.config import ConfigError, check_bool, check_int, fail, from_mapping, schema
+from jaxcur.robot.backends.sim import Sim, SimCamera, SimConfig, calibrate_sim
+from jaxcur.robot.geometry import BLOCK_SIZE
+from jaxcur.robot.pipeline import frame
+from jaxcur.robot.pipeline.attention import Placement
+from jaxcur.robot.pipeline.calibration import Calibration
+from jaxcur.robot.pipeline.memory import WorldModel
+from jaxcur.robot.pipeline.perception import Detection, PerceptionConfig
+from jaxcur.robot.simtools import scenes
+from jaxcur.robot.simtools.scenes import VISIBLE_PIXELS, Layout
 
 log = logging.getLogger("perception_eval")
 
 
-# Structured config: Hydra checks override types and keys at compose time; value ranges are
-# checked by EvalConfig and PerceptionConfig before any work starts.
-@dataclass
-class PerceptionSchema:
-    close_size: int = 3
-    max_hole_area: int = 60
-    min_area: int = 150
-    rules: dict[str, Any] = field(  # colour -> {L: [lo, hi], a: [lo, hi], b: [lo, hi]}
-        default_factory=lambda: {
-            colour: {"L": list(rule.L), "a": list(rule.a), "b": list(rule.b)}
-            for colour, rule in DEFAULT_RULES.items()
-        }
-    )
-
-
-@dataclass
-class EvalSchema:
-    scenes: int = 50
-    seed: int = 0
-    noise: bool = False
-    image_noise: float = 8.0
-    light_jitter: float = 0.3
-    visible_pixels: int = VISIBLE_PIXELS
-    perception: PerceptionSchema = field(default_factory=PerceptionSchema)
-
-
-ConfigStore.instance().store(name="perception_eval_schema", node=EvalSchema)
-
-
 @dataclasses.dataclass(frozen=True)
 class EvalConfig:
-    """The evaluation's settings, checked when built."""
+    """The evaluation's settings, checked when built. Also Hydra's schema
+    (`perception_eval_schema`): keys and types are checked when Hydra composes."""
 
     scenes: int = 50
     seed: int = 0
@@ -91,13 +66,12 @@ class EvalConfig:
 
     def __post_init__(self) -> None:
         for key, minimum in (("scenes", 1), ("seed", 0), ("visible_pixels", 2)):
-            _check_int(key, getattr(self, key), minimum)
-        if not isinstance(self.noise, bool):
-            _fail("noise", self.noise, "expected true or false")
+            check_int(key, getattr(self, key), minimum)
+        check_bool("noise", self.noise)
         if not 0 <= self.image_noise <= 128:
-            _fail("image_noise", self.image_noise, "expected grey levels in [0, 128]")
+            fail("image_noise", self.image_noise, "expected grey levels in [0, 128]")
         if not 0 <= self.light_jitter < 1:
-            _fail("light_jitter", self.light_jitter, "expected a number in [0, 1)")
+            fail("light_jitter", self.light_jitter, "expected a number in [0, 1)")
 
     @property
     def sim(self) -> SimConfig:
@@ -106,41 +80,27 @@ class EvalConfig:
         return SimConfig(image_noise=self.image_noise, light_jitter=self.light_jitter)
 
 
+ConfigStore.instance().store(name="perception_eval_schema", node=schema(EvalConfig))
+
+
 def parse(cfg: DictConfig) -> EvalConfig:
     """The typed config; raises ConfigError on any bad value."""
-    raw = OmegaConf.to_container(cfg, resolve=True)
-    raw["perception"] = PerceptionConfig.from_dict(raw.get("perception", {}))
-    return EvalConfig(**raw)
+    # a DictConfig's container is a dict with str keys
+    return from_mapping(EvalConfig, cast(dict[str, Any], OmegaConf.to_container(cfg, resolve=True)))
 
 
-@dataclasses.dataclass
-class FrameContext:
-    """What the per-frame pipeline works with besides the image."""
-
-    perception: PerceptionConfig
-    calibration: Calibration
-    model: WorldModel | None = None  # memory's world model before this frame
-    ranked: list = dataclasses.field(default_factory=list)  # the value system's ranking
-
-
-@dataclasses.dataclass
-class FrameResult:
-    """The per-frame pipeline's output."""
-
-    detections: dict[str, Detection]
-    placement: attention.Placement | None = None
-
-
-def process_frame(image: np.ndarray, context: FrameContext) -> FrameResult:
-    """The per-frame host pipeline, timed as one unit (paper §III-A): perception, the memory
-    update, and attention's biased search for the best-ranked pair the scene admits."""
-    detections = detect(image, context.perception)
-    placement = None
-    if context.model is not None:
-        model, _ = memory.refresh(context.model, detections, context.calibration)
-        surfaces = memory.surfaces(model, context.calibration)
-        placement = attention.search(context.ranked, surfaces)
-    return FrameResult(detections=detections, placement=placement)
+def process_frame(
+    image: np.ndarray,
+    perception: PerceptionConfig,
+    calibration: Calibration,
+    model: WorldModel,
+    ranked: list[tuple[int, int]],
+) -> tuple[dict[str, Detection], Placement | None]:
+    """The per-frame host pipeline as the play loop runs it, timed as one unit (paper
+    §III-A): `frame.look` (perception and the memory update) and `frame.attend`'s biased
+    search for the best-ranked pair the scene admits."""
+    seen = frame.look(image, model, calibration, perception)
+    return seen.detections, frame.attend(seen.model, calibration).scene.search(ranked)
 
 
 def _layout_text(layout: Layout) -> str:
@@ -157,7 +117,6 @@ def run(config: EvalConfig) -> tuple[pd.DataFrame, dict[str, Any]]:
     try:
         calibration = calibrate_sim(sim, camera)
         log.info("calibration: residual %.3f mm at the board corners", calibration.rms_mm)
-        context = FrameContext(config.perception, calibration)
         rows, times = [], []
         visible = detected = false = 0
         centroid_max = angle_max = calib_max = 0.0
@@ -165,34 +124,35 @@ def run(config: EvalConfig) -> tuple[pd.DataFrame, dict[str, Any]]:
             layout = scenes.random_scene(sim, rng)
             poses = sim.block_poses()  # the snapshot renders; nothing moves until the next scene
             ranking = np.random.default_rng([config.seed, k])
-            context.model = scenes.layout_model(layout, poses)
-            context.ranked = scenes.random_ranking(context.model, ranking)
+            model = scenes.layout_model(layout, poses)
+            ranked = scenes.random_ranking(model, ranking)
             image = camera.snapshot()
+            work = (image, config.perception, calibration, model, ranked)
             if k == 0:
-                process_frame(image, context)  # warm-up, untimed: first calls allocate
+                process_frame(*work)  # warm-up, untimed: first calls allocate
             start = time.perf_counter()
-            result = process_frame(image, context)
+            detections, _ = process_frame(*work)
             times.append((time.perf_counter() - start) * 1000.0)
             truth = scenes.visible_truth(sim, 1)
-            frame = scenes.score(
-                result.detections,
+            scored = scenes.score(
+                detections,
                 truth,
                 {c: p.yaw for c, p in poses.items()},
                 config.visible_pixels,
             )
             calib = []
             for colour in layout.tops:
-                if colour in frame.centroid_px:  # visible, detected, nothing on it
+                if colour in scored.centroid_px:  # visible, detected, nothing on it
                     pose = poses[colour]
                     xy = calibration.pixel_to_table(
-                        result.detections[colour].centroid, pose.position[2] + BLOCK_SIZE / 2
+                        detections[colour].centroid, pose.position[2] + BLOCK_SIZE / 2
                     )
                     calib.append(float(np.linalg.norm(xy - pose.position[:2])) * 1000.0)
-            visible += len(frame.visible)
-            detected += len(frame.visible) - len(frame.missed)
-            false += len(frame.false)
-            c_err = max(frame.centroid_px.values(), default=0.0)
-            a_err = max(frame.angle_deg.values(), default=0.0)
+            visible += len(scored.visible)
+            detected += len(scored.visible) - len(scored.missed)
+            false += len(scored.false)
+            c_err = max(scored.centroid_px.values(), default=0.0)
+            a_err = max(scored.angle_deg.values(), default=0.0)
             m_err = max(calib, default=0.0)
             centroid_max, angle_max = max(centroid_max, c_err), max(angle_max, a_err)
             calib_max = max(calib_max, m_err)
@@ -200,9 +160,9 @@ def run(config: EvalConfig) -> tuple[pd.DataFrame, dict[str, Any]]:
                 {
                     "scene": k,
                     "layout": _layout_text(layout),
-                    "visible": len(frame.visible),
-                    "missed": ",".join(frame.missed) or "-",
-                    "false": ",".join(frame.false) or "-",
+                    "visible": len(scored.visible),
+                    "missed": ",".join(scored.missed) or "-",
+                    "false": ",".join(scored.false) or "-",
                     "centroid_px": round(c_err, 3),
                     "angle_deg": round(a_err, 3),
                     "calib_mm": round(m_err, 3),

@@ -1,112 +1,110 @@
 """The curious robot at play (paper §IV-B): the 12-step loop of §III-B.
 
-    python experiments/play.py                                   # 150 interactions, sim
-    python experiments/play.py interactions=40 seed=3 hydra.run.dir=results/play/run3
-    python experiments/play.py hydra.run.dir=results/play/run3 resume=true   # continue
-    python experiments/play.py faults.rate=0.1                   # inject faults (sim)
-    python experiments/play.py robot=katana robot.calibration=calibration.json
+    jaxcur-play                                                  # 150 interactions, sim
+    jaxcur-play interactions=40 seed=3 hydra.run.dir=results/play/run3
+    jaxcur-play hydra.run.dir=results/play/run3 resume=true      # continue
+    jaxcur-play faults.rate=0.1                                  # inject faults (sim)
+    jaxcur-play robot=katana robot.calibration=calibration.json
 
-Writes into the run directory: interactions.parquet (one row per interaction),
-checkpoint.npz (learner, world model, physics; no pickles), calibration.json, fig6.png,
-fig7.png, frames/*.png (overlays), play.mp4, summary.json and config.yaml. The last line
-printed is a JSON object with the run's figures (host compute and wall time per
-interaction). Exit code 2: a bad config value, or a run directory that holds another run
-(checked before anything is written: a fresh run never replaces a log, resume=true
-continues only the same config, where only `interactions` may grow) or an output that
-could not be written; 3: a clean stop on an unhandled fault (resume with resume=true).
+(`python experiments/play.py ...` runs the same from a checkout.) Writes into the run
+directory: interactions.parquet (one row per interaction), checkpoint.npz (learner, world
+model, physics; no pickles), calibration.json, fig6.png, fig7.png, frames/*.png (overlays),
+play.mp4, summary.json and config.yaml. The last line printed is a JSON object with the
+run's figures (host compute and wall time per interaction). Exit code 1: a key or a type
+Hydra's schema (`PlayJob`) refuses; 2: a bad config value, or a run directory that holds
+another run (checked before anything is written: a fresh run never replaces a log,
+resume=true continues only the same config, where only `interactions` may grow) or an
+output that could not be written; 3: a clean stop on an unhandled fault (resume with
+resume=true).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import cv2
 import hydra
 import numpy as np
+from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from jaxcur import launch, store
-from jaxcur.config import AgentConfig, ConfigError, _build, _is_int, check_bool
+from jaxcur.config import ConfigError, check_bool, fail, from_mapping, is_int, schema
 from jaxcur.numerics import NumericsError
-from jaxcur.robot.faults import FaultConfig
-from jaxcur.robot.motor import MotorConfig
-from jaxcur.robot.play import PlayConfig, PlayStoppedError, Rig, open_player, read_log
-from jaxcur.robot.report import VideoWriter, injected_counts, write_report
-from jaxcur.robot.rigs import katana_rig, sim_rig
-from jaxcur.robot.safety import SafetyConfig
+from jaxcur.robot.log import Record, read_log
+from jaxcur.robot.play import PlayConfig, PlayStoppedError, Rig
+from jaxcur.robot.reporting.report import injected_counts, write_report
+from jaxcur.robot.reporting.video import VideoWriter, read_video
+from jaxcur.robot.rundir import open_player
+from jaxcur.robot.simtools.rigs import kind_of, make_rig, recorded
 
 log = logging.getLogger("play")
-TOP_KEYS = {
-    "robot",
-    "interactions",
-    "seed",
-    "method",
-    "plugins",
-    "resume",
-    "retries",
-    "video",
-    "frames",
-    "progress",
-    "agent",
-    "motor",
-    "safety",
-    "faults",
-}
 SEGMENT = 10  # interactions per video segment: a crash loses at most this much video
 SEGMENTS = "video"  # the folder of the segments
 
 
-def _typed(cls: type, raw: Any, prefix: str) -> Any:
-    """`jaxcur.config._build`, with a value of the wrong type (a TypeError) as a ConfigError."""
-    try:
-        return _build(cls, raw, prefix)
-    except TypeError as error:
-        raise ConfigError(f"{prefix}: {error}") from None
+@dataclasses.dataclass(frozen=True)
+class PlayJob(PlayConfig):
+    """The entry point's config (configs/play.yaml): a `PlayConfig`, the robot section and
+    the keys that only say how to start or show a run. Registered as Hydra's schema
+    `play_schema`, so a wrong key or type is refused at compose time; the ranges are checked
+    when it is built (`parse`)."""
+
+    robot: dict[str, Any] = dataclasses.field(default_factory=dict)  # configs/robot/*.yaml
+    resume: bool = False  # true: continue the run in hydra.run.dir where it stopped
+    video: bool = True  # write play.mp4 (camera frames with overlays)
+    frames: tuple[int, ...] = (0, 1, 2, 50, 100, 149)  # interactions whose overlays go to PNG
+    progress: bool = True  # log one line per interaction
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        for key in ("resume", "video", "progress"):
+            check_bool(key, getattr(self, key))
+        if isinstance(self.frames, str) or not all(is_int(k) and k >= 0 for k in self.frames):
+            fail("frames", self.frames, "expected a list of interaction numbers >= 0")
+        kind_of(self.robot)
+
+    @property
+    def play(self) -> PlayConfig:
+        """The run's own config (what its identity records, with the robot section)."""
+        return PlayConfig(**{f.name: getattr(self, f.name) for f in dataclasses.fields(PlayConfig)})
 
 
-def _plugins(value: Any) -> tuple[str, ...]:
-    if not isinstance(value, list):
-        raise ConfigError(f"plugins={value!r} is not allowed: expected a list of module names")
-    return tuple(value)
+_SCHEMA = schema(PlayJob)
+# The robot section is the backend's: its keys are checked by the backend's typed configs
+# (`rigs.make_rig`) before any work, so it is open here: `robot.placement_noise=0.002` or
+# `robot.katana.library=...` set a key the group's YAML leaves at its dataclass default.
+OmegaConf.set_struct(_SCHEMA.robot, False)
+ConfigStore.instance().store(name="play_schema", node=_SCHEMA)
 
 
-def play_config(cfg: DictConfig) -> PlayConfig:
+def parse(cfg: DictConfig) -> PlayJob:
     """The typed, validated config (errors name the key and value)."""
-    raw = OmegaConf.to_container(cfg, resolve=True)
-    unknown = sorted(set(raw) - TOP_KEYS)
-    if unknown:
-        raise ConfigError(f"unknown config key {unknown[0]!r}: allowed {sorted(TOP_KEYS)}")
-    return PlayConfig(
-        interactions=raw["interactions"],
-        seed=raw["seed"],
-        method=raw["method"],
-        plugins=_plugins(raw.get("plugins", [])),
-        retries=raw["retries"],
-        agent=_typed(AgentConfig, raw["agent"], "agent"),
-        motor=_typed(MotorConfig, raw["motor"], "motor"),
-        safety=_typed(SafetyConfig, raw["safety"], "safety"),
-        faults=_typed(FaultConfig, raw["faults"], "faults"),
-    )
+    # a DictConfig's container is a dict with str keys
+    return from_mapping(PlayJob, cast(dict[str, Any], OmegaConf.to_container(cfg, resolve=True)))
 
 
 class _Video:
     """play.mp4 from segments of SEGMENT interactions, each closed (atomically) in turn."""
 
     def __init__(self, enabled: bool) -> None:
-        self.enabled, self.writer = enabled, None
+        self.enabled = enabled
+        self.writer: VideoWriter | None = None
         self.run: store.Run | None = None  # set once the run is open
 
     def frame(self, step: int, image: np.ndarray) -> None:
         if not self.enabled:
             return
         if self.writer is None:
+            assert self.run is not None  # frames come only from a started run
             self.writer = VideoWriter(self.run.path(f"{SEGMENTS}/{step:05d}.mp4"))
         self.writer.append(image)
 
@@ -121,20 +119,14 @@ class _Video:
 
     def join(self, out: Path) -> int:
         """Concatenates the run's segments into `out`; returns the number of frames."""
+        assert self.run is not None  # set once the run is open
         parts = sorted(name for name in self.run.files if name.startswith(f"{SEGMENTS}/"))
         if not parts:
             return 0
         with VideoWriter(out) as writer:
             for part in parts:
-                capture = cv2.VideoCapture(str(self.run.dir / part))
-                try:
-                    while True:
-                        ok, image = capture.read()
-                        if not ok:
-                            break
-                        writer.append(cv2.cvtColor(image, cv2.COLOR_BGR2RGB))
-                finally:
-                    capture.release()
+                for image in read_video(self.run.dir / part):
+                    writer.append(image)
             return writer.frames_written
 
 
@@ -144,59 +136,36 @@ def write_frame(path: Path, image: np.ndarray) -> None:
         raise OSError(f"could not write {path} (disk full, or the folder is gone?)")
 
 
-def shown(cfg: DictConfig) -> tuple[bool, bool, bool, set[int]]:
-    """(resume, video, progress, frames): the keys that only say how to start or show a run."""
-    for key in ("resume", "video", "progress"):
-        check_bool(key, cfg[key])
-    frames = OmegaConf.to_container(cfg.frames) if OmegaConf.is_list(cfg.frames) else cfg.frames
-    if not isinstance(frames, list) or not all(_is_int(k) and k >= 0 for k in frames):
-        raise ConfigError(
-            f"frames={frames!r} is not allowed: expected a list of interaction numbers >= 0"
-        )
-    return cfg.resume, cfg.video, cfg.progress, set(frames)
-
-
 @hydra.main(version_base=None, config_path="../configs", config_name="play")
 def main(cfg: DictConfig) -> None:
     with launch.job():
         try:
-            config = play_config(cfg)
-            resume, video_on, show_progress, wanted = shown(cfg)
-            robot = OmegaConf.to_container(cfg.robot, resolve=True)
-            if robot.get("kind") not in ("sim", "katana"):
-                raise ConfigError(f"robot.kind={robot.get('kind')!r}: expected 'sim' or 'katana'")
+            job = parse(cfg)
         except ConfigError as error:
             launch.stop(f"config error: {error}")
-        run_dir = Path(HydraConfig.get().run.dir)
-        play(cfg, config, robot, run_dir, resume, video_on, show_progress, wanted)
+        play(cfg, job, Path(HydraConfig.get().run.dir))
 
 
-def play(
-    cfg: DictConfig,
-    config: PlayConfig,
-    robot: dict,
-    run_dir: Path,
-    resume: bool,
-    video_on: bool,
-    show_progress: bool,
-    wanted: set[int],
-) -> None:
+def play(cfg: DictConfig, job: PlayJob, run_dir: Path) -> None:
     """Opens the run (checked against what `run_dir` holds), plays, and writes the report."""
-    video = _Video(video_on)
+    config = job.play
+    video = _Video(job.video)
+    wanted = set(job.frames)
 
-    def make_rig(calibration: Path) -> Rig:
-        if robot["kind"] == "sim":
-            return sim_rig(robot, config, calibration)
-        return katana_rig(robot)
+    def rig(calibration: Path) -> Rig:
+        return make_rig(job.robot, config, calibration)
 
     def on_frame(image: np.ndarray) -> None:
+        # frames come only from `player.run`, once the player is open and started
+        assert player is not None and player.writer is not None
+        writer = player.writer
         video.frame(player.step, image)
         if player.step in wanted:
-            n = sum(name.startswith(f"frames/{player.step:04d}_") for name in player.writer.files)
-            write_frame(player.writer.path(f"frames/{player.step:04d}_{n}.png"), image)
+            n = sum(name.startswith(f"frames/{player.step:04d}_") for name in writer.files)
+            write_frame(writer.path(f"frames/{player.step:04d}_{n}.png"), image)
 
     try:
-        player = open_player(run_dir, config, robot, resume, make_rig, on_frame)
+        player = open_player(run_dir, config, recorded(job.robot), job.resume, rig, on_frame)
     except (store.RunRefusedError, store.CorruptRunError) as error:
         launch.stop(str(error))
     except ConfigError as error:
@@ -204,25 +173,27 @@ def play(
     if player is None:
         log.info("%s already holds this finished run; nothing to do", run_dir)
         return
-    video.run = player.writer
-    player.writer.write_text("config.yaml", OmegaConf.to_yaml(cfg))
+    writer = player.writer
+    assert writer is not None  # `open_player` gives a started player
+    video.run = writer
+    writer.write_text("config.yaml", OmegaConf.to_yaml(cfg))
 
-    def progress(step: int, row: dict) -> None:
+    def progress(step: int, record: Record) -> None:
         video.interaction_done(step)
-        if show_progress:
-            outcome = "stable" if row["stable"] else "falling"
+        if job.progress:
+            outcome = "stable" if record.stable else "falling"
             log.info(
                 "%d/%d s=%d a=%d %s P=%.2f faults=%d interventions=%d host=%.1f ms wall=%.2f s",
                 step,
                 config.interactions,
-                row["state"],
-                row["action"],
+                record.state,
+                record.action,
                 outcome,
-                row["prediction"],
-                row["n_faults"],
-                row["n_interventions"],
-                row["host_ms"],
-                row["wall_s"],
+                record.prediction,
+                len(record.faults),
+                len(record.interventions),
+                record.host_ms,
+                record.wall_s,
             )
 
     try:
@@ -234,11 +205,11 @@ def play(
             frame,
             config.seed,
             faults_injected=injected_counts(frame),
-            path=player.writer.path,
+            path=writer.path,
         )
-        if video_on:
-            video.join(player.writer.path("play.mp4"))
-        player.writer.finish(interactions_done=len(frame))
+        if job.video:
+            video.join(writer.path("play.mp4"))
+        writer.finish(interactions_done=len(frame))
     except PlayStoppedError as stop:
         video.close()
         launch.stop(f"stopped: {stop} (resume with resume=true)", code=3)

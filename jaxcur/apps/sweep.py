@@ -1,7 +1,8 @@
 """A vectorized sweep: a grid of (alpha, gamma, transition_lr) x seeds in one jitted call.
 
-    python experiments/sweep.py
-    python experiments/sweep.py 'grid.alpha=[0.1,1,10]' 'grid.gamma=[0.9]' seeds=64 steps=2000
+    jaxcur-sweep
+    jaxcur-sweep 'grid.alpha=[0.1,1,10]' 'grid.gamma=[0.9]' seeds=64 steps=2000
+    jaxcur-sweep grid.gamma=null agent.gamma=0.5      # gamma not swept: agent.gamma holds it
 
 Writes sweep.parquet into the run directory: one row per grid point, method and seed, with
 the final distance, final margin error and the area under each curve; plus config.yaml
@@ -15,37 +16,51 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
+from typing import Any, cast
 
 import hydra
 import pandas as pd
+from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from jaxcur import launch, results, signals, store, sweep
-from jaxcur.config import ConfigError, ExperimentConfig, check_bool
+from jaxcur.config import (
+    SWEPT,
+    ConfigError,
+    ExperimentConfig,
+    SweepConfig,
+    from_mapping,
+    grid_points,
+    schema,
+)
 from jaxcur.devices import use_host_cores
 from jaxcur.numerics import NumericsError
 
 log = logging.getLogger("sweep")
+
+# The schema is SweepConfig itself (as fig5's is Fig5Config): keys and types checked by Hydra
+# when it composes, value ranges (every grid point's too) by SweepConfig before any work.
+ConfigStore.instance().store(name="sweep_schema", node=schema(SweepConfig))
+
+
+def parse(cfg: DictConfig) -> tuple[SweepConfig, list[dict]]:
+    """The typed job config and its grid points; raises ConfigError on a bad value."""
+    job = from_mapping(SweepConfig, cast(dict[str, Any], OmegaConf.to_container(cfg, resolve=True)))
+    return job, grid_points(job.experiment, job.grid.items())
 
 
 @hydra.main(version_base="1.3", config_path="../configs", config_name="sweep")
 def main(cfg: DictConfig) -> None:
     logging.getLogger("jax._src.xla_bridge").setLevel(logging.WARNING)
     with launch.job():
-        raw = OmegaConf.to_container(cfg, resolve=True)
-        grid, progress = raw.pop("grid"), raw.pop("progress")
         try:
-            check_bool("progress", progress)
-            if not isinstance(grid, dict) or not grid:
-                raise ConfigError(
-                    f"grid={grid!r} is not allowed: expected keys {list(sweep.SWEPT)}"
-                )
-            config = ExperimentConfig.from_dict(raw | {"trace_seeds": []})
-            points = sweep.grid_points(config, grid)
+            job, points = parse(cfg)
         except ConfigError as error:
             launch.stop(f"bad config: {error}")
         use_host_cores()
+        config, progress = job.experiment, job.progress
+        grid = {key: list(values) for key, values in job.grid.items().items()}
         # The grid is part of what the run is: another grid is another run.
         plain = signals.with_sources(dataclasses.asdict(config), config.methods)
         ident = store.identity("sweep", plain | {"grid": grid})
@@ -76,7 +91,7 @@ def run(
     )
     writer.write("sweep.parquet", lambda tmp: table.to_parquet(tmp))
     results.finish_run(writer, config, started, grid=grid, overrides=overrides)
-    summary = table.groupby(["method", *sweep.SWEPT], dropna=False)["final_distance"].mean()
+    summary = table.groupby(["method", *SWEPT], dropna=False)["final_distance"].mean()
     log.info("mean final distance:\n%s", summary.to_string())
     log.info("wrote %s", writer.dir)
 

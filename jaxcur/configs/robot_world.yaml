@@ -1,5 +1,5 @@
 # The abstract world matched to the robot (paper §IV-B; jaxcur/robot): 4 blocks, towers of at
-# most 3, so placements on heights 0..2 as on the arm. python experiments/fig5.py --config-name robot_world
+# most 3, so placements on heights 0..2 as on the arm. jaxcur-fig5 --config-name robot_world
 defaults:
   - fig5
   - _self_

@@ -1,9 +1,9 @@
 # Hyperparameter search with Optuna (hydra-optuna-sweeper): minimises the objective that
-# experiments/fig5.py returns, the mean over seeds of one method's final distance (or its
+# jaxcur-fig5 returns, the mean over seeds of one method's final distance (or its
 # area under the curve), over agent.alpha, agent.gamma and agent.transition_lr.
 #
-#   python experiments/fig5.py --config-name search -m          # 20 trials (README: Search)
-#   python experiments/fig5.py --config-name search -m objective.metric=distance_auc \
+#   jaxcur-fig5 --config-name search -m          # 20 trials (docs/usage.md: A hyperparameter search with Optuna)
+#   jaxcur-fig5 --config-name search -m objective.metric=distance_auc \
 #       hydra.sweeper.n_trials=40 methods=[optimistic]
 #
 # Each trial is a fig5 run in <sweep dir>/<trial>; the study is stored in
@@ -21,9 +21,8 @@ seeds: 100
 steps: 500
 trace_seeds: []
 progress: false
-objective:
-  metric: final_distance  # final_distance | distance_auc (mean over seeds, steps 1..T)
-  method: null            # the method whose objective is returned; null = the only one
+# objective.metric (final_distance | distance_auc) and objective.method (null: the only
+# method): jaxcur.config.ObjectiveConfig
 
 hydra:
   hydra_logging:

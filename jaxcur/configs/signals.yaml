@@ -1,4 +1,4 @@
-# Every registered signal of SPEC §5 side by side: python experiments/fig5.py --config-name signals
+# Every registered signal of SPEC §5 side by side: jaxcur-fig5 --config-name signals
 # (make signals). The Fig. 5 job with all methods; any fig5 key can be overridden.
 defaults:
   - fig5

@@ -12,7 +12,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-IMAGE_SHAPE = (480, 640, 3)  # the overhead camera's RGB frame, uint8
+from jaxcur.config import fail
 
 
 class CameraError(RuntimeError):
@@ -37,8 +37,8 @@ class Workspace:
 
     def __post_init__(self) -> None:
         for name, (low, high) in (("x", self.x), ("y", self.y), ("z", self.z)):
-            if not low < high:
-                raise ValueError(f"workspace.{name}={[low, high]!r}: expected low < high")
+            if not low < high:  # a ConfigError (a ValueError): boxes come from config files
+                fail(f"workspace.{name}", [low, high], "expected low < high")
 
     def contains(self, x: float, y: float, z: float) -> bool:
         """Whether the point lies inside the box (bounds included)."""
@@ -66,7 +66,7 @@ class Camera(Protocol):
     """The overhead camera (paper §III-B step 1)."""
 
     def snapshot(self) -> np.ndarray:
-        """One RGB uint8 frame of shape `IMAGE_SHAPE`; raises `CameraError` on failure."""
+        """One RGB uint8 frame of shape `geometry.IMAGE_SHAPE`; raises `CameraError` on failure."""
         ...
 
 

@@ -31,7 +31,7 @@ for _module in ("baselines", "curiosity", "info_gain", "kl", "error_reduction", 
     importlib.import_module(f"jaxcur.signals.{_module}")
 importlib.import_module("jaxcur.signals.true_progress")
 
-BUILTIN = names()  # the built-in signals, in the order the README's method table lists them
+BUILTIN = names()  # the built-in signals, in the order docs/signals.md's method table lists them
 
 __all__ = [
     "BUILTIN",

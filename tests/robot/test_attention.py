@@ -6,11 +6,10 @@ import cv2
 import numpy as np
 import pytest
 
-from jaxcur.robot import attention
-from jaxcur.robot.attention import (
+from jaxcur.robot.geometry import IMAGE_HW, MAX_HEIGHT
+from jaxcur.robot.pipeline import attention
+from jaxcur.robot.pipeline.attention import (
     FIELD,
-    IMAGE_HW,
-    MAX_HEIGHT,
     SHIFT,
     Surface,
     admitted_pairs,

@@ -13,11 +13,12 @@ import math
 import numpy as np
 import pytest
 
-from jaxcur.robot import calibration as calib
-from jaxcur.robot import perception
-from jaxcur.robot.calibration import Calibration, CalibrationError, calibrate, calibrate_sim
-from jaxcur.robot.scenes import angle_error_deg
-from jaxcur.robot.sim import BLOCK_SIZE, Sim, SimCamera, SimConfig, board_corners
+from jaxcur.robot.backends.sim import Sim, SimCamera, SimConfig, calibrate_sim
+from jaxcur.robot.geometry import BLOCK_SIZE, board_corners
+from jaxcur.robot.pipeline import calibration as calib
+from jaxcur.robot.pipeline import perception
+from jaxcur.robot.pipeline.calibration import Calibration, CalibrationError, calibrate
+from jaxcur.robot.simtools.scenes import angle_error_deg
 
 TOLERANCE = 0.002  # metres: the bound
 CHECK_POSITIONS = [(0.1, 0.08), (-0.1, 0.07), (0.09, -0.08), (-0.05, -0.09), (0.03, 0.02)]

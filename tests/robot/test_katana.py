@@ -12,8 +12,8 @@ import textwrap
 import numpy as np
 import pytest
 
-from jaxcur.config import ConfigError
-from jaxcur.robot.katana import (
+from jaxcur.config import ConfigError, from_mapping
+from jaxcur.robot.backends.katana import (
     SIGNATURES,
     BasePose,
     KatanaArm,
@@ -387,24 +387,26 @@ def test_config_validation(changes, message):
         _config(**changes)
 
 
-def test_config_from_dict():
-    cfg = KatanaConfig.from_dict(
+def test_config_from_a_mapping():
+    cfg = from_mapping(
+        KatanaConfig,
         {
             "ip_address": "10.0.0.2",
             "base": {"x": 0.0, "y": -0.4, "yaw": 1.5},
             "workspace": {"x": [-0.2, 0.2], "y": [-0.3, 0.2], "z": [0.0, 0.3]},
             "park": [0.0, -0.3, 0.3, 0.0],
-        }
+        },
+        "katana",
     )
     assert cfg.base == BasePose(0.0, -0.4, 0.0, 1.5)
     assert cfg.workspace == Workspace(x=(-0.2, 0.2), y=(-0.3, 0.2), z=(0.0, 0.3))
     assert cfg.park == (0.0, -0.3, 0.3, 0.0)
     with pytest.raises(ConfigError, match=r"katana\.velocty"):
-        KatanaConfig.from_dict({"velocty": 3})
+        from_mapping(KatanaConfig, {"velocty": 3}, "katana")
     with pytest.raises(ConfigError, match=r"katana\.base\.roll"):
-        KatanaConfig.from_dict({"base": {"roll": 1.0}})
-    with pytest.raises(ConfigError, match=r"katana\.workspace"):
-        KatanaConfig.from_dict({"workspace": {"x": [1, 0], "y": [0, 1], "z": [0, 1]}})
+        from_mapping(KatanaConfig, {"base": {"roll": 1.0}}, "katana")
+    with pytest.raises(ConfigError, match=r"workspace\.x=\[1, 0\] is not allowed"):
+        from_mapping(KatanaConfig, {"workspace": {"x": [1, 0], "y": [0, 1], "z": [0, 1]}})
 
 
 # --- the real ctypes path: a stub libkni_wrapper built with gcc ----------------------------

@@ -6,7 +6,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from jaxcur.robot.memory import (
+from jaxcur.robot.geometry import BLOCK_SIZE
+from jaxcur.robot.pipeline.memory import (
     Target,
     WorldModel,
     WorldModelError,
@@ -15,7 +16,6 @@ from jaxcur.robot.memory import (
     surfaces,
     update,
 )
-from jaxcur.robot.sim import BLOCK_SIZE
 
 CAMERA_Z, FOCAL = 1.2, 1000.0  # a pinhole 1.2 m up, 1000 px per metre at the table
 

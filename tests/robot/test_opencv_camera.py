@@ -6,8 +6,9 @@ import cv2
 import numpy as np
 import pytest
 
-from jaxcur.robot.opencv_camera import OpenCVCamera
-from jaxcur.robot.seams import IMAGE_SHAPE, Camera, CameraError
+from jaxcur.robot.backends.opencv_camera import OpenCVCamera
+from jaxcur.robot.geometry import IMAGE_SHAPE
+from jaxcur.robot.seams import Camera, CameraError
 
 COLOURS_RGB = [(220, 30, 20), (20, 180, 40), (30, 60, 220), (240, 210, 30), (128, 128, 128)]
 
@@ -102,10 +103,10 @@ def test_a_video_recorded_from_the_sim_drives_perception(tmp_path):
     import os
 
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from jaxcur.robot.perception import detect
-    from jaxcur.robot.report import VideoWriter
-    from jaxcur.robot.scenes import random_scene
-    from jaxcur.robot.sim import Sim, SimCamera
+    from jaxcur.robot.backends.sim import Sim, SimCamera
+    from jaxcur.robot.pipeline.perception import detect
+    from jaxcur.robot.reporting.video import VideoWriter
+    from jaxcur.robot.simtools.scenes import random_scene
 
     sim = Sim()
     try:

@@ -4,8 +4,9 @@ import dataclasses
 
 import numpy as np
 
-from jaxcur.robot.attention import BIT_OFFSETS, FIELD, IMAGE_HW, SHIFT, Surface, search
-from jaxcur.robot.overlay import draw_overlay
+from jaxcur.robot.geometry import IMAGE_HW
+from jaxcur.robot.pipeline.attention import BIT_OFFSETS, FIELD, SHIFT, Surface, search
+from jaxcur.robot.reporting.overlay import draw_overlay
 
 
 @dataclasses.dataclass

@@ -1,7 +1,7 @@
 """Perception (paper §III-A): block detection on rendered scenes of the MuJoCo stand-in.
 
 Truth is the sim's segmentation (top-face pixels per block) and the blocks' true yaws; the
-definitions of "visible" and of a false detection are those of `jaxcur.robot.scenes.score`.
+definitions of "visible" and of a false detection are those of `jaxcur.robot.simtools.scenes.score`.
 """
 
 from __future__ import annotations
@@ -11,10 +11,12 @@ import math
 import numpy as np
 import pytest
 
-from jaxcur.config import ConfigError
-from jaxcur.robot import perception, scenes
-from jaxcur.robot.perception import ColourRule, PerceptionConfig, detect
-from jaxcur.robot.sim import BLOCK_SIZE, Sim, SimCamera, SimConfig
+from jaxcur.config import ConfigError, from_mapping
+from jaxcur.robot.backends.sim import Sim, SimCamera, SimConfig
+from jaxcur.robot.geometry import BLOCK_SIZE
+from jaxcur.robot.pipeline import perception
+from jaxcur.robot.pipeline.perception import ColourRule, PerceptionConfig, detect
+from jaxcur.robot.simtools import scenes
 
 NOISY = SimConfig(image_noise=8.0, light_jitter=0.3)  # the issue's noise option
 OFF_VIEW = 0.45  # metres: x beyond the camera's view (which ends near |x| = 0.32)
@@ -42,8 +44,8 @@ def park(sim: Sim) -> None:
         ({"min_area": 0}, "perception.min_area=0"),
         ({"max_hole_area": -1}, "perception.max_hole_area=-1"),
         ({"rules": {}}, "perception.rules={}"),
-        ({"rules": {"red": ColourRule(L=(200, 100))}}, "perception.rules.red.L=(200, 100)"),
-        ({"rules": {"red": ColourRule(a=(0, 300))}}, "perception.rules.red.a=(0, 300)"),
+        ({"rules": {"red": ColourRule(L=(200, 100))}}, "perception.rules.red.L=[200, 100]"),
+        ({"rules": {"red": ColourRule(a=(0, 300))}}, "perception.rules.red.a=[0, 300]"),
         ({"rules": {"red": "bright"}}, "perception.rules.red='bright'"),
     ],
 )
@@ -53,17 +55,31 @@ def test_bad_config_is_rejected_naming_key_and_value(kwargs: dict, named: str) -
     assert named in str(error.value)
 
 
-def test_config_from_dict_overrides_one_channel_and_rejects_unknown_keys() -> None:
-    config = PerceptionConfig.from_dict({"min_area": 120, "rules": {"red": {"L": [60, 250]}}})
+def test_config_from_a_mapping_builds_rules_and_rejects_unknown_keys() -> None:
+    config = from_mapping(
+        PerceptionConfig, {"min_area": 120, "rules": {"red": {"L": [60, 250]}}}, "perception"
+    )
     assert config.min_area == 120
-    assert config.rules["red"].L == (60, 250)
-    assert config.rules["red"].a == perception.DEFAULT_RULES["red"].a
-    assert config.rules["blue"] == perception.DEFAULT_RULES["blue"]
-    assert "green" not in PerceptionConfig.from_dict({"rules": {"green": None}}).rules
+    assert config.rules == {"red": ColourRule(L=(60, 250))}  # given rules replace the defaults
+    assert PerceptionConfig().rules == perception.DEFAULT_RULES
     with pytest.raises(ConfigError, match=r"perception\.min_aera"):
-        PerceptionConfig.from_dict({"min_aera": 3})
-    with pytest.raises(ConfigError, match=r"perception\.rules\.red"):
-        PerceptionConfig.from_dict({"rules": {"red": {"hue": [0, 10]}}})
+        from_mapping(PerceptionConfig, {"min_aera": 3}, "perception")
+    with pytest.raises(ConfigError, match=r"perception\.rules\.red\.hue"):
+        from_mapping(PerceptionConfig, {"rules": {"red": {"hue": [0, 10]}}}, "perception")
+
+
+def test_the_schema_keeps_the_default_rules_and_merges_one_channel() -> None:
+    """Hydra's schema holds every default rule, so an override changes one channel."""
+    from omegaconf import OmegaConf
+
+    from jaxcur.config import schema
+
+    node = OmegaConf.merge(schema(PerceptionConfig), {"rules": {"red": {"L": [60, 250]}}})
+    config = from_mapping(PerceptionConfig, OmegaConf.to_container(node), "perception")
+    assert config.rules["red"] == ColourRule(
+        L=(60, 250), a=perception.DEFAULT_RULES["red"].a, b=perception.DEFAULT_RULES["red"].b
+    )
+    assert config.rules["blue"] == perception.DEFAULT_RULES["blue"]
 
 
 @pytest.mark.parametrize(

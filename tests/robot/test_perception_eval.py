@@ -60,7 +60,7 @@ def test_prints_a_table_and_a_json_summary_last(tmp_path: Path, noise: str) -> N
     ("override", "named"),
     [
         ("scenes=0", "scenes=0"),
-        ("perception.rules.red.L=[9,3]", "perception.rules.red.L=(9, 3)"),
+        ("perception.rules.red.L=[9,3]", "perception.rules.red.L=[9, 3]"),
     ],
 )
 def test_bad_value_exits_2_naming_it(tmp_path: Path, override: str, named: str) -> None:

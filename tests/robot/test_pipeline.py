@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from jaxcur.robot import attention, memory, scenes
-from jaxcur.robot.calibration import calibrate_sim
-from jaxcur.robot.perception import detect
-from jaxcur.robot.sim import Sim, SimCamera
+from jaxcur.robot.backends.sim import Sim, SimCamera, calibrate_sim
+from jaxcur.robot.pipeline import attention, memory
+from jaxcur.robot.pipeline.perception import detect
+from jaxcur.robot.simtools import scenes
 
 
 @pytest.fixture(scope="module")

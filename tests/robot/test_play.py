@@ -12,16 +12,13 @@ import pandas as pd
 import pytest
 
 from jaxcur.config import ConfigError
-from jaxcur.robot.faults import FaultConfig
-from jaxcur.robot.play import (
-    CHECKPOINT_NAME,
-    LOG_NAME,
-    PlayConfig,
-    open_player,
-    rank_pairs,
-    read_log,
-)
-from jaxcur.robot.rigs import sim_rig
+from jaxcur.robot.checkpoint import CHECKPOINT_NAME
+from jaxcur.robot.log import LOG_NAME, read_log
+from jaxcur.robot.pipeline.choice import choose, rank_pairs
+from jaxcur.robot.play import Notes, PlayConfig
+from jaxcur.robot.rundir import open_player
+from jaxcur.robot.simtools.faults import FaultConfig
+from jaxcur.robot.simtools.rigs import sim_rig
 from jaxcur.store import RunRefusedError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -69,12 +66,12 @@ def test_memory_tracks_the_true_heights_during_play(tmp_path):
     rig = player.rig
     states = set()
     for _ in range(12):
-        row = player.interact()
+        record = player.interact()
         truth = {c: round(p.position[2] / 0.025 + 0.5) for c, p in rig.sim.block_poses().items()}
         assert player.model.heights() == truth, player.step  # occluded blocks included
         # the inferred outcome is the physical one: the placed block ended one level up
-        assert row["stable"] == (truth[row["picked"]] == row["state"] + 1), player.step
-        states.add((row["state"], row["stable"]))
+        assert record.stable == (truth[record.picked] == record.state + 1), player.step
+        states.add((record.state, record.stable))
     # placements on the floor, stacks that stood and ones that fell
     assert {(0, True), (1, True)} <= states and any(not stable for _, stable in states)
     rig.sim.close()
@@ -103,7 +100,7 @@ def test_a_crash_after_the_log_write_loses_only_that_interaction(tmp_path):
     extra = log.iloc[[-1]].assign(step=3)
     pd.concat([log, extra]).to_parquet(tmp_path / LOG_NAME, index=False)
     player = play(tmp_path, 4, resume=True)
-    assert [r["step"] for r in player.rows] == [0, 1, 2, 3]
+    assert [r.step for r in player.rows] == [0, 1, 2, 3]
 
 
 def test_a_fresh_start_refuses_an_existing_run(tmp_path):
@@ -167,8 +164,9 @@ def test_entry_point_writes_the_run_directory(tmp_path):
 
 
 def test_the_teacher_lays_leaning_and_thrown_blocks_flat(tmp_path):
-    from jaxcur.robot.rigs import tidy
-    from jaxcur.robot.sim import BLOCK_SIZE, Sim
+    from jaxcur.robot.backends.sim import Sim
+    from jaxcur.robot.geometry import BLOCK_SIZE
+    from jaxcur.robot.simtools.rigs import tidy
 
     sim = Sim()
     try:
@@ -259,10 +257,15 @@ def test_a_jammed_choice_has_the_teacher_free_a_block_for_it(tmp_path):
     player = started(config, tmp_path)
     rig = player.rig
     model, rng, ranked = player.model, np.random.default_rng(0), [(1, 5), (0, 0)]
-    first, _ = player._choose(model, ranked, rng, [])
-    base = first[1].below  # the block the agent's pair goes on, picking any other one
+
+    def chosen(world, interventions):
+        scene = player._scene(world)
+        return choose(world, ranked, scene, rig.calibration, player.safety, rng, interventions)
+
+    first = chosen(model, []).choice
+    base = first.target.below  # the block the agent's pair goes on, picking any other one
     jammed = set(model.tops()) - {base}
-    check_pick, teacher = player.safety.check_pick, rig.teacher
+    check_pick, teacher = player.safety.check_pick, player.teacher.hand
 
     def jam(world, colour):  # the monitor, with the jammed blocks' picks vetoed
         verdict = check_pick(world, colour)
@@ -277,18 +280,19 @@ def test_a_jammed_choice_has_the_teacher_free_a_block_for_it(tmp_path):
         jammed.discard(colour)
         teacher(colour, x, y)
 
-    player.safety.check_pick, rig.teacher = jam, freeing_teacher
+    player.safety.check_pick, player.teacher.hand = jam, freeing_teacher
     interventions = []
-    choice, blocked = player._choose(model, ranked, rng, interventions)
-    assert choice[0].rank == 1 and choice[2] == base  # the runner-up, picking the base
-    assert sorted(blocked) == sorted(set(model.tops()) - {base})
-    assert player._clear_jam(model, blocked, rng, interventions)
+    found = chosen(model, interventions)
+    assert found.choice.placement.rank == 1 and found.choice.picked == base  # the runner-up
+    assert sorted(found.jammed) == sorted(set(model.tops()) - {base})
+    assert player.teacher.clear_jam(player._scene(model), found.jammed, rng, interventions)
     (nudge,) = [i for i in interventions if i["kind"] == "teacher_nudge"]
-    assert nudge["block"] in blocked and nudge["block"] not in jammed
-    _, model = player._look(model, [])
-    choice, blocked = player._choose(model, ranked, rng, [])
-    assert choice[0].rank == 0 and (choice[0].state, choice[0].action) == (1, 5)
-    assert choice[2] not in jammed and blocked == []  # the freed block or the old base
+    assert nudge["block"] in found.jammed and nudge["block"] not in jammed
+    _, model = player._look(model, Notes())
+    found = chosen(model, [])
+    placement = found.choice.placement
+    assert placement.rank == 0 and (placement.state, placement.action) == (1, 5)
+    assert found.choice.picked not in jammed and found.jammed == ()  # the freed or old base
     rig.sim.close()
 
 
@@ -296,8 +300,9 @@ def test_without_a_teacher_a_jammed_choice_falls_through(tmp_path):
     config = PlayConfig(interactions=1, seed=0)
     player = started(config, tmp_path)
     rig = player.rig
-    rig.teacher = None
-    assert not player._clear_jam(player.model, ["red"], np.random.default_rng(0), [])
+    player.teacher.hand = None
+    scene = player._scene(player.model)
+    assert not player.teacher.clear_jam(scene, ("red",), np.random.default_rng(0), [])
     rig.sim.close()
 
 

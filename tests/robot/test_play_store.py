@@ -12,7 +12,10 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 from jaxcur import launch, store
-from jaxcur.robot.play import CHECKPOINT_NAME, LOG_NAME, PlayConfig, read_log
+from jaxcur.config import ConfigError
+from jaxcur.robot.checkpoint import CHECKPOINT_NAME
+from jaxcur.robot.log import LOG_NAME, read_log
+from jaxcur.robot.play import PlayConfig
 
 from .test_play import ROOT, play, started
 
@@ -85,7 +88,7 @@ def test_a_finished_run_resumes_only_to_more_interactions(tmp_path: Path) -> Non
     assert started(PlayConfig(interactions=2, seed=1), tmp_path, resume=True) is None
     assert started(PlayConfig(interactions=2, seed=1), tmp_path) is None  # the same run
     player = play(tmp_path, 3, resume=True)
-    assert [row["step"] for row in player.rows] == [0, 1, 2]
+    assert [record.step for record in player.rows] == [0, 1, 2]
     assert store.read_marker(tmp_path)[0] == "running"  # until the extension finishes
 
 
@@ -111,9 +114,9 @@ def test_a_frame_that_cannot_be_written_fails_the_run(tmp_path, monkeypatch, cap
     monkeypatch.setenv("MUJOCO_GL", os.environ.get("MUJOCO_GL", "egl"))
     with initialize_config_dir(str(ROOT / "configs"), version_base=None):
         cfg = compose("play", ["interactions=2", "frames=[0]", "video=false", "progress=false"])
-    config = entry.play_config(cfg)
+    job = entry.parse(cfg)
     with pytest.raises(SystemExit) as stop:
-        entry.play(cfg, config, {"kind": "sim"}, tmp_path, False, False, False, {0})
+        entry.play(cfg, job, tmp_path)
     assert stop.value.code == 2
     message = capsys.readouterr().err
     assert f"could not write {tmp_path / 'frames' / '0000_0.png'}" in message
@@ -154,24 +157,67 @@ def test_play_stops_before_logging_a_step_whose_inverse_lost_precision(tmp_path:
     assert len(read_log(tmp_path)) == 1 and store.read_marker(tmp_path)[0] == "running"
 
 
+@pytest.mark.parametrize("override", ["frames=7", "frames=[a]", "retries=many"])
+def test_a_key_of_the_wrong_type_is_refused_at_compose(override: str) -> None:
+    from hydra.errors import ConfigCompositionException
+
+    load_entry_point()  # registers the schema
+    with (
+        initialize_config_dir(str(ROOT / "configs"), version_base=None),
+        pytest.raises(ConfigCompositionException, match=re.escape(override.split("=")[0])),
+    ):
+        compose("play", [override])
+
+
 @pytest.mark.parametrize(
     ("override", "named"),
     [
         ("resume=no", "resume='no'"),
         ("video=1", "video=1"),
         ("progress=maybe", "progress='maybe'"),
-        ("frames=7", "frames=7"),
         ("frames=[1,-2]", "frames=[1, -2]"),
+        ("+unknown=1", "unknown config key 'unknown'"),
     ],
 )
-def test_the_presentation_keys_are_checked(override: str, named: str) -> None:
-    from jaxcur.config import ConfigError
-
+def test_a_bad_presentation_value_is_refused_naming_it(override: str, named: str) -> None:
     entry = load_entry_point()
     with initialize_config_dir(str(ROOT / "configs"), version_base=None):
         cfg = compose("play", [override])
     with pytest.raises(ConfigError, match=re.escape(named)):
-        entry.shown(cfg)
+        entry.parse(cfg)
+
+
+def test_the_composed_defaults_are_the_dataclass_defaults() -> None:
+    """configs/play.yaml lists no value of its own: the run's config is PlayConfig()."""
+    entry = load_entry_point()
+    with initialize_config_dir(str(ROOT / "configs"), version_base=None):
+        job = entry.parse(compose("play", []))
+    assert job.play == PlayConfig() and job.robot == {"kind": "sim"}
+    assert (job.resume, job.video, job.progress) == (False, True, True)
+
+
+def test_a_robot_key_the_yaml_leaves_at_its_default_is_set_without_a_plus(
+    tmp_path: Path,
+) -> None:
+    """The robot section is the backend's: any of its keys composes as `robot.<key>=...`,
+    nested ones too, and a key the backend lacks is refused by name before the rig starts."""
+    from jaxcur.robot.simtools.rigs import sim_rig
+
+    entry = load_entry_point()
+    with initialize_config_dir(str(ROOT / "configs"), version_base=None):
+        sim = entry.parse(compose("play", ["robot.placement_noise=0.002"]))
+        katana = entry.parse(
+            compose(
+                "play",
+                ["robot=katana", "robot.calibration=c.json", "robot.katana.library=/k/kni.so"],
+            )
+        )
+        typo = entry.parse(compose("play", ["robot.placement_nois=0.002"]))
+    assert sim.robot == {"kind": "sim", "placement_noise": 0.002}
+    assert katana.robot["katana"] == {"library": "/k/kni.so"}
+    with pytest.raises(ConfigError, match=re.escape("unknown config key 'robot.placement_nois'")):
+        sim_rig(typo.robot, typo.play, tmp_path / "calibration.json")
+    assert not (tmp_path / "calibration.json").exists()
 
 
 def test_a_damaged_finished_run_is_not_extended(tmp_path: Path) -> None:

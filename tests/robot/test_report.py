@@ -11,8 +11,7 @@ import pandas as pd
 import pytest
 from matplotlib.figure import Figure
 
-from jaxcur.robot.report import (
-    VideoWriter,
+from jaxcur.robot.reporting.report import (
     injected_counts,
     progress_figure,
     stage_summary,
@@ -21,6 +20,7 @@ from jaxcur.robot.report import (
     trace_frame,
     write_report,
 )
+from jaxcur.robot.reporting.video import VideoWriter
 
 HEIGHTS, ACTIONS = range(3), range(6)
 INTERVENTIONS = {5: [{"kind": "reset"}], 30: [{"kind": "reset"}, {"kind": "nudge", "x": 1}]}

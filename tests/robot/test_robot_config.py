@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 
 from jaxcur.config import ConfigError
-from jaxcur.robot.faults import FAULT_KINDS, FaultConfig
-from jaxcur.robot.motor import MotorConfig
-from jaxcur.robot.safety import SafetyConfig
+from jaxcur.robot.pipeline.motor import MotorConfig
+from jaxcur.robot.pipeline.safety import SafetyConfig
+from jaxcur.robot.simtools.faults import FAULT_KINDS, FaultConfig
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -63,7 +63,7 @@ def test_bad_motor_value_is_named(field: str, value: object, named: str) -> None
         ({"rate": 1.5}, "faults.rate=1.5 is not allowed"),
         ({"rate": math.nan}, "faults.rate=nan is not allowed"),
         ({"rate": True}, "faults.rate=True is not allowed"),
-        ({"kinds": ()}, "faults.kinds=() is not allowed: expected a non-empty list"),
+        ({"kinds": ()}, "faults.kinds=[] is not allowed: expected a non-empty list"),
         ({"kinds": "grasp_slip"}, "faults.kinds='grasp_slip' is not allowed"),
         ({"kinds": ("grasp_slip", "gremlins")}, "faults.kinds='gremlins' is not allowed"),
         ({"kinds": (1,)}, "faults.kinds=1 is not allowed"),
@@ -92,12 +92,26 @@ def _play(*args: str) -> subprocess.CompletedProcess:
 
 
 def test_play_names_a_bad_safety_value_before_any_work(tmp_path: Path) -> None:
-    done = _play("safety.margin=abc", f"hydra.run.dir={tmp_path}")
+    done = _play("safety.margin=0.5", f"hydra.run.dir={tmp_path}")
     output = done.stdout + done.stderr
     assert done.returncode == 2, output
-    assert "safety.margin='abc' is not allowed" in output
+    assert "safety.margin=0.5 is not allowed" in output
     assert "Traceback" not in output
     assert not (tmp_path / "interactions.parquet").exists()
+
+
+@pytest.mark.parametrize(
+    ("override", "named"),
+    [("safety.margin=abc", "full_key: safety.margin"), ("motor.hight=1", "Key 'hight'")],
+)
+def test_play_refuses_a_wrong_type_or_key_at_compose(
+    tmp_path: Path, override: str, named: str
+) -> None:
+    done = _play(override, f"hydra.run.dir={tmp_path}")
+    output = done.stdout + done.stderr
+    assert done.returncode == 1, output
+    assert named in output
+    assert not any(tmp_path.iterdir())
 
 
 @pytest.mark.parametrize(

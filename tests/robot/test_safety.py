@@ -4,10 +4,11 @@ import math
 
 import numpy as np
 
-from jaxcur.robot.memory import BlockBelief, WorldModel
-from jaxcur.robot.safety import SafetyMonitor, block_footprint, fingers, overlap
+from jaxcur.robot.backends.sim import SIM_WORKSPACE
+from jaxcur.robot.geometry import BLOCK_SIZE
+from jaxcur.robot.pipeline.memory import BlockBelief, WorldModel
+from jaxcur.robot.pipeline.safety import SafetyMonitor, block_footprint, fingers, overlap
 from jaxcur.robot.seams import Workspace
-from jaxcur.robot.sim import BLOCK_SIZE, SIM_WORKSPACE
 
 B = BLOCK_SIZE
 

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from jaxcur.config import ConfigError
-from jaxcur.robot.seams import IMAGE_SHAPE, Arm, Camera, CameraError, WorkspaceError
-from jaxcur.robot.sim import BLOCK_SIZE, Sim, SimArm, SimCamera, SimConfig
+from jaxcur.robot.backends.sim import Sim, SimArm, SimCamera, SimConfig
+from jaxcur.robot.geometry import BLOCK_SIZE, IMAGE_SHAPE
+from jaxcur.robot.seams import Arm, Camera, CameraError, WorkspaceError
 
 HALF = BLOCK_SIZE / 2
 

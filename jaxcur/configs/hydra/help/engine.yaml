@@ -9,7 +9,9 @@ footer: |
 template: |
   ${hydra.help.header}
   == Config ==
-  Override anything in the config (foo.bar=value)
+  Override anything in the config (foo.bar=value). Each key, its type and its default are
+  a field of the app's config dataclass (jaxcur.config: Fig5Config, SweepConfig,
+  BenchConfig), documented there.
 
   $CONFIG
 

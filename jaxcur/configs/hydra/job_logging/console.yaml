@@ -1,5 +1,5 @@
 # Hydra's default job logging without its file handler: a run directory holds only what the
-# run recorded in its manifest (README, "Results store"), so nothing is written before the
+# run recorded in its manifest (docs/usage.md, "The results store"), so nothing is written before the
 # run is accepted.
 version: 1
 formatters:

@@ -1,5 +1,5 @@
 # SLURM through hydra-submitit-launcher: one array job, one task per sweep point.
-#   python experiments/fig5.py -m hydra/launcher=slurm hydra.launcher.partition=cpu \
+#   jaxcur-fig5 -m hydra/launcher=slurm hydra.launcher.partition=cpu \
 #       agent.alpha=0.1,1,10
 # Every key is a hydra.launcher.* override; the full list is SlurmQueueConf in
 # hydra_plugins/hydra_submitit_launcher/config.py. cores=null uses every core SLURM gives the

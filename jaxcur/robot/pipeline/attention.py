@@ -22,10 +22,10 @@ from collections.abc import Iterable, Sequence
 import cv2
 import numpy as np
 
+from jaxcur.robot.geometry import IMAGE_HW, MAX_HEIGHT
+
 FIELD = 40  # receptive-field side in pixels (§III-A)
 SHIFT = 3  # pixels the field moves Up, Down, Left and Right (§III-A)
-MAX_HEIGHT = 3  # towers stop at this height, so it is never offered as a state to place on
-IMAGE_HW = (480, 640)  # (rows, columns) of the overhead frame
 BIT_NAMES = ("centre", "up", "down", "left", "right")  # order of `feature_bits`
 
 BIT_OFFSETS = ((0, 0), (0, -1), (0, 1), (-1, 0), (1, 0))  # (du, dv) per bit, in shifts
@@ -391,7 +391,7 @@ class Scene:
             taps = flat[:, None] + np.array(
                 [dv * SHIFT * width + du * SHIFT for du, dv in BIT_OFFSETS]
             )
-            need = np.zeros(mask.size, dtype=bool)
+            need: np.ndarray = np.zeros(mask.size, dtype=bool)
             need[taps] = True
             need = need.reshape(mask.shape)
             centre = mask & need

@@ -17,9 +17,9 @@ from collections.abc import Mapping
 import numpy as np
 
 from jaxcur.config import N_ACTIONS
-from jaxcur.robot.attention import MAX_HEIGHT
-from jaxcur.robot.memory import BlockBelief, WorldModel
-from jaxcur.robot.sim import BLOCK_SIZE, BlockPose, Sim
+from jaxcur.robot.backends.sim import BlockPose, Sim
+from jaxcur.robot.geometry import BLOCK_SIZE, MAX_HEIGHT
+from jaxcur.robot.pipeline.memory import BlockBelief, WorldModel
 
 HALF_X, HALF_Y = 0.18, 0.14  # metres: every block centre stays inside |x|, |y| <= these
 MAX_OFFSET = 0.006  # metres, a stacked block's centre from the centre of the one beneath
@@ -91,10 +91,10 @@ def _group_offsets(
             out.append((x, y, level, z_yaw))
         return out
     # touching: a row, or for three blocks sometimes an L; cells in the block's frame
-    cells = [(0, 0), (1, 0), (2, 0)][:size]
+    grid = [(0, 0), (1, 0), (2, 0)][:size]
     if size == 3 and rng.uniform() < 0.5:
-        cells = [(0, 0), (1, 0), (1, 1)]
-    cells = [(float(cx), float(cy)) for cx, cy in cells]
+        grid = [(0, 0), (1, 0), (1, 1)]
+    cells = [(float(cx), float(cy)) for cx, cy in grid]
     steps = BLOCK_SIZE + rng.uniform(0.0, MAX_GAP, size=2)  # the gaps along the two axes
     pts = np.array([(cx * steps[0], cy * steps[1]) for cx, cy in cells])
     pts -= pts.mean(axis=0)

@@ -30,13 +30,15 @@ from typing import Any
 import cv2
 import numpy as np
 
-from jaxcur.config import ConfigError, fail, is_int
-from jaxcur.robot.seams import IMAGE_SHAPE
+from jaxcur.config import fail, from_mapping, is_int
+from jaxcur.robot.geometry import IMAGE_SHAPE
 
 CHANNELS = ("L", "a", "b")
 
 
-@dataclasses.dataclass(frozen=True)
+# Not frozen: Hydra's schema (`jaxcur.config.schema`) makes twins of frozen dataclasses, but
+# not yet of those inside a dict (PerceptionConfig.rules), which would stay read-only there.
+@dataclasses.dataclass
 class ColourRule:
     """One colour's rule set: an inclusive range per 8-bit L*a*b* channel (0..255)."""
 
@@ -96,7 +98,11 @@ DEFAULT_RULES: dict[str, ColourRule] = {
 class PerceptionConfig:
     """Perception settings (paper §III-A): colour rules, hole filling and the minimum area.
 
-    rules: colour -> `ColourRule`, thresholds in 8-bit L*a*b*.
+    rules: colour -> `ColourRule`, thresholds in 8-bit L*a*b*; a rule given as a mapping
+        {L, a, b} (a config file's) is built into one (a channel left out: 0..255). Given
+        rules replace the defaults; Hydra's schema holds the defaults, so an override such
+        as perception.rules.red.L=[60,255] changes one channel and `~perception.rules.red`
+        drops a colour.
     close_size: side of the square kernel of a morphological closing applied to each binary
         image (odd; 1 = none): it joins pixels split off by noise and fills one-pixel gaps.
     max_hole_area: enclosed holes of the kept component up to this many pixels are filled
@@ -104,7 +110,7 @@ class PerceptionConfig:
     min_area: a component smaller than this (pixels, after filling) is not a block.
     """
 
-    rules: Mapping[str, ColourRule] = dataclasses.field(default_factory=lambda: dict(DEFAULT_RULES))
+    rules: dict[str, ColourRule] = dataclasses.field(default_factory=lambda: dict(DEFAULT_RULES))
     close_size: int = 3
     max_hole_area: int = 60
     min_area: int = 150
@@ -112,54 +118,24 @@ class PerceptionConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.rules, Mapping) or not self.rules:
             fail("perception.rules", self.rules, "expected a non-empty mapping colour -> rule")
+        rules = {}
         for colour, rule in self.rules.items():
+            key = f"perception.rules.{colour}"
             if not isinstance(colour, str) or not colour:
                 fail("perception.rules", colour, "expected colour names to be non-empty strings")
+            if isinstance(rule, Mapping):
+                rule = from_mapping(ColourRule, rule, key)
             if not isinstance(rule, ColourRule):
-                fail(f"perception.rules.{colour}", rule, "expected a ColourRule")
-            rule.check(f"perception.rules.{colour}")
+                fail(key, rule, "expected a ColourRule or a mapping {L, a, b} of ranges")
+            rule.check(key)
+            rules[colour] = rule
+        object.__setattr__(self, "rules", rules)
         if not is_int(self.close_size) or self.close_size < 1 or self.close_size % 2 == 0:
             fail("perception.close_size", self.close_size, "expected an odd integer >= 1")
         if not is_int(self.max_hole_area) or self.max_hole_area < 0:
             fail("perception.max_hole_area", self.max_hole_area, "expected an integer >= 0")
         if not is_int(self.min_area) or self.min_area < 1:
             fail("perception.min_area", self.min_area, "expected an integer >= 1")
-
-    @classmethod
-    def from_dict(cls, raw: Mapping[str, Any]) -> PerceptionConfig:
-        """Builds a config from plain mappings (e.g. a resolved Hydra config).
-
-        `rules` given here replace the defaults of the colours they name (a colour set to
-        null is dropped); unknown keys are rejected by name.
-        """
-        if not isinstance(raw, Mapping):
-            fail("perception", raw, "expected a mapping of keys to values")
-        raw = dict(raw)
-        names = {f.name for f in dataclasses.fields(cls)}
-        for key in raw:
-            if key not in names:
-                raise ConfigError(
-                    f"unknown config key 'perception.{key}': allowed keys are {sorted(names)}"
-                )
-        rules: dict[str, ColourRule] = dict(DEFAULT_RULES)
-        given = raw.pop("rules", None) or {}
-        if not isinstance(given, Mapping):
-            fail("perception.rules", given, "expected a mapping colour -> {L, a, b}")
-        for colour, spec in given.items():
-            if spec is None:
-                rules.pop(colour, None)
-                continue
-            if not isinstance(spec, Mapping) or not set(spec) <= set(CHANNELS):
-                fail(
-                    f"perception.rules.{colour}",
-                    spec,
-                    f"expected a mapping with keys among {list(CHANNELS)}",
-                )
-            base = rules.get(colour, ColourRule())
-            rules[colour] = dataclasses.replace(
-                base, **{k: tuple(v) if isinstance(v, list) else v for k, v in spec.items()}
-            )
-        return cls(rules=rules, **raw)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -13,8 +13,8 @@ import dataclasses
 import math
 
 from jaxcur.config import fail, is_real
+from jaxcur.robot.geometry import BLOCK_SIZE, MAX_HEIGHT
 from jaxcur.robot.seams import Arm
-from jaxcur.robot.sim import BLOCK_SIZE
 
 
 @dataclasses.dataclass(frozen=True)
@@ -26,7 +26,7 @@ class MotorConfig:
     place_yaw: float = 0.0  # the fixed orientation blocks are placed with, radians
 
     def __post_init__(self) -> None:
-        low = BLOCK_SIZE * 4  # above a 3-stack carrying a block
+        low = BLOCK_SIZE * (MAX_HEIGHT + 1)  # above the highest tower, carrying a block
         if not is_real(self.travel_height) or not low <= self.travel_height <= 0.3:
             fail(
                 "motor.travel_height",

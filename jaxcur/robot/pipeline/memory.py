@@ -31,20 +31,27 @@ from typing import Protocol
 import cv2
 import numpy as np
 
-from jaxcur.robot.attention import IMAGE_HW, Surface
-from jaxcur.robot.sim import BLOCK_SIZE
+from jaxcur.robot.geometry import BLOCK_SIZE, IMAGE_HW
+from jaxcur.robot.pipeline.attention import Surface
 
 SLIVER = 0.6  # a detection under this share of a whole face is a partly covered block
 REST_TOL = 0.001  # metres: slack on "the centre lies over the lower block's face"
 
 
 class DetectionLike(Protocol):
-    """What memory reads of a perception `Detection`."""
+    """What memory reads of a perception `Detection` (read-only: it is frozen)."""
 
-    colour: str
-    centroid: tuple[float, float]
-    angle_deg: float
-    area: int
+    @property
+    def colour(self) -> str: ...
+
+    @property
+    def centroid(self) -> tuple[float, float]: ...
+
+    @property
+    def angle_deg(self) -> float: ...
+
+    @property
+    def area(self) -> int: ...
 
 
 class CalibrationLike(Protocol):

@@ -17,29 +17,31 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import mujoco
 import numpy as np
 
 from jaxcur.config import ConfigError
-from jaxcur.robot.seams import DEFAULT_WORKSPACE, IMAGE_SHAPE, ArmError, CameraError, Workspace
+from jaxcur.robot.geometry import (
+    BLOCK_SIZE,
+    BOARD_SQUARE,
+    BOARD_SQUARES,
+    COLOURS,
+    FINGER,
+    FINGER_X,
+    FINGER_Z,
+    IMAGE_SHAPE,
+    board_corners,
+)
+from jaxcur.robot.pipeline.calibration import Calibration, calibrate
+from jaxcur.robot.seams import DEFAULT_WORKSPACE, ArmError, Camera, CameraError, Workspace
 
-BLOCK_SIZE = 0.025  # metres, the paper's wooden cubes (§IV-B)
-COLOURS: dict[str, tuple[float, float, float]] = {
-    "red": (0.85, 0.12, 0.10),
-    "green": (0.10, 0.65, 0.20),
-    "blue": (0.10, 0.25, 0.85),
-    "yellow": (0.95, 0.80, 0.10),
-}
-BOARD_SQUARE = 0.02  # metres, the calibration checkerboard's squares
-BOARD_SQUARES = (8, 6)  # squares along x and y: 7×5 inner corners
+_RGB = ((0.85, 0.12, 0.10), (0.10, 0.65, 0.20), (0.10, 0.25, 0.85), (0.95, 0.80, 0.10))
+RGB: dict[str, tuple[float, float, float]] = dict(zip(COLOURS, _RGB, strict=True))  # by name
 BOARD_HIDDEN = (0.0, 0.0, -1.0)  # below the table, out of view
-# The fingers, in the gripper frame (its origin at the held block's centre): half-sizes,
-# their centres' offset along the gripper's x axis, and their height above the origin.
-FINGER = (0.003, 0.012, 0.012)
-FINGER_X = BLOCK_SIZE / 2 + 0.004
-FINGER_Z = 0.008  # bottom 4 mm below the block's centre, 8.5 mm above its bottom face
+BOARD_POSITIONS = ((0.0, 0.0), (-0.08, -0.06), (0.08, -0.06), (-0.08, 0.06), (0.08, 0.06))
+BOARD_HEIGHTS = (0.0, 0.075)  # metres: on the table, and on a 75 mm riser (a 3-stack's top)
 SIM_WORKSPACE = DEFAULT_WORKSPACE
 WELD = 'solref="0.004 1" solimp="0.99 0.999 0.001"'  # a stiff weld: the block barely lags
 
@@ -49,7 +51,7 @@ class SimConfig:
     """The stand-in's scene, camera, noise and solver settings."""
 
     colours: Mapping[str, tuple[float, float, float]] = dataclasses.field(
-        default_factory=lambda: dict(COLOURS)
+        default_factory=lambda: dict(RGB)
     )
     camera_height: float = 1.2  # metres above the table, looking straight down
     fovy: float = 22.6  # degrees: about 1 px per mm on the table
@@ -153,22 +155,6 @@ def scene_xml(config: SimConfig) -> str:
 """
 
 
-def board_corners(x: float, y: float, z: float) -> np.ndarray:
-    """The checkerboard's inner corners in table metres, row-major from -x,-y: (35, 3)."""
-    nx, ny = BOARD_SQUARES
-    cx = (np.arange(1, nx) - nx / 2) * BOARD_SQUARE + x
-    cy = (np.arange(1, ny) - ny / 2) * BOARD_SQUARE + y
-    gx, gy = np.meshgrid(cx, cy)
-    surface = z + 0.0014  # the squares' top face above the board's origin
-    return np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, surface)], axis=1)
-
-
-def spaced(x: float, y: float, others: Iterable[Sequence[float]], blocks: float) -> bool:
-    """Whether (x, y) lies more than `blocks` block sizes from each point of `others` (x, y
-    first), measured on the table."""
-    return all(np.hypot(p[0] - x, p[1] - y) > blocks * BLOCK_SIZE for p in others)
-
-
 def _yaw_quat(yaw: float) -> np.ndarray:
     return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
 
@@ -209,6 +195,19 @@ class Sim:
     def close(self) -> None:
         """Frees the renderer's GL context."""
         self._renderer.close()
+
+    def get_state(self) -> np.ndarray:
+        """The full physics state (MuJoCo's integration state), for a checkpoint."""
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        state = np.empty(mujoco.mj_stateSize(self.model, spec))
+        mujoco.mj_getState(self.model, self.data, state, spec)
+        return state
+
+    def set_state(self, state: np.ndarray) -> None:
+        """Puts the physics back into a state of `get_state`."""
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        mujoco.mj_setState(self.model, self.data, np.asarray(state, dtype=float), spec)
+        mujoco.mj_forward(self.model, self.data)
 
     # ----- the scene ---------------------------------------------------------------------
     def _qpos_slice(self, colour: str) -> slice:
@@ -422,3 +421,31 @@ class SimArm:
         park = (0.0, self.workspace.y[0], self.workspace.z[1])
         self.sim.move_gripper([x, y, park[2]])
         self.sim.move_gripper(park)
+
+
+def calibrate_sim(
+    sim: Sim,
+    camera: Camera | None = None,
+    heights: Sequence[float] = BOARD_HEIGHTS,
+    positions: Sequence[tuple[float, float]] = BOARD_POSITIONS,
+) -> Calibration:
+    """Calibrates the stand-in's camera the way a user calibrates the rig's: clears the
+    blocks off the table, lays the board flat at each of `positions` on a surface at each of
+    `heights` (metres), takes a snapshot each time, hides the board, puts the blocks back
+    and calls `pipeline.calibration.calibrate`. `camera` defaults to a noiseless view."""
+    snapshot = camera.snapshot if camera is not None else sim.render
+    qpos, qvel = sim.data.qpos.copy(), sim.data.qvel.copy()
+    views = []
+    try:
+        for i, colour in enumerate(sim.colours):  # off the camera's view, on the table
+            sim.set_block(colour, 0.45, -0.3 + 0.05 * i, 0.0125)
+        for z in heights:
+            for x, y in positions:
+                sim.show_board(x, y, z + 0.001)  # the 2 mm board lies on the surface at z
+                views.append((snapshot(), board_corners(x, y, z + 0.001)))
+    finally:
+        sim.hide_board()
+        sim.data.qpos[:] = qpos
+        sim.data.qvel[:] = qvel
+        mujoco.mj_forward(sim.model, sim.data)
+    return calibrate(views)

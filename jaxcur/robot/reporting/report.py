@@ -1,7 +1,8 @@
-"""The robot run's report (paper §IV-B): Figs. 6 and 7, summary numbers, and the play video.
+"""The robot run's report (paper §IV-B): Figs. 6 and 7 and the summary numbers.
 
 Everything is read from the play loop's interaction log (`interactions.parquet`, one row per
-interaction, ordered by `step`), so a report can be redrawn from any run, finished or not.
+interaction, ordered by `step`; its schema is `jaxcur.robot.log`), so a report can be
+redrawn from any run, finished or not.
 """
 
 from __future__ import annotations
@@ -9,25 +10,20 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from collections import Counter
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
-import cv2
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
 from jaxcur import plots, results, stats
+from jaxcur.robot.log import ACTIONS, HEIGHTS, columns
 
-HEIGHTS = (0, 1, 2)  # heights placed upon: the real run's max tower height is 3 (§IV-B)
-ACTIONS = tuple(range(6))  # action = number of on-bits of the placement's feature
 METHOD = "curiosity"
-FOURCC = {".mp4": "mp4v", ".avi": "MJPG"}  # codec by container; see VideoWriter
 
 
 def _table(log: pd.DataFrame, columns: list[str]) -> pd.DataFrame:
@@ -39,11 +35,6 @@ def _table(log: pd.DataFrame, columns: list[str]) -> pd.DataFrame:
     if repeated:
         raise ValueError(f"the interaction log repeats the steps {repeated}")
     return log.sort_values("step", kind="stable").reset_index(drop=True)
-
-
-def _per_action(prefix: str, heights: tuple[int, ...] = HEIGHTS) -> list[str]:
-    """Column names `{prefix}_h{h}_a{a}`, height-major."""
-    return [f"{prefix}_h{h}_a{a}" for h in heights for a in ACTIONS]
 
 
 def _plain(value: Any) -> Any:
@@ -74,7 +65,7 @@ def trace_frame(log: pd.DataFrame, seed: int) -> pd.DataFrame:
       on at the step) and p_stable (after the step's update); one row per (step, height,
       action), ordered so.
     """
-    log = _table(log, [*_per_action("lp"), *_per_action("p")])
+    log = _table(log, [*columns("lp"), *columns("p")])
     n_steps, n_pairs = len(log), len(HEIGHTS) * len(ACTIONS)
     return pd.DataFrame(
         {
@@ -83,8 +74,8 @@ def trace_frame(log: pd.DataFrame, seed: int) -> pd.DataFrame:
             "step": np.repeat(log["step"].to_numpy(np.int32), n_pairs),
             "height": np.tile(np.repeat(np.asarray(HEIGHTS, np.int32), len(ACTIONS)), n_steps),
             "action": np.tile(np.asarray(ACTIONS, np.int32), n_steps * len(HEIGHTS)),
-            "learning_progress": log[_per_action("lp")].to_numpy(np.float64).reshape(-1),
-            "p_stable": log[_per_action("p")].to_numpy(np.float64).reshape(-1),
+            "learning_progress": log[columns("lp")].to_numpy(np.float64).reshape(-1),
+            "p_stable": log[columns("p")].to_numpy(np.float64).reshape(-1),
         }
     )
 
@@ -153,7 +144,7 @@ def stage_summary(log: pd.DataFrame, window: int = 15) -> dict[str, Any]:
       learning_progress: {"1", "2": {first_fifth, last_fifth}}: mean learning progress over
         the actions and interactions of the run's first and last fifth (Fig. 7, left).
     """
-    log = _table(log, ["state", "stable", *_per_action("lp", (1, 2))])
+    log = _table(log, ["state", "stable", *columns("lp", (1, 2))])
     states, stable = log["state"].to_numpy(), log["stable"].to_numpy(bool)
     per_height = {}
     for height in HEIGHTS:
@@ -182,8 +173,8 @@ def stage_summary(log: pd.DataFrame, window: int = 15) -> dict[str, Any]:
     fifths = np.array_split(np.arange(len(log)), 5)
     progress = {
         str(height): {
-            "first_fifth": _mean(log[_per_action("lp", (height,))].to_numpy()[fifths[0]]),
-            "last_fifth": _mean(log[_per_action("lp", (height,))].to_numpy()[fifths[-1]]),
+            "first_fifth": _mean(log[columns("lp", (height,))].to_numpy()[fifths[0]]),
+            "last_fifth": _mean(log[columns("lp", (height,))].to_numpy()[fifths[-1]]),
         }
         for height in (1, 2)
     }
@@ -311,102 +302,3 @@ def write_report(
     plots.save_png(progress_figure(log, seed), path("fig7.png"))
     results.write_json(path("summary.json"), report)
     return report
-
-
-class VideoWriter:
-    """Writes the play video (cf. the paper's video of the real run, §IV-B) frame by frame.
-
-    Frames stream to a temporary file beside `path`, which `close()` moves onto `path`; a
-    writer left by an exception (as a context manager), or closed with no frames, leaves
-    nothing at `path`.
-
-    Codec by the path's extension: `.mp4` uses "mp4v" (MPEG-4 Part 2) through OpenCV's FFmpeg
-    backend, which the opencv-python wheels include (H.264 "avc1" needs an encoder they
-    lack). Where a build has no FFmpeg, opening an `.mp4` raises; an `.avi` path is the
-    fallback: "MJPG" through OpenCV's built-in AVI writer, which needs no FFmpeg.
-
-    Args:
-      path: the video file, `.mp4` or `.avi`.
-      fps: frames per second.
-      size: (width, height) in pixels; frames are RGB uint8 arrays [height, width, 3].
-    """
-
-    def __init__(
-        self, path: str | os.PathLike, fps: float = 4, size: tuple[int, int] = (640, 480)
-    ) -> None:
-        self.path = Path(path)
-        if self.path.suffix not in FOURCC:
-            raise ValueError(f"video path {self.path}: expected one of {sorted(FOURCC)}")
-        self.size = (int(size[0]), int(size[1]))
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        # OpenCV picks the container by the extension, so the temporary name keeps it
-        # (results.atomic_path's names end in .tmp); results.write_atomic then moves it.
-        fd, tmp = tempfile.mkstemp(
-            dir=self.path.parent, prefix=f".{self.path.name}.", suffix=f".tmp{self.path.suffix}"
-        )
-        os.close(fd)
-        self._tmp = Path(tmp)
-        fourcc = cv2.VideoWriter_fourcc(*FOURCC[self.path.suffix])
-        self._writer = cv2.VideoWriter(str(self._tmp), fourcc, float(fps), self.size)
-        if not self._writer.isOpened():
-            self._tmp.unlink(missing_ok=True)
-            raise RuntimeError(
-                f"OpenCV cannot write {self.path} with codec {FOURCC[self.path.suffix]!r} "
-                "(no FFmpeg video backend in this build?); an .avi path (MJPG) needs none"
-            )
-        self._frames = 0
-        self._closed = False
-
-    @property
-    def frames_written(self) -> int:
-        return self._frames
-
-    def append(self, frame: np.ndarray) -> None:
-        """Adds one RGB uint8 frame of shape [height, width, 3]."""
-        if self._closed:
-            raise RuntimeError(f"the video writer for {self.path} is closed")
-        frame = np.asarray(frame)
-        expected = (self.size[1], self.size[0], 3)
-        if frame.shape != expected:
-            raise ValueError(
-                f"frame shape {frame.shape} does not match {expected}, an RGB frame of "
-                f"size={self.size} (width, height)"
-            )
-        if frame.dtype != np.uint8:
-            raise TypeError(f"frame dtype {frame.dtype}: expected uint8 RGB")
-        self._writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))  # OpenCV writes BGR
-        self._frames += 1
-
-    def close(self) -> None:
-        """Finishes the video and moves it onto `path` (with no frames, writes nothing)."""
-        if self._closed:
-            return
-        self._closed = True
-        self._writer.release()
-        try:
-            if self._frames and self._tmp.stat().st_size == 0:
-                # OpenCV's writer reports no failure of its own (a full disk, say)
-                raise OSError(f"could not write {self.path}: the video is empty")
-            if self._frames:
-                results.write_atomic(self.path, lambda tmp: os.replace(self._tmp, tmp))
-        finally:
-            self._tmp.unlink(missing_ok=True)
-
-    def _discard(self) -> None:
-        self._closed = True
-        self._writer.release()
-        self._tmp.unlink(missing_ok=True)
-
-    def __enter__(self) -> VideoWriter:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        if exc_type is None:
-            self.close()
-        else:
-            self._discard()

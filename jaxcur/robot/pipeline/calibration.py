@@ -18,7 +18,8 @@ heights, which is what a user can set up on the real table with a printed board;
 what the robot needs (pixels at a known height <-> table points). It does not model lens
 distortion: on a camera with visible distortion, undistort the frames first (calibrating the
 intrinsics with `cv2.calibrateCamera`) and calibrate the undistorted frames the same way.
-Nothing here reads the simulator's camera parameters: only images and the board's corners.
+Nothing here reads the simulator's camera parameters: only images and the board's corners
+(`geometry.board_corners`); the stand-in is calibrated so by `backends.sim.calibrate_sim`.
 
 Conventions: pixels are (u, v) = (column, row), pixel centres at integers; table metres
 x, y on the table, z up from its surface (`jaxcur.robot.seams`).
@@ -34,17 +35,13 @@ from pathlib import Path
 from typing import Any
 
 import cv2
-import mujoco
 import numpy as np
 
-from jaxcur.robot.perception import check_image
-from jaxcur.robot.seams import IMAGE_SHAPE, Camera
-from jaxcur.robot.sim import board_corners
+from jaxcur.robot.geometry import BOARD_PATTERN, IMAGE_SHAPE
+from jaxcur.robot.pipeline.perception import check_image
 
-PATTERN = (7, 5)  # inner corners of the stand-in's 8x6-square board: 7 along x, 5 along y
+PATTERN = BOARD_PATTERN  # inner corners of the 8x6-square board: 7 along x, 5 along y
 FORMAT = "jaxcur.calibration/1"
-BOARD_POSITIONS = ((0.0, 0.0), (-0.08, -0.06), (0.08, -0.06), (-0.08, 0.06), (0.08, 0.06))
-BOARD_HEIGHTS = (0.0, 0.075)  # metres: on the table, and on a 75 mm riser (a 3-stack's top)
 
 
 class CalibrationError(ValueError):
@@ -150,7 +147,7 @@ class Calibration:
 
     def image_angle_to_yaw(self, uv: Any, angle_deg: float, z: float) -> float:
         """A detection's on-screen edge angle (degrees, counter-clockwise from +u, see
-        `jaxcur.robot.perception`) at pixel `uv` on a surface at height `z`, as a table yaw
+        `jaxcur.robot.pipeline.perception`) at pixel `uv` on a surface at height `z`, as a table yaw
         (radians, counter-clockwise from +x seen from above) modulo pi/2, in [0, pi/2)."""
         p0 = np.asarray(uv, dtype=float)
         a = math.radians(angle_deg)
@@ -299,31 +296,3 @@ def calibrate(
         residuals.append(_homogeneous_apply(h, src) - dst)
     rms = float(np.sqrt(np.mean(np.concatenate(residuals) ** 2)) * 1000.0)
     return Calibration(heights=tuple(heights), homographies=np.stack(homographies), rms_mm=rms)
-
-
-def calibrate_sim(
-    sim: Any,
-    camera: Camera | None = None,
-    heights: Sequence[float] = BOARD_HEIGHTS,
-    positions: Sequence[tuple[float, float]] = BOARD_POSITIONS,
-) -> Calibration:
-    """Calibrates the stand-in's camera the way a user calibrates the rig's: clears the
-    blocks off the table, lays the board flat at each of `positions` on a surface at each of
-    `heights` (metres), takes a snapshot each time, hides the board, puts the blocks back
-    and calls `calibrate`. `camera` defaults to a noiseless view of `sim`."""
-    snapshot = camera.snapshot if camera is not None else sim.render
-    qpos, qvel = sim.data.qpos.copy(), sim.data.qvel.copy()
-    views = []
-    try:
-        for i, colour in enumerate(sim.colours):  # off the camera's view, on the table
-            sim.set_block(colour, 0.45, -0.3 + 0.05 * i, 0.0125)
-        for z in heights:
-            for x, y in positions:
-                sim.show_board(x, y, z + 0.001)  # the 2 mm board lies on the surface at z
-                views.append((snapshot(), board_corners(x, y, z + 0.001)))
-    finally:
-        sim.hide_board()
-        sim.data.qpos[:] = qpos
-        sim.data.qvel[:] = qvel
-        mujoco.mj_forward(sim.model, sim.data)
-    return calibrate(views)

@@ -12,7 +12,7 @@ from typing import Protocol
 import cv2
 import numpy as np
 
-from jaxcur.robot.attention import (
+from jaxcur.robot.pipeline.attention import (
     BIT_OFFSETS,
     FIELD,
     SHIFT,
@@ -40,12 +40,20 @@ _FONT = cv2.FONT_HERSHEY_SIMPLEX
 
 
 class Detection(Protocol):
-    """What the overlay needs of one perceived block (§III-A Perception)."""
+    """What the overlay needs of one perceived block (§III-A Perception); read-only, so a
+    frozen dataclass (`perception.Detection`) matches it."""
 
-    colour: str
-    centroid: tuple[float, float]  # (u, v) pixels
-    angle_deg: float
-    corners: np.ndarray  # [4, 2] float (u, v), the minimum-area rectangle
+    @property
+    def colour(self) -> str: ...
+
+    @property
+    def centroid(self) -> tuple[float, float]: ...  # (u, v) pixels
+
+    @property
+    def angle_deg(self) -> float: ...
+
+    @property
+    def corners(self) -> np.ndarray: ...  # [4, 2] float (u, v), the minimum-area rectangle
 
 
 def _text(image: np.ndarray, text: str, origin: tuple[int, int], colour=_TEXT) -> None:

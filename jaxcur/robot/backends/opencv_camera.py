@@ -10,20 +10,38 @@ Size. A device is asked for `size` (width, height) through CAP_PROP_FRAME_WIDTH/
 drivers may ignore that, and files have their own size, so every frame of another size is
 resized to `size` (INTER_AREA when shrinking, INTER_LINEAR when enlarging). A different
 aspect ratio is stretched, not cropped: calibrate the camera (table homography) on the
-frames this class returns, never on raw device frames. The default, (640, 480), is the
-seam's `IMAGE_SHAPE`; the play loop expects that.
+frames this class returns, never on raw device frames. The default is
+`geometry.IMAGE_SIZE` (640, 480), the frame the play loop expects.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 
 import cv2
 import numpy as np
 
-from jaxcur.robot.seams import IMAGE_SHAPE, CameraError
+from jaxcur.config import check_int, fail, is_int
+from jaxcur.robot.geometry import IMAGE_SIZE
+from jaxcur.robot.seams import CameraError
 
-DEFAULT_SIZE = (IMAGE_SHAPE[1], IMAGE_SHAPE[0])  # (width, height)
+
+@dataclasses.dataclass(frozen=True)
+class CameraConfig:
+    """The rig's camera in a config file (`robot.camera`): what to open, how long to settle."""
+
+    source: int | str = 0  # a cv2.VideoCapture device index, or a video file path
+    warmup: int = 20  # frames dropped while a webcam's auto-exposure settles
+
+    def __post_init__(self) -> None:
+        if not (is_int(self.source) or (isinstance(self.source, str) and self.source)):
+            fail("camera.source", self.source, "expected a device index or a file path")
+        check_int("camera.warmup", self.warmup, 0)
+
+    def open(self) -> OpenCVCamera:
+        """The camera this config names."""
+        return OpenCVCamera(self.source, warmup=self.warmup)
 
 
 class OpenCVCamera:
@@ -37,7 +55,7 @@ class OpenCVCamera:
     def __init__(
         self,
         source: int | str | os.PathLike[str],
-        size: tuple[int, int] = DEFAULT_SIZE,
+        size: tuple[int, int] = IMAGE_SIZE,
         warmup: int = 0,
     ) -> None:
         if len(size) != 2 or not all(
@@ -73,7 +91,7 @@ class OpenCVCamera:
         return frame
 
     def snapshot(self) -> np.ndarray:
-        """The next frame as RGB uint8 of shape (height, width, 3) = `IMAGE_SHAPE` by default."""
+        """The next frame as RGB uint8 of shape (height, width, 3), `IMAGE_SHAPE` by default."""
         frame = self._read()
         if frame.dtype != np.uint8:
             raise CameraError(f"camera {self.source!r}: {frame.dtype} frames, expected uint8")

@@ -49,11 +49,10 @@ import dataclasses
 import math
 import os
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from typing import Any, Protocol
 
-from jaxcur.config import ConfigError, check_real, is_int, is_real
-from jaxcur.config import fail as _config_fail
+from jaxcur.config import check_real, fail, is_int, is_real
 from jaxcur.robot.seams import DEFAULT_WORKSPACE, ArmError, Workspace
 
 KNI_SUCCESS = 1  # kni_wrapper.h: enum {ERR_NONE = 0, ERR_SUCCESS = 1}
@@ -231,11 +230,6 @@ def arm_to_table(
 # --- configuration ---------------------------------------------------------------------
 
 
-def _fail(key: str, value: Any, allowed: str) -> None:
-    """Raises `ConfigError` for the key `katana.{key}`."""
-    _config_fail(f"katana.{key}", value, allowed)
-
-
 @dataclasses.dataclass(frozen=True)
 class KatanaConfig:
     """How to reach the Katana and how its frame sits on the table.
@@ -245,7 +239,8 @@ class KatanaConfig:
     kni_wrapper.h allows velocity 1-180 and acceleration 1 or 2. `park` is the out-of-view
     pose (table x, y, z, yaw); it must lie in `workspace`. The gripper encoders are those
     of the .cfg file's [GRIPPER] section (the defaults are the values kni_wrapper.cpp's
-    `setGripper` hard-codes).
+    `setGripper` hard-codes). Built from a config file's mapping with
+    `jaxcur.config.from_mapping(KatanaConfig, raw, "katana")`.
     """
 
     library: str = "libkni_wrapper.so"
@@ -272,71 +267,59 @@ class KatanaConfig:
         for key in ("library", "config_file", "ip_address"):
             value = getattr(self, key)
             if not isinstance(value, str) or not value:
-                _fail(key, value, "expected a non-empty string")
+                fail(f"katana.{key}", value, "expected a non-empty string")
         if not isinstance(self.base, BasePose):
-            _fail("base", self.base, "expected a BasePose (x, y, z in metres, yaw in radians)")
+            fail(
+                "katana.base", self.base, "expected a BasePose (x, y, z in metres, yaw in radians)"
+            )
         for key in ("x", "y", "z", "yaw"):
             check_real(f"katana.base.{key}", getattr(self.base, key))
         if not isinstance(self.workspace, Workspace):
-            _fail("workspace", self.workspace, "expected a Workspace")
+            fail("katana.workspace", self.workspace, "expected a Workspace")
         if len(self.park) != 4 or not all(is_real(v) for v in self.park):
-            _fail("park", self.park, "expected 4 finite numbers (x, y, z metres, yaw)")
+            fail("katana.park", self.park, "expected 4 finite numbers (x, y, z metres, yaw)")
         if not self.workspace.contains(*self.park[:3]):
-            _fail("park", self.park, f"expected a point inside the workspace {self.workspace}")
+            fail(
+                "katana.park", self.park, f"expected a point inside the workspace {self.workspace}"
+            )
         if not is_int(self.velocity) or not 1 <= self.velocity <= 180:
-            _fail("velocity", self.velocity, "expected an integer in [1, 180] (kni_wrapper.h)")
+            fail(
+                "katana.velocity", self.velocity, "expected an integer in [1, 180] (kni_wrapper.h)"
+            )
         if self.acceleration not in (1, 2) or isinstance(self.acceleration, bool):
-            _fail("acceleration", self.acceleration, "expected 1 or 2 (kni_wrapper.h)")
+            fail("katana.acceleration", self.acceleration, "expected 1 or 2 (kni_wrapper.h)")
         if not is_real(self.pitch) or not math.pi / 2 < self.pitch <= math.pi:
-            _fail("pitch", self.pitch, "expected radians in (pi/2, pi]: the gripper points down")
+            fail(
+                "katana.pitch",
+                self.pitch,
+                "expected radians in (pi/2, pi]: the gripper points down",
+            )
         if not is_real(self.yaw_offset):
-            _fail("yaw_offset", self.yaw_offset, "expected a finite number (radians)")
+            fail("katana.yaw_offset", self.yaw_offset, "expected a finite number (radians)")
         if not isinstance(self.calibrate, bool):
-            _fail("calibrate", self.calibrate, "expected true or false")
+            fail("katana.calibrate", self.calibrate, "expected true or false")
         if not is_int(self.gripper_axis) or self.gripper_axis < 1:
-            _fail("gripper_axis", self.gripper_axis, "expected an integer >= 1 (1-based axis)")
+            fail(
+                "katana.gripper_axis", self.gripper_axis, "expected an integer >= 1 (1-based axis)"
+            )
         for key in ("gripper_open_encoder", "gripper_closed_encoder"):
             if not is_int(getattr(self, key)):
-                _fail(key, getattr(self, key), "expected an integer (encoder counts)")
+                fail(f"katana.{key}", getattr(self, key), "expected an integer (encoder counts)")
         if self.gripper_open_encoder == self.gripper_closed_encoder:
-            _fail("gripper_closed_encoder", self.gripper_closed_encoder, "expected != open")
+            fail("katana.gripper_closed_encoder", self.gripper_closed_encoder, "expected != open")
         for key in ("grasp_margin", "gripper_tolerance"):
             if not is_int(getattr(self, key)) or getattr(self, key) < 0:
-                _fail(key, getattr(self, key), "expected an integer >= 0 (encoder counts)")
+                fail(
+                    f"katana.{key}", getattr(self, key), "expected an integer >= 0 (encoder counts)"
+                )
         span = abs(self.gripper_open_encoder - self.gripper_closed_encoder)
         if self.grasp_margin >= span:
-            _fail("grasp_margin", self.grasp_margin, f"expected < |open - closed| = {span}")
+            fail("katana.grasp_margin", self.grasp_margin, f"expected < |open - closed| = {span}")
         for key in ("gripper_poll_s", "gripper_timeout_s"):
             if not is_real(getattr(self, key)) or not getattr(self, key) > 0:
-                _fail(key, getattr(self, key), "expected a number > 0 (seconds)")
+                fail(f"katana.{key}", getattr(self, key), "expected a number > 0 (seconds)")
         if not is_real(self.gripper_min_s) or self.gripper_min_s < 0:
-            _fail("gripper_min_s", self.gripper_min_s, "expected a number >= 0 (seconds)")
-
-    @classmethod
-    def from_dict(cls, raw: Mapping[str, Any]) -> KatanaConfig:
-        """Builds a config from plain mappings/lists (e.g. YAML); unknown keys are errors."""
-        if not isinstance(raw, Mapping):
-            raise ConfigError(f"katana={raw!r} is not allowed: expected a mapping")
-        fields = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(raw) - fields)
-        if unknown:
-            raise ConfigError(f"unknown config key 'katana.{unknown[0]}': allowed {sorted(fields)}")
-        values = dict(raw)
-        if isinstance(values.get("base"), Mapping):
-            base = dict(values["base"])
-            extra = sorted(set(base) - {"x", "y", "z", "yaw"})
-            if extra:
-                raise ConfigError(f"unknown config key 'katana.base.{extra[0]}'")
-            values["base"] = BasePose(**base)
-        if isinstance(values.get("workspace"), Mapping):
-            box = dict(values["workspace"])
-            try:
-                values["workspace"] = Workspace(**{k: tuple(v) for k, v in box.items()})
-            except (TypeError, ValueError) as err:
-                raise ConfigError(f"katana.workspace={box!r} is not allowed: {err}") from err
-        if isinstance(values.get("park"), Sequence):
-            values["park"] = tuple(values["park"])
-        return cls(**values)
+            fail("katana.gripper_min_s", self.gripper_min_s, "expected a number >= 0 (seconds)")
 
 
 # --- the arm ----------------------------------------------------------------------------

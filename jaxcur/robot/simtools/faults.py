@@ -16,11 +16,15 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from jaxcur.config import fail, is_real
-from jaxcur.robot.sim import BLOCK_SIZE, Sim, SimArm, SimCamera, spaced
+from jaxcur.robot.geometry import BLOCK_SIZE, PLAY_AREA, spaced
+
+if TYPE_CHECKING:  # the config is read on every rig; the injector runs on the stand-in only
+    from jaxcur.robot.backends.sim import Sim, SimArm, SimCamera
 
 FAULT_KINDS = ("grasp_slip", "block_knocked", "perception_miss", "camera_fail")
 
@@ -62,7 +66,7 @@ class FaultInjector:
         camera: SimCamera,
         arm: SimArm,
         *,
-        play_area: tuple[float, float] = (0.14, 0.1),
+        play_area: tuple[float, float] = PLAY_AREA,
     ) -> None:
         self.config = config
         self.sim, self.camera, self.arm = sim, camera, arm

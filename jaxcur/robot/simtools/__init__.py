@@ -1,0 +1,1 @@
+"""Tools for the stand-in only: fault injection, random scenes and their truth, rigs."""

@@ -1,0 +1,110 @@
+"""The robot side's house rules: only the sim backend imports MuJoCo, so the real Katana's
+path (the play loop, the entry point, its config and its rig) loads without it."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+SIM_BACKEND = Path("jaxcur/robot/backends/sim.py")
+
+
+def test_only_the_sim_backend_imports_mujoco() -> None:
+    pattern = re.compile(r"^\s*(import mujoco|from mujoco)\b", re.MULTILINE)
+    importers = sorted(
+        path.relative_to(ROOT)
+        for path in (ROOT / "jaxcur").rglob("*.py")
+        if pattern.search(path.read_text())
+    )
+    assert importers == [SIM_BACKEND]
+
+
+KATANA_WITHOUT_MUJOCO = textwrap.dedent(
+    """
+    import sys
+
+    class NoMuJoCo:
+        def find_spec(self, name, path=None, target=None):
+            if name == "mujoco" or name.startswith("mujoco."):
+                raise ImportError(f"{name} is blocked in this test")
+            return None
+
+    sys.meta_path.insert(0, NoMuJoCo())
+    try:
+        import mujoco
+    except ImportError:
+        pass
+    else:
+        raise SystemExit("the blocker let mujoco through")
+
+    import numpy as np
+    from hydra import compose, initialize_config_dir
+
+    import jaxcur.apps.play as app
+    import jaxcur.robot.play
+    from jaxcur.robot.pipeline.calibration import Calibration
+    from jaxcur.robot.play import Player
+    from jaxcur.robot.reporting.video import VideoWriter
+    from jaxcur.robot.simtools.rigs import katana_rig, recorded
+    from tests.robot.test_katana import FakeKNI
+
+    root, tmp = sys.argv[1], sys.argv[2]
+    scale = (0.001, 0.0009375)  # metres per pixel on the table and at 75 mm
+    homographies = [[[s, 0, -320 * s], [0, -s, 240 * s], [0, 0, 1]] for s in scale]
+    Calibration((0.0, 0.075), np.array(homographies)).to_json(f"{tmp}/calibration.json")
+    with VideoWriter(f"{tmp}/camera.avi") as video:  # the camera's source: a recording
+        for _ in range(3):
+            video.append(np.full((480, 640, 3), 120, np.uint8))
+    overrides = [
+        "robot=katana",
+        f"robot.calibration={tmp}/calibration.json",
+        f"+robot.camera.source={tmp}/camera.avi",
+        "+robot.camera.warmup=0",
+        "+robot.katana.ip_address=10.0.0.2",
+        "interactions=5",
+    ]
+    with initialize_config_dir(f"{root}/jaxcur/configs", version_base=None):
+        job = app.parse(compose("play", overrides))
+    section = recorded(job.robot)
+    assert section["katana"]["ip_address"] == "10.0.0.2", section
+    assert section["katana"]["library"] == "libkni_wrapper.so", section
+    rig = katana_rig(job.robot, lib=FakeKNI())
+    assert rig.arm.config.ip_address == "10.0.0.2"
+    assert rig.camera.snapshot().shape == (480, 640, 3)
+    player = Player(job.play, rig, tmp)
+    assert player.config.interactions == 5 and rig.physics_state().size == 0
+    assert not any(name.split(".")[0] == "mujoco" for name in sys.modules)
+    print("katana path ok")
+    """
+)
+
+
+def test_the_katana_path_loads_and_builds_without_mujoco(tmp_path: Path) -> None:
+    done = subprocess.run(
+        [sys.executable, "-c", KATANA_WITHOUT_MUJOCO, str(ROOT), str(tmp_path)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "katana path ok" in done.stdout
+
+
+def test_the_blocker_would_catch_a_mujoco_import(tmp_path: Path) -> None:
+    """The same subprocess fails when the sim backend is imported: the check can fail."""
+    code = KATANA_WITHOUT_MUJOCO.replace(
+        "import jaxcur.robot.play\n", "import jaxcur.robot.play\nimport jaxcur.robot.backends.sim\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code, str(ROOT), str(tmp_path)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode != 0 and "mujoco is blocked" in done.stderr
