@@ -232,11 +232,11 @@ def test_float64_range_admits_1e_minus_46() -> None:
 
 
 def test_grid_points_refuse_alpha_outside_the_dtype_range() -> None:
-    from jaxcur import sweep
+    from jaxcur.config import grid_points
 
     config = ExperimentConfig(methods=("curiosity",), seeds=2, steps=10, trace_seeds=())
     with pytest.raises(ConfigError) as error:
-        sweep.grid_points(config, {"alpha": [1.0, 1e-46]})
+        grid_points(config, {"alpha": [1.0, 1e-46]})
     assert "agent.alpha=1e-46" in str(error.value) and "dtype=float32" in str(error.value)
 
 
