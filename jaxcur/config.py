@@ -178,11 +178,6 @@ class ExperimentConfig:
             fail("dtype", self.dtype, f"expected one of {list(DTYPES)}")
         check_alpha(self.agent.alpha, self.dtype)
 
-    @classmethod
-    def from_dict(cls, raw: Mapping[str, Any]) -> ExperimentConfig:
-        """`from_mapping(cls, raw)`: kept for callers outside the engine (tests/test_numerics)."""
-        return from_mapping(cls, raw)
-
     @property
     def experiment(self) -> ExperimentConfig:
         """The ExperimentConfig part alone (a subclass's run options dropped): what the
@@ -520,6 +515,10 @@ def _schema_hint(hint: Any) -> Any:
     if dataclasses.is_dataclass(inner) and isinstance(inner, type):
         twin = _schema_class(inner)
         return twin if inner is hint else twin | None
+    if typing.get_origin(inner) is dict:
+        key, value = typing.get_args(inner)
+        mapped = cast(Any, dict)[key, _schema_hint(value)]  # as the tuple case below
+        return mapped if inner is hint else mapped | None
     if typing.get_origin(inner) is tuple:
         args = typing.get_args(inner)
         if len(args) == 2 and args[1] is Ellipsis:
@@ -531,7 +530,10 @@ def _schema_hint(hint: Any) -> Any:
 
 
 def _schema_value(value: Any) -> Any:
-    """A default for the twin: a dataclass instance made an instance of its twin."""
+    """A default for the twin: a dataclass instance (or one held in a dict) made an instance
+    of its twin."""
+    if isinstance(value, dict):
+        return {key: _schema_value(item) for key, item in value.items()}
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         twin = _schema_class(type(value))
         return twin(
@@ -542,18 +544,6 @@ def _schema_value(value: Any) -> Any:
             }
         )
     return value
-
-
-def build(cls: type, raw: Mapping[str, Any], prefix: str, **extra: Any) -> Any:
-    """`cls(**raw, **extra)`, refusing a non-mapping or a key `cls` lacks, by name."""
-    if not isinstance(raw, Mapping):
-        fail(prefix or "config", raw, "expected a mapping of keys to values")
-    names = {f.name for f in dataclasses.fields(cls)} - set(extra)
-    for key in raw:
-        if key not in names:
-            where = f"{prefix}.{key}" if prefix else key
-            raise ConfigError(f"unknown config key {where!r}: allowed keys are {sorted(names)}")
-    return cls(**raw, **extra)
 
 
 class AgentParams(NamedTuple):

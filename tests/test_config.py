@@ -89,7 +89,7 @@ def test_bad_value_is_rejected_by_name(raw: dict, named: str) -> None:
 
 def test_defaults_are_the_papers() -> None:
     config = from_mapping(ExperimentConfig, {})
-    assert ExperimentConfig.from_dict({}) == config  # kept for callers outside the engine
+    assert config == ExperimentConfig()
     assert config.world == WorldConfig(n_blocks=8)
     assert config.world.max_height is None and config.world.heights == 8
     assert config.agent == AgentConfig(alpha=1.0, gamma=0.9, transition_lr=None)

@@ -19,6 +19,7 @@ from jaxcur.config import (
     WorldConfig,
     agent_params,
     check_alpha,
+    from_mapping,
 )
 from jaxcur.experiment import make_run, run_batch, seed_keys
 from jaxcur.numerics import NumericsError
@@ -192,7 +193,7 @@ def test_float64_run_with_an_alpha_below_its_precision_stops() -> None:
 @pytest.mark.parametrize("alpha", [1e-46, 1e39, 1e-30, 1e20])
 def test_config_refuses_alpha_outside_float32_range(alpha: float) -> None:
     with pytest.raises(ConfigError) as error:
-        ExperimentConfig.from_dict({"agent": {"alpha": alpha}, "dtype": "float32"})
+        from_mapping(ExperimentConfig, {"agent": {"alpha": alpha}, "dtype": "float32"})
     message = str(error.value)
     assert f"agent.alpha={alpha!r}" in message and "dtype=float32" in message
     low, high = numerics.alpha_range("float32")

@@ -36,9 +36,7 @@ from jaxcur.robot.geometry import IMAGE_SHAPE
 CHANNELS = ("L", "a", "b")
 
 
-# Not frozen: Hydra's schema (`jaxcur.config.schema`) makes twins of frozen dataclasses, but
-# not yet of those inside a dict (PerceptionConfig.rules), which would stay read-only there.
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class ColourRule:
     """One colour's rule set: an inclusive range per 8-bit L*a*b* channel (0..255)."""
 
