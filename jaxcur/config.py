@@ -253,15 +253,25 @@ class ObjectiveConfig:
             fail("objective.method", self.method, "expected null or a method's name")
 
 
+def check_cache(value: Any, key: str = "compile_cache") -> None:
+    """A compile-cache setting: "auto", "off" or a directory (`jaxcur.compile_cache`)."""
+    if not isinstance(value, str) or not value.strip():
+        fail(key, value, 'expected "auto", "off" or a directory')
+
+
 @dataclasses.dataclass(frozen=True)
 class JobConfig(ExperimentConfig):
     """An ExperimentConfig run as a job of an entry point, with how it is shown."""
 
     progress: bool = True  # show a progress bar (exactly true or false)
+    # JAX's persistent compile cache: "auto" (JAXCUR_COMPILE_CACHE, else ~/.cache/jaxcur/xla),
+    # a directory, or "off" (jaxcur.compile_cache); it changes no result
+    compile_cache: str = "auto"
 
     def __post_init__(self) -> None:
         super().__post_init__()
         check_bool("progress", self.progress)
+        check_cache(self.compile_cache)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -363,9 +373,15 @@ class BenchConfig:
     quick: bool = False  # true: a CI-sized run instead (BENCH_QUICK)
     plugins: tuple[str, ...] = ()  # modules imported first: signals of your own
     rounds: int = 1  # measure every case this often, the cases alternating; report the median
+    peer_steps: int = 100  # steps of the batched NumPy peer, at each case's seeds
+    job: bool = True  # also time the default job end to end, cold and warm
+    job_args: tuple[str, ...] = ()  # jaxcur-fig5 overrides of the timed job; () = the default job
 
     def __post_init__(self) -> None:
         check_bool("quick", self.quick)
+        check_bool("job", self.job)
+        if isinstance(self.job_args, str) or not all(isinstance(a, str) for a in self.job_args):
+            fail("job_args", self.job_args, "expected a list of jaxcur-fig5 overrides (key=value)")
         check_methods(self.methods, self.plugins)
         if (
             not isinstance(self.seeds, tuple)
@@ -375,7 +391,7 @@ class BenchConfig:
             fail("seeds", self.seeds, "expected a non-empty list of integers >= 1")
         if len(set(self.seeds)) != len(self.seeds):
             fail("seeds", list(self.seeds), "expected each seed count at most once")
-        for key in ("steps", "repeats", "reference_steps", "rounds"):
+        for key in ("steps", "repeats", "reference_steps", "rounds", "peer_steps"):
             check_int(key, getattr(self, key), 1)
         if self.dtype not in DTYPES:
             fail("dtype", self.dtype, f"expected one of {list(DTYPES)}")
@@ -397,6 +413,8 @@ BENCH_QUICK: dict[str, Any] = {
     "steps": 100,
     "repeats": 2,
     "reference_steps": 100,
+    "peer_steps": 20,
+    "job_args": ("seeds=20", "steps=100", "methods=[curiosity]"),
 }
 
 

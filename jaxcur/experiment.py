@@ -52,9 +52,10 @@ class StepRecord(NamedTuple):
 
 class Run(NamedTuple):
     init: Callable[[jax.Array, AgentParams], Carry]
-    # the record, or (record, tables) where the run traces its seeds
-    advance: Callable[[Carry, AgentParams, int], tuple[Carry, Any]]
-    run: Callable[[jax.Array, AgentParams], tuple[jnp.ndarray, Any]]
+    # one step from the step's key; steps past `config.steps` leave the carry as it is
+    step: Callable[[Carry, jax.Array, AgentParams], tuple[Carry, StepRecord]]
+    advance: Callable[[Carry, AgentParams, int], tuple[Carry, StepRecord]]
+    run: Callable[[jax.Array, AgentParams], tuple[jnp.ndarray, StepRecord]]
     tables: Callable[[AgentState], Tables]
 
 
@@ -120,11 +121,8 @@ def evaluate(agent: AgentState, true_model: jnp.ndarray) -> tuple[jnp.ndarray, j
     return metrics.distance(w, true_model), metrics.margin_error(w, true_model)
 
 
-def make_run(config: ExperimentConfig, method: str, trace: bool = False) -> Run:
-    """Builds the pure one-seed experiment for `method` (sizes and method are static).
-
-    With `trace`, each step's record is (StepRecord, Tables) instead of a StepRecord.
-    """
+def make_run(config: ExperimentConfig, method: str) -> Run:
+    """Builds the pure one-seed experiment for `method` (sizes and method are static)."""
     n_blocks, max_height, dtype = config.world.n_blocks, config.world.max_height, config.dtype
     n_heights = config.world.heights  # H: the agent's placement heights (SPEC §1)
     agent = make_agent(n_heights, config.agent, method, dtype)
@@ -144,7 +142,7 @@ def make_run(config: ExperimentConfig, method: str, trace: bool = False) -> Run:
             bad_reward=jnp.full((), -1, jnp.int32),
         )
 
-    def step(carry: Carry, key_t: jax.Array, params: AgentParams) -> tuple[Carry, Any]:
+    def step(carry: Carry, key_t: jax.Array, params: AgentParams) -> tuple[Carry, StepRecord]:
         noise, select_noise = step_noise(key_t, n_blocks, dtype, max_height)
         available = world.available_transitions(carry.world, max_height)
         agent_state, decision = agent.act(select_noise, carry.agent, available, params)
@@ -166,23 +164,16 @@ def make_run(config: ExperimentConfig, method: str, trace: bool = False) -> Run:
         stepped = carry._replace(
             world=world_state, agent=agent_state, t=carry.t + 1, bad_reward=bad
         )
-        return stepped, (record, agent_tables(agent_state)) if trace else record
+        # steps past the run's end leave the carry as it is, so every chunk of a run can
+        # have one shape (one compilation)
+        active = carry.t < config.steps
+        return jax.tree.map(lambda new, old: jnp.where(active, new, old), stepped, carry), record
 
-    def advance(carry: Carry, params: AgentParams, n_steps: int) -> tuple[Carry, Any]:
-        """`n_steps` more steps; steps past `config.steps` leave the carry as it is, so every
-        chunk of a run can have one shape (one compilation)."""
-
-        def masked_step(carry: Carry, key_t: jax.Array) -> tuple[Carry, Any]:
-            stepped, record = step(carry, key_t, params)
-            active = carry.t < config.steps
-            return jax.tree.map(
-                lambda new, old: jnp.where(active, new, old), stepped, carry
-            ), record
-
+    def advance(carry: Carry, params: AgentParams, n_steps: int) -> tuple[Carry, StepRecord]:
+        """`n_steps` more steps of one seed."""
         # All the chunk's step keys at once: one generator call instead of one a step.
-        times = carry.t + jnp.arange(n_steps, dtype=jnp.int32)
-        keys = jax.vmap(step_key, in_axes=(None, 0))(carry.key, times)
-        return jax.lax.scan(masked_step, carry, keys)
+        keys = chunk_keys(carry.key, carry.t, n_steps)
+        return jax.lax.scan(lambda c, key_t: step(c, key_t, params), carry, keys)
 
     def run(key: jax.Array, params: AgentParams) -> tuple[jnp.ndarray, StepRecord]:
         """The whole experiment for one seed: (step-0 metrics [2], records [steps]).
@@ -195,7 +186,13 @@ def make_run(config: ExperimentConfig, method: str, trace: bool = False) -> Run:
         initial = jnp.stack(evaluate(carry.agent, carry.true_model))
         return initial, advance(carry, params, config.steps)[1]
 
-    return Run(init=init, advance=advance, run=run, tables=agent_tables)
+    return Run(init=init, step=step, advance=advance, run=run, tables=agent_tables)
+
+
+def chunk_keys(key_steps: jax.Array, t: jnp.ndarray, n_steps: int) -> jax.Array:
+    """The keys of steps t..t+n_steps-1, [n_steps]."""
+    times = t + jnp.arange(n_steps, dtype=jnp.int32)
+    return jax.vmap(step_key, in_axes=(None, 0))(key_steps, times)
 
 
 class BatchResult(NamedTuple):
@@ -203,7 +200,9 @@ class BatchResult(NamedTuple):
 
     initial: np.ndarray  # [seeds, 2], (distance, margin_error) at step 0
     records: StepRecord  # each field [seeds, steps]
-    tables: Tables | None = None  # with trace: each field [seeds, steps + 1, ...], from step 0
+    # the traced seeds' tables, each field [traced seeds, steps + 1, ...], from step 0
+    tables: Tables | None = None
+    traced: tuple[int, ...] = ()  # the traced seeds, in the order of `tables`
 
 
 def pad_seeds(
@@ -234,7 +233,7 @@ def run_batch(
     progress: bool = True,
     params: AgentParams | None = None,
     seed_ids: Sequence[int] | None = None,
-    trace: bool = False,
+    trace: bool | Sequence[int] = (),
 ) -> BatchResult:
     """Runs seeds of `method` vmapped, in jitted chunks of about `config.chunk` steps (one
     compilation), with a progress bar.
@@ -247,23 +246,31 @@ def run_batch(
         one value per seed in `seed_ids` (a vectorized sweep runs grid points as seeds).
       seed_ids: which seeds to run (default 0..config.seeds-1). A seed's results are the
         same bit for bit whatever batch it is in, including a batch of one.
-      trace: also record the learning-progress and prediction tables of every step (meant
-        for a few seeds: about 100 numbers per seed-step).
+      trace: the seeds (of `seed_ids`) whose learning-progress, prediction and reward
+        tables are recorded at every step, by the same program that runs the batch (about
+        100 numbers per traced seed-step); True: every seed.
 
     Raises:
       numerics.NumericsError: at the first chunk with a non-finite metric or an RLS inverse
         that lost precision (`check_chunk`), before anything is returned.
+      ValueError: a traced seed that is not in the batch.
     """
     with jax.enable_x64(config.dtype == "float64"):
         params = agent_params(config.agent, config.dtype) if params is None else params
-        experiment = make_run(config, method, trace)
+        experiment = make_run(config, method)
         ids = np.arange(config.seeds) if seed_ids is None else np.asarray(seed_ids)
+        traced = tuple(int(i) for i in ids) if trace is True else tuple(trace or ())
+        position = {int(seed): k for k, seed in enumerate(ids)}
+        if missing := [seed for seed in traced if seed not in position]:
+            raise ValueError(f"traced seeds {missing} are not in the batch {ids.tolist()}")
         n_chunks = -(-config.steps // config.chunk)
         chunk = -(-config.steps // n_chunks)  # equal chunks; the last may overrun, masked
-        init, advance = batched(experiment, chunk)
-        padded, params = pad_seeds(ids, params, len(seed_devices()))
-        carry, initial = init(seed_keys(config.seed, padded), params)
-        carry_0 = carry
+        n_devices = len(seed_devices())
+        padded, params = pad_seeds(ids, params, n_devices)
+        rows = [position[seed] for seed in traced]
+        slots = trace_slots(rows, len(padded) // n_devices, n_devices)
+        init, advance = batched(experiment, chunk, slots.shape[1] if traced else 0)
+        carry, initial, first = init(seed_keys(config.seed, padded), params)
         alpha = np.asarray(params.alpha)[: len(ids)]
         initial = np.asarray(initial)[: len(ids)]
         named = {name: initial[:, i : i + 1] for i, name in enumerate(CURVE_METRICS)}
@@ -273,28 +280,70 @@ def run_batch(
             total=config.steps, desc=method, unit="step", disable=not progress, leave=False
         ) as bar:
             for i in range(n_chunks):
-                carry, records = advance(carry, params)
+                carry, records = advance(carry, params, slots)
                 records = jax.device_get(records)
                 n_steps = min(chunk, config.steps - i * chunk)
-                step_records = records[0] if trace else records
+                step_records = records[0] if traced else records
                 check_chunk(
                     method, config.dtype, carry, step_records, ids, alpha, i * chunk, n_steps
                 )
                 chunks.append(records)
                 bar.update(n_steps)
-        records = jax.tree.map(
-            lambda *parts: np.concatenate(parts, axis=1)[: len(ids), : config.steps], *chunks
-        )
-        if not trace:
-            return BatchResult(initial=initial, records=records)
-        records, step_tables = records
-        first = jax.device_get(jax.jit(jax.vmap(lambda c: experiment.tables(c.agent)))(carry_0))
+        if not traced:
+            return BatchResult(initial=initial, records=join_chunks(chunks, len(ids), config))
+        records = join_chunks([c[0] for c in chunks], len(ids), config)
+        # each group's slots: [groups, steps, slots, ...] -> the traced seeds' [steps, ...]
+        where = traced_at(rows, len(padded) // n_devices, slots)
         step_tables = jax.tree.map(
-            lambda start, rest: np.concatenate([start[: len(ids), None], rest], axis=1),
+            lambda *parts: np.concatenate(parts, axis=1)[where[:, 0], : config.steps, where[:, 1]],
+            *[c[1] for c in chunks],
+        )
+        step_tables = jax.tree.map(
+            lambda start, rest: np.concatenate([np.asarray(start)[rows, None], rest], axis=1),
             first,
             step_tables,
         )
-        return BatchResult(initial=initial, records=records, tables=step_tables)
+        return BatchResult(initial=initial, records=records, tables=step_tables, traced=traced)
+
+
+def join_chunks(chunks: list, n_seeds: int, config: ExperimentConfig) -> Any:
+    """The chunks' records [seeds, chunk] as one [seeds, steps], the padding dropped."""
+    return jax.tree.map(
+        lambda *parts: np.concatenate(parts, axis=1)[:n_seeds, : config.steps], *chunks
+    )
+
+
+def group_size(n_local: int) -> int:
+    """The seeds a device advances together: the largest divisor of its `n_local` seeds
+    that is at most SEED_GROUP."""
+    return max(d for d in range(1, min(n_local, SEED_GROUP) + 1) if n_local % d == 0)
+
+
+def trace_slots(rows: Sequence[int], n_local: int, n_devices: int) -> np.ndarray:
+    """The traced rows of a padded batch as each seed group's slots, [groups, slots] int32:
+    the row within the group of each traced seed, the unused slots 0 (their tables are
+    computed and dropped). Each of `n_devices` devices holds `n_local` consecutive rows, in
+    groups of `group_size(n_local)` consecutive rows."""
+    group = group_size(n_local)
+    n_groups = n_devices * (n_local // group)
+    per_group: list[list[int]] = [[] for _ in range(n_groups)]
+    for row in rows:
+        per_group[row // group].append(row % group)
+    width = max([len(g) for g in per_group] + [1])
+    return np.array([g + [0] * (width - len(g)) for g in per_group], np.int32)
+
+
+def traced_at(rows: Sequence[int], n_local: int, slots: np.ndarray) -> np.ndarray:
+    """(group, slot) of each traced row in `trace_slots(rows, n_local)`, [rows, 2]."""
+    group = group_size(n_local)
+    used: dict[int, int] = {}
+    where = []
+    for row in rows:
+        g = row // group
+        where.append((g, used.get(g, 0)))
+        used[g] = used.get(g, 0) + 1
+    assert all(slots[g, k] == row % group for (g, k), row in zip(where, rows, strict=True))
+    return np.array(where, np.int64).reshape(-1, 2)
 
 
 def check_chunk(
@@ -331,37 +380,62 @@ def check_chunk(
     numerics.check_precision(method, a_inv[:n], counts[:n], alpha, dtype, step, seed_ids)
 
 
-def batched(experiment: Run, chunk: int) -> tuple[Callable, Callable]:
-    """jit(vmap(...)) of `init` (with the step-0 metrics) and of `advance` by `chunk` steps,
-    over seeds with one AgentParams each, split into one shard per device (`jaxcur.devices`)."""
+def batched(experiment: Run, chunk: int, n_slots: int = 0) -> tuple[Callable, Callable]:
+    """jit(vmap(...)) of `init` and of `advance` by `chunk` steps, over seeds with one
+    AgentParams each, split into one shard per device (`jaxcur.devices`).
 
-    def init(keys: jax.Array, params: AgentParams) -> tuple[Carry, jnp.ndarray]:
+    `init(keys, params)` -> (carry, step-0 metrics [seeds, 2], step-0 tables of every seed
+    or None). `advance(carry, params, slots)` -> (carry, records [seeds, chunk]), or with
+    `n_slots` traced seeds per group (carry, (records, tables [groups, chunk, n_slots, ...]))
+    where `slots` [groups, n_slots] (`trace_slots`) says which rows of each group are traced.
+    The traced tables come from the batch's own steps, so tracing adds no second program.
+    """
+
+    def init(keys: jax.Array, params: AgentParams) -> tuple[Carry, jnp.ndarray, Any]:
         carry = jax.vmap(experiment.init)(keys, params)
         initial = jax.vmap(lambda c: jnp.stack(evaluate(c.agent, c.true_model)))(carry)
-        return carry, initial
+        first = jax.vmap(experiment.tables)(carry.agent) if n_slots else None
+        return carry, initial, first
 
-    def advance(carry: Carry, params: AgentParams) -> tuple[Carry, Any]:
+    def run_group(carry: Carry, params: AgentParams, slots: jnp.ndarray) -> tuple[Carry, Any]:
+        """`chunk` steps of one group of seeds: a scan over steps of the vmapped step."""
+        keys = jax.vmap(chunk_keys, in_axes=(0, 0, None))(carry.key, carry.t, chunk)
+        step = jax.vmap(experiment.step)
+
+        def body(carry: Carry, keys_t: jax.Array) -> tuple[Carry, Any]:
+            carry, record = step(carry, keys_t, params)
+            if not n_slots:
+                return carry, record
+            agents = jax.tree.map(lambda x: x[slots], carry.agent)
+            return carry, (record, jax.vmap(experiment.tables)(agents))
+
+        carry, out = jax.lax.scan(body, carry, jnp.swapaxes(keys, 0, 1))
+        records = out[0] if n_slots else out
+        records = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), records)  # [group, chunk]
+        return carry, (records, out[1]) if n_slots else records
+
+    def advance(carry: Carry, params: AgentParams, slots: jnp.ndarray) -> tuple[Carry, Any]:
         # Run the device's seeds as consecutive groups of at most SEED_GROUP: a vmapped
         # policy iteration loops until its slowest seed converges, and a small group's
         # working set stays in cache.
         n_seeds = carry.t.shape[0]
-        group = max(d for d in range(1, min(n_seeds, SEED_GROUP) + 1) if n_seeds % d == 0)
+        group = group_size(n_seeds)
         grouped = jax.tree.map(
             lambda x: x.reshape((n_seeds // group, group, *x.shape[1:])), (carry, params)
         )
-        step = jax.vmap(experiment.advance, in_axes=(0, 0, None))
-        carry, records = jax.lax.map(lambda c_p: step(c_p[0], c_p[1], chunk), grouped)
-        return jax.tree.map(lambda x: x.reshape((n_seeds, *x.shape[2:])), (carry, records))
+        carry, out = jax.lax.map(lambda c_p_s: run_group(*c_p_s), (*grouped, slots))
+        records = out[0] if n_slots else out
+        flat = jax.tree.map(lambda x: x.reshape((n_seeds, *x.shape[2:])), (carry, records))
+        return (flat[0], (flat[1], out[1])) if n_slots else flat
 
     devices = seed_devices()
     if len(devices) == 1:
         return jax.jit(init), jax.jit(advance)
     mesh = Mesh(np.array(devices), ("seeds",))
-    spread = partial(
-        jax.shard_map,
-        mesh=mesh,
-        in_specs=(P("seeds"), P("seeds")),
-        out_specs=P("seeds"),
-        check_vma=False,
+    spread = partial(jax.shard_map, mesh=mesh, check_vma=False)
+    return (
+        jax.jit(spread(init, in_specs=(P("seeds"), P("seeds")), out_specs=P("seeds"))),
+        jax.jit(
+            spread(advance, in_specs=(P("seeds"), P("seeds"), P("seeds")), out_specs=P("seeds"))
+        ),
     )
-    return jax.jit(spread(init)), jax.jit(spread(advance))

@@ -35,7 +35,16 @@ def test_quick_bench_prints_a_json_summary(tmp_path: Path) -> None:
     assert summary["peak_rss_mb"] > 50
     assert 0 < summary["check_share"] < 1  # the numerics checks' share of a checked run
     assert "| curiosity | 64 | 100 |" in done.stdout and "% |" in done.stdout
-    assert json.loads((tmp_path / "bench.json").read_text())[0]["seeds"] == 64
+    # the batched NumPy peer at the same seeds, and the ratio to it
+    assert summary["peer_seed_steps_per_s"] > 0
+    ratio = summary["seed_steps_per_s"] / summary["peer_seed_steps_per_s"]
+    assert abs(summary["vs_peer"] - ratio) < 1e-2 * ratio
+    # the (quick-sized) job end to end: cold, then warm from the cache the cold run filled
+    assert summary["job_cold_s"] > 0 and summary["job_warm_s"] > 0
+    assert summary["job_peak_rss_mb"] > 50 and summary["job_cache_mb"] > 0
+    assert "| jaxcur-fig5 seeds=20 steps=100 methods=[curiosity] |" in done.stdout
+    stored = json.loads((tmp_path / "bench.json").read_text())
+    assert stored["cases"][0]["seeds"] == 64 and stored["job"]["job_cold_s"] > 0
 
 
 def test_bad_bench_setting_is_rejected(tmp_path: Path) -> None:
@@ -85,7 +94,7 @@ def test_bench_measures_any_signal_against_curiosity() -> None:
     each case's throughput is given relative to curiosity's at the same seed count."""
     from jaxcur import benchmark
 
-    rows = benchmark.run(
+    measured = benchmark.run(
         methods=["curiosity", "surprise"],
         seeds=[8],
         steps=20,
@@ -94,13 +103,18 @@ def test_bench_measures_any_signal_against_curiosity() -> None:
         reference_steps=20,
         devices=None,
         plugins=["tests.plugins.surprise"],
+        peer_steps=10,
+        job=False,
         log=lambda line: None,
     )
+    assert measured["job"] is None
+    rows = measured["cases"]
     curiosity, surprise = rows
     assert surprise["method"] == "surprise" and surprise["reference_seed_steps_per_s"] is None
     assert surprise["speedup"] is None and curiosity["speedup"] > 0
+    assert surprise["peer_seed_steps_per_s"] is None and curiosity["vs_peer"] > 0
     assert curiosity["vs_curiosity"] == 1.0
     ratio = surprise["seed_steps_per_s"] / curiosity["seed_steps_per_s"]
     assert surprise["vs_curiosity"] == ratio
     table = benchmark.table(rows)
-    assert "| surprise | 8 | 20 |" in table and "| — | — |" in table
+    assert "| surprise | 8 | 20 |" in table and "| — | — | — | — |" in table

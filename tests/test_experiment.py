@@ -223,3 +223,37 @@ def test_traced_seed_keeps_its_run_and_records_its_tables() -> None:
         assert all((h, b) == (s, a) for h, b in changed), t
         drops += len(changed) == 1 and reward[t + 1, s, a] < reward[t, s, a]
     assert drops > 10
+
+
+def test_traced_tables_are_the_same_in_any_batch() -> None:
+    """Seeds traced inside a batch spread over groups and devices record the tables they
+    record traced alone, and tracing leaves every seed's records as they are."""
+    config = _float32_config(seeds=40, steps=60, chunk=25)
+    plain = run_batch(config, "curiosity", progress=False)
+    traced = run_batch(config, "curiosity", progress=False, trace=[39, 0, 17, 18])
+    assert traced.traced == (39, 0, 17, 18)
+    for a, b in zip(plain.records, traced.records, strict=True):
+        np.testing.assert_array_equal(a, b)
+    for k, seed in enumerate(traced.traced):
+        alone = run_batch(config, "curiosity", progress=False, seed_ids=[seed], trace=True)
+        for a, b in zip(alone.tables, traced.tables, strict=True):
+            np.testing.assert_array_equal(a[0], b[k])
+
+
+def test_trace_slots_place_each_traced_row_in_its_group() -> None:
+    from jaxcur.experiment import group_size, trace_slots, traced_at
+
+    n_local, n_devices = 250, 2  # groups of 125: rows 0-124, 125-249, 250-374, 375-499
+    assert group_size(n_local) == 125
+    rows = [0, 130, 499, 375, 131]
+    slots = trace_slots(rows, n_local, n_devices)
+    assert slots.shape == (4, 2)
+    np.testing.assert_array_equal(slots, [[0, 0], [5, 6], [0, 0], [124, 0]])
+    np.testing.assert_array_equal(
+        traced_at(rows, n_local, slots), [[0, 0], [1, 0], [3, 0], [3, 1], [1, 1]]
+    )
+
+
+def test_a_seed_outside_the_batch_cannot_be_traced() -> None:
+    with pytest.raises(ValueError, match=r"traced seeds \[7\] are not in the batch"):
+        run_batch(_float32_config(seeds=4, steps=10), "curiosity", progress=False, trace=[7])

@@ -318,7 +318,13 @@ ENTRY_POINTS = {
         ),
     ),
     "bench": (
-        ("methods=[curiosity,random]", "seeds=[64,256]", "steps=200", "reference_steps=50"),
+        (
+            "methods=[curiosity,random]",
+            "seeds=[64,256]",
+            "steps=200",
+            "reference_steps=50",
+            "job=false",
+        ),
         ("quick=true",),
     ),
     "perception_eval": (("scenes=8",), ("scenes=2", "seed=3")),

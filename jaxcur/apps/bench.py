@@ -50,13 +50,15 @@ def main(cfg: DictConfig) -> None:
         out_dir, writer = launch.begin(ident)
         if writer is None:
             log.info("%s already holds this finished benchmark; its figures:", out_dir)
-            rows = json.loads((out_dir / "bench.json").read_text())
+            measured = json.loads((out_dir / "bench.json").read_text())
         else:
-            rows = benchmark.run(**settings, log=log.info)
-            writer.write_json("bench.json", rows)
+            measured = benchmark.run(**settings, log=log.info)
+            writer.write_json("bench.json", measured)
             writer.finish()
-        print(benchmark.table(rows))
-        print(json.dumps(benchmark.summary(rows)))
+        print(benchmark.table(measured["cases"]))
+        if measured["job"] is not None:
+            print(benchmark.job_table(measured["job"]))
+        print(json.dumps(benchmark.summary(measured)))
 
 
 if __name__ == "__main__":

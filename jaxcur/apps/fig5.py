@@ -39,7 +39,7 @@ from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from jaxcur import launch, plots, results, signals, stats, store
+from jaxcur import compile_cache, launch, plots, results, signals, stats, store
 from jaxcur.config import ConfigError, ExperimentConfig, Fig5Config, from_mapping, schema
 from jaxcur.devices import use_host_cores
 from jaxcur.experiment import run_batch
@@ -128,15 +128,12 @@ def run(
     frames, curves, traces = [], [], []
     for method in config.methods:
         log.info("%s: %d seeds x %d steps", method, config.seeds, config.steps)
-        result = run_batch(config, method, progress=progress)
+        # the traced seeds' tables come from the same program as everyone's records
+        result = run_batch(config, method, progress=progress, trace=config.trace_seeds)
         frames.append(results.metrics_frame(method, result))
         curves.append(results.curves_frame(method, result))
         if config.trace_seeds:
-            # A seed's run is the same alone as in the batch, so rerunning the traced seeds
-            # gives their tables without storing them for every seed.
-            seed_ids = list(config.trace_seeds)
-            traced = run_batch(config, method, progress=False, seed_ids=seed_ids, trace=True)
-            traces.append(results.tables_frame(method, seed_ids, traced))
+            traces.append(results.tables_frame(method, list(config.trace_seeds), result))
         final = curves[-1].iloc[-1]
         log.info(
             "%s: distance at step %d = %.3f [%.3f, %.3f]",
@@ -169,6 +166,7 @@ def main(cfg: DictConfig) -> float | None:
     with launch.job():
         try:
             job = parse(cfg)
+            compile_cache.enable(job.compile_cache)
         except ConfigError as error:
             launch.stop(f"bad config: {error}")
         config, objective = job.experiment, Objective.of(job)

@@ -36,8 +36,8 @@ from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from jaxcur import launch, store
-from jaxcur.config import ConfigError, check_bool, fail, from_mapping, is_int, schema
+from jaxcur import compile_cache, launch, store
+from jaxcur.config import ConfigError, check_bool, check_cache, fail, from_mapping, is_int, schema
 from jaxcur.numerics import NumericsError
 from jaxcur.robot.log import Record, read_log
 from jaxcur.robot.play import PlayConfig, PlayStoppedError, Rig
@@ -63,11 +63,13 @@ class PlayJob(PlayConfig):
     video: bool = True  # write play.mp4 (camera frames with overlays)
     frames: tuple[int, ...] = (0, 1, 2, 50, 100, 149)  # interactions whose overlays go to PNG
     progress: bool = True  # log one line per interaction
+    compile_cache: str = "auto"  # JAX's persistent compile cache (jaxcur.compile_cache)
 
     def __post_init__(self) -> None:
         super().__post_init__()
         for key in ("resume", "video", "progress"):
             check_bool(key, getattr(self, key))
+        check_cache(self.compile_cache)
         if isinstance(self.frames, str) or not all(is_int(k) and k >= 0 for k in self.frames):
             fail("frames", self.frames, "expected a list of interaction numbers >= 0")
         kind_of(self.robot)
@@ -141,6 +143,7 @@ def main(cfg: DictConfig) -> None:
     with launch.job():
         try:
             job = parse(cfg)
+            compile_cache.enable(job.compile_cache)
         except ConfigError as error:
             launch.stop(f"config error: {error}")
         play(cfg, job, Path(HydraConfig.get().run.dir))

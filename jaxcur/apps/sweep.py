@@ -24,7 +24,7 @@ from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from jaxcur import launch, results, signals, store, sweep
+from jaxcur import compile_cache, launch, results, signals, store, sweep
 from jaxcur.config import (
     SWEPT,
     ConfigError,
@@ -56,6 +56,7 @@ def main(cfg: DictConfig) -> None:
     with launch.job():
         try:
             job, points = parse(cfg)
+            compile_cache.enable(job.compile_cache)
         except ConfigError as error:
             launch.stop(f"bad config: {error}")
         use_host_cores()
