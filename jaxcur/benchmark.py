@@ -284,9 +284,11 @@ def summary(measured: dict[str, Any]) -> dict[str, Any]:
     rows = measured["cases"]
     first = [r for r in rows if r["method"] == rows[0]["method"]]
     top = max(first, key=lambda r: r["seeds"])
-    keys = ("method", "seeds", "steps", "seed_steps_per_s", "reference_seed_steps_per_s")
-    keys += ("speedup", "peer_seed_steps_per_s", "vs_peer", "compile_s", "vs_curiosity")
-    keys += ("check_share", "peak_rss_mb")
+    keys = (
+        *("method", "seeds", "steps", "seed_steps_per_s", "reference_seed_steps_per_s"),
+        *("speedup", "peer_seed_steps_per_s", "vs_peer", "compile_s", "vs_curiosity"),
+        *("check_share", "peak_rss_mb"),
+    )
     out = {k: top.get(k) for k in keys}
     job = measured["job"] or {}
     for key in ("job_cold_s", "job_warm_s", "job_peak_rss_mb", "job_cache_mb"):

@@ -406,7 +406,7 @@ class BenchConfig:
         return settings
 
 
-# `quick=true`: CI-sized, well under a minute
+# `quick=true`: CI-sized, about a minute (the timed job is a small one)
 BENCH_QUICK: dict[str, Any] = {
     "methods": ("curiosity",),
     "seeds": (64,),

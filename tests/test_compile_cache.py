@@ -100,3 +100,11 @@ def test_a_cache_that_cannot_be_made_stops_the_job_first(tmp_path: Path) -> None
     assert f"compile_cache: cannot create '{blocker / 'cache'}'" in done.stdout + done.stderr
     assert "compile_cache=off" in done.stdout + done.stderr
     assert not (tmp_path / "run" / "metrics.parquet").exists()
+
+
+def test_the_cache_is_not_part_of_a_run() -> None:
+    """Where programs are cached changes no result, so it is not part of a run's identity."""
+    from jaxcur.config import Fig5Config, SweepConfig
+
+    assert Fig5Config(compile_cache="off").experiment == Fig5Config().experiment
+    assert SweepConfig(compile_cache="/x").experiment == SweepConfig().experiment

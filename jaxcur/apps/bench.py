@@ -3,7 +3,8 @@
     jaxcur-bench                            # every method x {1..4096} seeds
     jaxcur-bench methods=[curiosity] seeds=[1024] steps=1000
     jaxcur-bench methods=[curiosity,info_gain,kl,error_reduction,count] seeds=[1024]
-    jaxcur-bench quick=true                 # CI-sized, well under a minute
+    jaxcur-bench quick=true                 # CI-sized, about a minute
+    jaxcur-bench job=false                  # the cases only, not the default job cold and warm
 
 Every key, its type and its default: jaxcur.config.BenchConfig.
 """
