@@ -67,7 +67,7 @@ def measure(case: Case) -> dict[str, Any]:
         n_devices = len(seed_devices())
         ids = np.arange(case.seeds)
         seed_ids, params = pad_seeds(ids, params, n_devices)
-        slots = trace_slots([], len(seed_ids) // n_devices, n_devices)  # nothing traced
+        slots, _ = trace_slots([], len(seed_ids) // n_devices, n_devices)  # nothing traced
         alpha = np.asarray(params.alpha)[: case.seeds]
         carry, _, _ = jax.block_until_ready(init(seed_keys(config.seed, seed_ids), params))
         start = time.perf_counter()

@@ -268,7 +268,7 @@ def run_batch(
         n_devices = len(seed_devices())
         padded, params = pad_seeds(ids, params, n_devices)
         rows = [position[seed] for seed in traced]
-        slots = trace_slots(rows, len(padded) // n_devices, n_devices)
+        slots, where = trace_slots(rows, len(padded) // n_devices, n_devices)
         init, advance = batched(experiment, chunk, slots.shape[1] if traced else 0)
         carry, initial, first = init(seed_keys(config.seed, padded), params)
         alpha = np.asarray(params.alpha)[: len(ids)]
@@ -293,7 +293,6 @@ def run_batch(
             return BatchResult(initial=initial, records=join_chunks(chunks, len(ids), config))
         records = join_chunks([c[0] for c in chunks], len(ids), config)
         # each group's slots: [groups, steps, slots, ...] -> the traced seeds' [steps, ...]
-        where = traced_at(rows, len(padded) // n_devices, slots)
         step_tables = jax.tree.map(
             lambda *parts: np.concatenate(parts, axis=1)[where[:, 0], : config.steps, where[:, 1]],
             *[c[1] for c in chunks],
@@ -319,31 +318,24 @@ def group_size(n_local: int) -> int:
     return max(d for d in range(1, min(n_local, SEED_GROUP) + 1) if n_local % d == 0)
 
 
-def trace_slots(rows: Sequence[int], n_local: int, n_devices: int) -> np.ndarray:
-    """The traced rows of a padded batch as each seed group's slots, [groups, slots] int32:
-    the row within the group of each traced seed, the unused slots 0 (their tables are
-    computed and dropped). Each of `n_devices` devices holds `n_local` consecutive rows, in
-    groups of `group_size(n_local)` consecutive rows."""
-    group = group_size(n_local)
-    n_groups = n_devices * (n_local // group)
-    per_group: list[list[int]] = [[] for _ in range(n_groups)]
-    for row in rows:
-        per_group[row // group].append(row % group)
-    width = max([len(g) for g in per_group] + [1])
-    return np.array([g + [0] * (width - len(g)) for g in per_group], np.int32)
+def trace_slots(rows: Sequence[int], n_local: int, n_devices: int) -> tuple[np.ndarray, np.ndarray]:
+    """Where the traced rows of a padded batch go: each of `n_devices` devices holds
+    `n_local` consecutive rows, in groups of `group_size(n_local)` consecutive rows.
 
-
-def traced_at(rows: Sequence[int], n_local: int, slots: np.ndarray) -> np.ndarray:
-    """(group, slot) of each traced row in `trace_slots(rows, n_local)`, [rows, 2]."""
+    Returns:
+      slots [groups, width] int32, each group's traced rows within the group (unused slots
+      0: their tables are computed and dropped), and where [rows, 2], the (group, slot) of
+      each traced row, in the order of `rows`.
+    """
     group = group_size(n_local)
-    used: dict[int, int] = {}
+    per_group: list[list[int]] = [[] for _ in range(n_devices * (n_local // group))]
     where = []
     for row in rows:
-        g = row // group
-        where.append((g, used.get(g, 0)))
-        used[g] = used.get(g, 0) + 1
-    assert all(slots[g, k] == row % group for (g, k), row in zip(where, rows, strict=True))
-    return np.array(where, np.int64).reshape(-1, 2)
+        where.append((row // group, len(per_group[row // group])))
+        per_group[row // group].append(row % group)
+    width = max([len(g) for g in per_group] + [1])
+    slots = np.array([g + [0] * (width - len(g)) for g in per_group], np.int32)
+    return slots, np.array(where, np.int64).reshape(-1, 2)
 
 
 def check_chunk(

@@ -241,17 +241,16 @@ def test_traced_tables_are_the_same_in_any_batch() -> None:
 
 
 def test_trace_slots_place_each_traced_row_in_its_group() -> None:
-    from jaxcur.experiment import group_size, trace_slots, traced_at
+    from jaxcur.experiment import group_size, trace_slots
 
     n_local, n_devices = 250, 2  # groups of 125: rows 0-124, 125-249, 250-374, 375-499
     assert group_size(n_local) == 125
     rows = [0, 130, 499, 375, 131]
-    slots = trace_slots(rows, n_local, n_devices)
+    slots, where = trace_slots(rows, n_local, n_devices)
     assert slots.shape == (4, 2)
     np.testing.assert_array_equal(slots, [[0, 0], [5, 6], [0, 0], [124, 0]])
-    np.testing.assert_array_equal(
-        traced_at(rows, n_local, slots), [[0, 0], [1, 0], [3, 0], [3, 1], [1, 1]]
-    )
+    np.testing.assert_array_equal(where, [[0, 0], [1, 0], [3, 0], [3, 1], [1, 1]])
+    np.testing.assert_array_equal(slots[where[:, 0], where[:, 1]], np.array(rows) % 125)
 
 
 def test_a_seed_outside_the_batch_cannot_be_traced() -> None:
