@@ -98,21 +98,29 @@ def step_noise(
     return world.noise_from_uniform(uniform[:n_world], n_blocks), uniform[n_world:]
 
 
-def replay_draws(
+def seed_draws(
     key: jax.Array, n_blocks: int, steps: int, dtype: str, max_height: int | None = None
-) -> dict[str, np.ndarray]:
-    """Every draw seed `key` makes in `steps` steps, as host arrays for `reference.run`
-    (the true model is [H, 7], H = `max_height`, default N)."""
+) -> dict[str, jax.Array]:
+    """Every draw seed `key` makes in `steps` steps (the true model is [H, 7], H =
+    `max_height`, default N); pure, so it can be vmapped over seeds."""
     n_heights = n_blocks if max_height is None else max_height
     key_model, key_steps = split_seed_key(key)
     noise, select_noise = jax.vmap(
         lambda t: step_noise(step_key(key_steps, t), n_blocks, dtype, max_height)
     )(jnp.arange(steps))
-    draws = {f"{name}_noise": np.asarray(value) for name, value in noise._asdict().items()}
+    draws = {f"{name}_noise": value for name, value in noise._asdict().items()}
     return draws | {
-        "select_noise": np.asarray(select_noise),
-        "true_model": np.asarray(world.sample_true_model(key_model, n_heights, dtype)),
+        "select_noise": select_noise,
+        "true_model": world.sample_true_model(key_model, n_heights, dtype),
     }
+
+
+def replay_draws(
+    key: jax.Array, n_blocks: int, steps: int, dtype: str, max_height: int | None = None
+) -> dict[str, np.ndarray]:
+    """`seed_draws` as host arrays, for `reference.run`."""
+    draws = seed_draws(key, n_blocks, steps, dtype, max_height)
+    return {name: np.asarray(value) for name, value in draws.items()}
 
 
 def evaluate(agent: AgentState, true_model: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:

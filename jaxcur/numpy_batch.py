@@ -20,16 +20,14 @@ from __future__ import annotations
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from jaxcur import world
-from jaxcur.config import N_ACTIONS, TIE_TOLERANCE, AgentConfig
-from jaxcur.experiment import seed_keys, split_seed_key, step_key, step_noise
+from jaxcur.config import N_ACTIONS, TIE_TOLERANCE, AgentConfig, WorldConfig
+from jaxcur.experiment import seed_draws, seed_keys
+from jaxcur.reference import INPUTS  # x_a = onehot(a, 6) ++ [1], as rows
+from jaxcur.world import FEATURE_DIM
 
 METHODS = ("random", "optimistic", "curiosity")
-FEATURES = N_ACTIONS + 1  # x_a = onehot(a, 6) ++ [1]
-INPUTS = np.concatenate([np.eye(N_ACTIONS), np.ones((N_ACTIONS, 1))], axis=1)  # x_a as rows
 
 
 def stacked_draws(
@@ -37,20 +35,9 @@ def stacked_draws(
 ) -> dict[str, np.ndarray]:
     """Every draw of seeds 0..seeds-1 of `base_seed`, as `experiment.replay_draws` gives
     one seed's, stacked on a leading seeds axis (vmapped over the seed keys)."""
-
-    def one_seed(key: jax.Array) -> dict[str, jax.Array]:
-        key_model, key_steps = split_seed_key(key)
-        noise, select_noise = jax.vmap(
-            lambda t: step_noise(step_key(key_steps, t), n_blocks, dtype)
-        )(jnp.arange(steps))
-        named = {f"{name}_noise": value for name, value in noise._asdict().items()}
-        return named | {
-            "select_noise": select_noise,
-            "true_model": world.sample_true_model(key_model, n_blocks, dtype),
-        }
-
     with jax.enable_x64(dtype == "float64"):
-        stacked = jax.vmap(one_seed)(seed_keys(base_seed, seeds))
+        keys = seed_keys(base_seed, seeds)
+        stacked = jax.vmap(lambda key: seed_draws(key, n_blocks, steps, dtype))(keys)
         return {name: np.asarray(value) for name, value in stacked.items()}
 
 
@@ -149,8 +136,8 @@ def run(
     stack = np.tile(blocks, (seeds, 1))
     height = np.ones((seeds, n_blocks), np.int64)
     # the learner (SPEC §2): A^-1 and b per height, the transition model and its counts
-    a_inv = np.tile(np.eye(FEATURES) / agent.alpha, (seeds, n, 1, 1))
-    b = np.zeros((seeds, n, FEATURES))
+    a_inv = np.tile(np.eye(FEATURE_DIM) / agent.alpha, (seeds, n, 1, 1))
+    b = np.zeros((seeds, n, FEATURE_DIM))
     probs = np.full((seeds, n + 1, N_ACTIONS, n + 1), 1.0 / (n + 1))
     counts = np.zeros((seeds, n + 1, N_ACTIONS), np.int64)
     policy = np.zeros((seeds, n + 1), np.int64)
@@ -158,7 +145,7 @@ def run(
     if method == "curiosity" and observed:
         prior = 2.0 / agent.alpha  # x^T A^-1 x at the prior, for every pair
         reward[:, :n] = np.sqrt(prior) - np.sqrt(prior / (1.0 + prior))
-    w = np.zeros((seeds, n, FEATURES))  # w_s = A_s^-1 b_s, recomputed where A_s changes
+    w = np.zeros((seeds, n, FEATURE_DIM))  # w_s = A_s^-1 b_s, recomputed where A_s changes
     margin_target = np.clip(true_model @ INPUTS.T, -1.0, 1.0)  # [seeds, H, 6]
 
     def scores() -> tuple[np.ndarray, np.ndarray]:
@@ -247,7 +234,7 @@ def run(
 def rate(seeds: int, steps: int, method: str = "curiosity") -> float:
     """Seed-steps per second of `run` with the default agent and world, on draws built
     beforehand (untimed) in float32, the benchmark's dtype."""
-    n_blocks = 8
+    n_blocks = WorldConfig().n_blocks
     draws = stacked_draws(0, seeds, n_blocks, steps, "float32")
     start = time.perf_counter()
     run(draws, method, AgentConfig(), n_blocks)
