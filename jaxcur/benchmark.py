@@ -130,14 +130,15 @@ def job_run(args: list[str], run_dir: Path, cache: Path) -> dict[str, float]:
     command = [sys.executable, "-m", "jaxcur.apps.fig5", *args, "progress=false"]
     command += [f"hydra.run.dir={run_dir}", f"compile_cache={cache}"]
     start = time.perf_counter()
-    child = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    output = child.stdout.read() if child.stdout is not None else b""
-    _, status, usage = os.wait4(child.pid, 0)
-    wall = time.perf_counter() - start
-    child.returncode = os.waitstatus_to_exitcode(status)
-    if child.returncode != 0:
+    with subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT) as child:
+        assert child.stdout is not None
+        output = child.stdout.read()
+        _, status, usage = os.wait4(child.pid, 0)  # reaps the child, with its own rusage
+        wall = time.perf_counter() - start
+        child.returncode = code = os.waitstatus_to_exitcode(status)  # so Popen waits no more
+    if code != 0:
         tail = output.decode(errors="replace")[-2000:]
-        raise RuntimeError(f"the job {' '.join(command)} failed ({child.returncode}):\n{tail}")
+        raise RuntimeError(f"the job {' '.join(command)} failed ({code}):\n{tail}")
     return {"wall_s": wall, "peak_rss_mb": usage.ru_maxrss / 1024}
 
 
