@@ -19,13 +19,16 @@ from jax.sharding import Mesh
 from jax.sharding import PartitionSpec as P
 from tqdm.auto import tqdm
 
-from jaxcur import metrics, numerics, rls, world
+from jaxcur import lowering, metrics, numerics, rls, world
 from jaxcur.agent import AgentState, Tables, make_agent, tables
 from jaxcur.config import CURVE_METRICS, N_ACTIONS, AgentParams, ExperimentConfig, agent_params
 from jaxcur.devices import seed_devices
 from jaxcur.world import WorldNoise, WorldState
 
 SEED_GROUP = 128  # seeds a device advances together (see `batched`)
+
+# The engine's draws compile unrolled on CPU: the same bits, compiled in half the time.
+lowering.unroll_threefry()
 
 
 class Carry(NamedTuple):

@@ -19,7 +19,7 @@ import sys
 import tempfile
 import time
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from importlib import metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -81,11 +81,25 @@ def write_json(path: str | os.PathLike, data: Any) -> None:
     write_atomic(path, lambda tmp: tmp.write_text(json.dumps(data, indent=2, default=str) + "\n"))
 
 
-def metrics_frame(method: str, result: BatchResult) -> pd.DataFrame:
-    """One row per (seed, step) of one method, steps counted from 1 (SPEC §3)."""
+def method_column(method: str, n_rows: int, methods: Sequence[str] | None = None) -> pd.Categorical:
+    """`n_rows` rows of `method`, a categorical over `methods` (default: only `method`), so
+    frames of several methods concatenate into one categorical column; built from codes,
+    not from a list of strings (a million rows in milliseconds rather than seconds)."""
+    categories = list(methods) if methods is not None else [method]
+    if method not in categories:
+        raise ValueError(f"method {method!r} is not one of the job's methods {categories}")
+    codes = np.full(n_rows, categories.index(method), np.int32)  # pandas narrows it
+    return pd.Categorical.from_codes(codes, categories=categories)
+
+
+def metrics_frame(
+    method: str, result: BatchResult, methods: Sequence[str] | None = None
+) -> pd.DataFrame:
+    """One row per (seed, step) of one method, steps counted from 1 (SPEC §3); `method` is a
+    categorical over `methods` (`method_column`)."""
     seeds, steps = result.records.state.shape
     keys = (
-        pd.Categorical([method] * (seeds * steps)),
+        method_column(method, seeds * steps, methods),
         np.repeat(np.arange(seeds, dtype=np.int32), steps),
         np.tile(np.arange(1, steps + 1, dtype=np.int32), seeds),
     )
@@ -121,7 +135,9 @@ def curves_frame(method: str, result: BatchResult) -> pd.DataFrame:
     return frame
 
 
-def tables_frame(method: str, seed_ids: list[int], result: BatchResult) -> pd.DataFrame:
+def tables_frame(
+    method: str, seed_ids: list[int], result: BatchResult, methods: Sequence[str] | None = None
+) -> pd.DataFrame:
     """Long table of the traced seeds' expected LP, P(stable) and the reward the agent plans
     on, per (step from 0, height, action).
 
@@ -135,7 +151,7 @@ def tables_frame(method: str, seed_ids: list[int], result: BatchResult) -> pd.Da
     seeds, steps, heights, actions = progress.shape
     grid = np.indices((seeds, steps, heights, actions)).reshape(4, -1)
     keys = (
-        pd.Categorical([method] * grid.shape[1]),
+        method_column(method, grid.shape[1], methods),
         np.asarray(seed_ids, np.int32)[grid[0]],
         grid[1].astype(np.int32),
     )

@@ -19,17 +19,27 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable, Sequence
-from typing import NamedTuple, cast
+from typing import TYPE_CHECKING, NamedTuple, cast
 
 import numpy as np
 import pandas as pd
-from scipy import stats as scipy_stats
+
+if TYPE_CHECKING:
+    from types import ModuleType
 
 CONFIDENCE = 0.95
 Z_95 = 1.959963984540054  # two-sided 95% normal quantile
 RESAMPLES = 2000  # bootstrap resamples (rliable's figures use 2000 for curves)
 BATCH_ELEMENTS = 20_000_000  # resampled values held at once (~160 MB of float64)
 trapezoid = np.trapezoid
+
+
+def _scipy_stats() -> ModuleType:
+    """scipy.stats, imported on first use: it takes about 2 s to import, and the main job
+    (jaxcur-fig5) only draws normal intervals, which need none of it."""
+    from scipy import stats
+
+    return stats
 
 
 class Interval(NamedTuple):
@@ -47,7 +57,7 @@ def mean(values: np.ndarray, axis: int = -1) -> np.ndarray:
 def iqm(values: np.ndarray, axis: int = -1) -> np.ndarray:
     """Interquartile mean: the mean of the middle 50% of the values (25% trimmed each side;
     `scipy.stats.trim_mean`, as rliable's `aggregate_iqm`)."""
-    return scipy_stats.trim_mean(values, 0.25, axis=axis)
+    return _scipy_stats().trim_mean(values, 0.25, axis=axis)
 
 
 STATISTICS: dict[str, Callable[..., np.ndarray]] = {"mean": mean, "iqm": iqm}
@@ -110,6 +120,7 @@ def bootstrap(
     if all(sample.shape[0] < 2 for sample in samples):
         nan = np.full_like(point, np.nan, dtype=np.float64)
         return Interval(point, nan, nan.copy())
+    scipy_stats = _scipy_stats()
     with warnings.catch_warnings():
         # a constant statistic (step 0, where every seed starts alike) has a zero-width
         # interval; scipy warns about it, and it is right
@@ -157,7 +168,7 @@ def _p_lower(x: np.ndarray, y: np.ndarray, axis: int = -1) -> np.ndarray:
     """P(X < Y) + P(X = Y)/2 over all pairs of entries along `axis` (Mann-Whitney U / nm)."""
     x, y = np.moveaxis(x, axis, -1), np.moveaxis(y, axis, -1)
     n, m = x.shape[-1], y.shape[-1]
-    ranks = scipy_stats.rankdata(np.concatenate([x, y], axis=-1), axis=-1)
+    ranks = _scipy_stats().rankdata(np.concatenate([x, y], axis=-1), axis=-1)
     u_y = ranks[..., n:].sum(axis=-1) - m * (m + 1) / 2  # pairs with y > x, ties count 1/2
     return u_y / (n * m)
 

@@ -84,3 +84,18 @@ def test_fig5_draws_a_one_seed_curve_without_a_band():
         (line,) = ax.get_lines()  # the mean is drawn
         np.testing.assert_allclose(line.get_ydata(), curves[f"{metric}_mean"])
         assert all(len(band.get_paths()) == 0 for band in ax.collections)  # no band filled
+
+
+def test_method_column_is_a_categorical_over_the_jobs_methods():
+    from jaxcur.results import method_column
+
+    methods = ["random", "optimistic", "curiosity"]
+    parts = [pd.Series(method_column(m, 3, methods)) for m in methods]
+    column = pd.concat(parts, ignore_index=True)
+    assert isinstance(column.dtype, pd.CategoricalDtype)
+    assert list(column.cat.categories) == methods
+    assert column.tolist() == ["random"] * 3 + ["optimistic"] * 3 + ["curiosity"] * 3
+    alone = method_column("kl", 2)
+    assert list(alone.categories) == ["kl"] and alone.tolist() == ["kl", "kl"]
+    with pytest.raises(ValueError, match="'kl' is not one of the job's methods"):
+        method_column("kl", 2, methods)

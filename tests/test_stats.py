@@ -170,3 +170,16 @@ def test_stage_bands_and_stage_shares_agree() -> None:
     keep[[0, 5]] = True
     picked = stats.stage_bands(states, 3, keep=keep, resamples=200)
     assert picked[0].point.shape == (2,)
+
+
+def test_the_main_job_does_not_import_scipy_stats() -> None:
+    """scipy.stats takes seconds to import; the main job's normal intervals need none of it,
+    so only the bootstrap and its kin load it (`stats._scipy_stats`)."""
+    import subprocess
+    import sys
+
+    code = "import sys, jaxcur.apps.fig5; print('scipy.stats' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+    interval = stats.bootstrap([np.arange(10.0)], stats.iqm, resamples=50)
+    assert interval.lo <= interval.point <= interval.hi

@@ -130,10 +130,12 @@ def run(
         log.info("%s: %d seeds x %d steps", method, config.seeds, config.steps)
         # the traced seeds' tables come from the same program as everyone's records
         result = run_batch(config, method, progress=progress, trace=config.trace_seeds)
-        frames.append(results.metrics_frame(method, result))
+        frames.append(results.metrics_frame(method, result, config.methods))
         curves.append(results.curves_frame(method, result))
         if config.trace_seeds:
-            traces.append(results.tables_frame(method, list(config.trace_seeds), result))
+            traces.append(
+                results.tables_frame(method, list(config.trace_seeds), result, config.methods)
+            )
         final = curves[-1].iloc[-1]
         log.info(
             "%s: distance at step %d = %.3f [%.3f, %.3f]",
@@ -144,13 +146,11 @@ def run(
             final["distance_hi"],
         )
     metrics = pd.concat(frames, ignore_index=True)
-    metrics["method"] = pd.Categorical(metrics["method"], categories=list(config.methods))
     curve_table = pd.concat(curves, ignore_index=True)
     writer.write("metrics.parquet", lambda tmp: metrics.to_parquet(tmp))
     writer.write("curves.csv", lambda tmp: curve_table.to_csv(tmp, index=False))
     if traces:
         trace = pd.concat(traces, ignore_index=True)
-        trace["method"] = pd.Categorical(trace["method"], categories=list(config.methods))
         writer.write("trace.parquet", lambda tmp: trace.to_parquet(tmp))
     plots.save_png(plots.fig5(curve_table), writer.path("fig5.png"))
     results.finish_run(writer, config, started, overrides=overrides or [])
