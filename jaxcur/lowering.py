@@ -4,7 +4,7 @@ JAX lowers its Threefry-2x32 hash (the generator behind every `jax.random` draw)
 loop of 5 iterations on CPU, and unrolled everywhere else. The engine draws in several small
 calls per program (the seed keys, the true models, every step's noise), and on XLA:CPU each
 rolled loop is a `while` with its own kernels: measured on this 2-core machine, the `init`
-program of one method compiled in 3.1-4.0 s rolled and 1.3-1.8 s unrolled, with the
+program of one method compiled in 2.8-4.0 s rolled and 1.3-1.8 s unrolled, with the
 program's run time unchanged (docs/performance.md). The hash is integer arithmetic, so the
 draws are the same bits either way (tests/test_lowering.py checks them against a NumPy
 Threefry and against a process that keeps JAX's default).
