@@ -16,7 +16,7 @@ contiguous vector that XLA vectorizes, instead of a strided slice of a batch-maj
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -33,32 +33,47 @@ class Plan(NamedTuple):
 
 
 def solve_dominant(m: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
-    """Solves m x = b by Gaussian elimination without pivoting, unrolled entry by entry.
+    """Solves m x = b by Gaussian elimination without pivoting.
 
     Exact for any m whose rows are strictly diagonally dominant, as I - gamma C_pi is for
     a substochastic C_pi and gamma < 1; no pivoting is then needed for stability.
+
+    Two rolled loops over the pivots (`fori_loop`), each step on whole arrays with the
+    entries it must not touch masked: every entry sees the same operations in the same
+    order as entry-by-entry elimination (`a_ij - (a_ik / a_kk) a_kj`, then back-substitution
+    `(b_i - sum_(j>i) a_ij x_j) / a_ii` in increasing j), so the bits are those of the
+    unrolled form (tests/test_lspi.py), while XLA compiles a handful of kernels instead of
+    one per entry (docs/performance.md).
 
     Args:
       m: [n, n, *batch].
       b: [n, *batch].
     """
     n = m.shape[0]
-    a = [[m[i, j] for j in range(n)] for i in range(n)]
-    rhs = [b[i] for i in range(n)]
-    for k in range(n):
-        inv_pivot = 1.0 / a[k][k]
-        for i in range(k + 1, n):
-            factor = a[i][k] * inv_pivot
-            for j in range(k + 1, n):
-                a[i][j] = a[i][j] - factor * a[k][j]
-            rhs[i] = rhs[i] - factor * rhs[k]
-    x: list[Any] = [None] * n
-    for i in reversed(range(n)):
-        total = rhs[i]
-        for j in range(i + 1, n):
-            total = total - a[i][j] * x[j]
-        x[i] = total / a[i][i]
-    return jnp.stack(x)
+    index = jnp.arange(n).reshape((n,) + (1,) * (b.ndim - 1))  # broadcasts against b
+
+    def eliminate(k: jnp.ndarray, carry: tuple) -> tuple:
+        m, b = carry
+        row = jax.lax.dynamic_index_in_dim(m, k, 0, keepdims=False)  # a_k., [n, *batch]
+        inv_pivot = 1.0 / jax.lax.dynamic_index_in_dim(row, k, 0, keepdims=False)
+        factor = jax.lax.dynamic_index_in_dim(m, k, 1, keepdims=False) * inv_pivot
+        below = index > k
+        m = jnp.where(below[:, None] & below[None, :], m - factor[:, None] * row[None, :], m)
+        b_k = jax.lax.dynamic_index_in_dim(b, k, 0, keepdims=False)
+        return m, jnp.where(below, b - factor * b_k, b)
+
+    m, b = jax.lax.fori_loop(0, n, eliminate, (m, b))
+
+    def substitute(r: jnp.ndarray, x: jnp.ndarray) -> jnp.ndarray:
+        i = n - 1 - r
+        row = jax.lax.dynamic_index_in_dim(m, i, 0, keepdims=False)
+        total = jax.lax.dynamic_index_in_dim(b, i, 0, keepdims=False)
+        for j in range(1, n):  # j <= i leaves the total as it is
+            total = jnp.where(j > i, total - row[j] * x[j], total)
+        x_i = total / jax.lax.dynamic_index_in_dim(row, i, 0, keepdims=False)
+        return jnp.where(index == i, x_i, x)
+
+    return jax.lax.fori_loop(0, n, substitute, jnp.zeros_like(b))
 
 
 def select_actions(table: jnp.ndarray, policy: jnp.ndarray) -> jnp.ndarray:

@@ -90,6 +90,43 @@ def test_solve_dominant_general_dominant_rows(maybe_jit, seed):
     np.testing.assert_allclose(x, np.linalg.solve(m, b), rtol=1e-10, atol=1e-12)
 
 
+def eliminate_entry_by_entry(m: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
+    """Gaussian elimination unrolled entry by entry (the engine's form before 2026-12-17)."""
+    n = m.shape[0]
+    a = [[m[i, j] for j in range(n)] for i in range(n)]
+    rhs = [b[i] for i in range(n)]
+    for k in range(n):
+        inv_pivot = 1.0 / a[k][k]
+        for i in range(k + 1, n):
+            factor = a[i][k] * inv_pivot
+            for j in range(k + 1, n):
+                a[i][j] = a[i][j] - factor * a[k][j]
+            rhs[i] = rhs[i] - factor * rhs[k]
+    x: list = [None] * n
+    for i in reversed(range(n)):
+        total = rhs[i]
+        for j in range(i + 1, n):
+            total = total - a[i][j] * x[j]
+        x[i] = total / a[i][i]
+    return jnp.stack(x)
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+@pytest.mark.parametrize(("n", "batch"), [(1, ()), (3, (250,)), (8, ()), (8, (128,)), (9, (5,))])
+def test_solve_dominant_has_the_bits_of_entry_by_entry_elimination(dtype, n, batch):
+    """The rolled loops do each entry's operations in the unrolled form's order, so the
+    compiled solves agree bit for bit (the planner's results did not change with it)."""
+    rng = np.random.default_rng(n)
+    p = rng.uniform(0, 1, (n, n, *batch))
+    p *= rng.uniform(0.2, 1.0, (n, 1, *batch)) / p.sum(axis=1, keepdims=True)
+    with jax.enable_x64(dtype == "float64"):
+        m = jnp.asarray(np.eye(n).reshape((n, n) + (1,) * len(batch)) - 0.95 * p, dtype)
+        b = jnp.asarray(rng.normal(size=(n, *batch)), dtype)
+        rolled = np.asarray(jax.jit(lspi.solve_dominant)(m, b))
+        unrolled = np.asarray(jax.jit(eliminate_entry_by_entry)(m, b))
+    np.testing.assert_array_equal(rolled, unrolled)
+
+
 @pytest.mark.parametrize("gamma", [0.0, 0.5, 0.99])
 @pytest.mark.parametrize("seed", [0, 1])
 def test_evaluate_is_the_general_lstdq_fixed_point(maybe_jit, gamma, seed):
