@@ -69,7 +69,7 @@ def trace_frame(log: pd.DataFrame, seed: int) -> pd.DataFrame:
     n_steps, n_pairs = len(log), len(HEIGHTS) * len(ACTIONS)
     return pd.DataFrame(
         {
-            "method": pd.Categorical([METHOD] * (n_steps * n_pairs)),
+            "method": results.method_column(METHOD, n_steps * n_pairs),
             "seed": np.full(n_steps * n_pairs, seed, np.int32),
             "step": np.repeat(log["step"].to_numpy(np.int32), n_pairs),
             "height": np.tile(np.repeat(np.asarray(HEIGHTS, np.int32), len(ACTIONS)), n_steps),
