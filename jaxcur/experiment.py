@@ -27,7 +27,7 @@ from jaxcur.world import WorldNoise, WorldState
 
 SEED_GROUP = 128  # seeds a device advances together (see `batched`)
 
-# The engine's draws compile unrolled on CPU: the same bits, compiled in half the time.
+# The engine's draws compile unrolled on CPU: the same bits; `init` compiles in half the time.
 lowering.unroll_threefry()
 
 

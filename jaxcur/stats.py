@@ -19,13 +19,11 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, NamedTuple, cast
+from types import ModuleType
+from typing import NamedTuple, cast
 
 import numpy as np
 import pandas as pd
-
-if TYPE_CHECKING:
-    from types import ModuleType
 
 CONFIDENCE = 0.95
 Z_95 = 1.959963984540054  # two-sided 95% normal quantile
