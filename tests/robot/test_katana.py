@@ -1,13 +1,12 @@
-"""The Katana adapter: frames, primitives against a fake KNI, and real ctypes marshalling."""
+"""The Katana adapter: frames, primitives and safe stops against a fake KNI, and real
+ctypes marshalling through a stub library (tests/robot/kni_stub.py)."""
 
 from __future__ import annotations
 
 import ctypes
 import dataclasses
+import gc
 import math
-import shutil
-import subprocess
-import textwrap
 
 import numpy as np
 import pytest
@@ -16,6 +15,7 @@ from jaxcur.config import ConfigError, from_mapping
 from jaxcur.robot.backends.katana import (
     SIGNATURES,
     BasePose,
+    DirectKNI,
     KatanaArm,
     KatanaConfig,
     TPos,
@@ -24,6 +24,7 @@ from jaxcur.robot.backends.katana import (
     table_to_arm,
 )
 from jaxcur.robot.seams import Arm, ArmError, Workspace, WorkspaceError
+from tests.robot import kni_stub
 
 OPEN, CLOSED = 30770, 12240
 
@@ -32,26 +33,32 @@ class FakeKNI:
     """The functions of libkni_wrapper with the same names and arguments, in Python.
 
     Records every call; `fail[name] = code` makes the next call of `name` return `code`.
-    The gripper encoder moves `step` counts per `getEncoder` towards its target: closed,
-    or `block_at` when a block sits between the fingers.
+    The gripper encoder moves `step` counts per `getEncoder` towards its target: closed
+    (`closed`), or `block_at` when a block sits between the fingers. `moves` false makes
+    the moves return success without moving (the pose stays).
     """
 
-    def __init__(self, block_at: int | None = 20000, step: int = 4000) -> None:
+    def __init__(self, block_at: int | None = None, step: int = 4000) -> None:
         self.calls: list[tuple[str, tuple]] = []
         self.fail: dict[str, int] = {}
         self.pose = (300.0, 0.0, 300.0, math.pi / 2, math.pi, 0.0)
-        self.encoder = OPEN
-        self.target = OPEN
+        self.open, self.closed = OPEN, CLOSED
+        self.encoder = 20000
+        self.target = 20000
         self.block_at = block_at
         self.step = step
         self.motors = 6
+        self.moving = True
+        self.gripper_present = True
+        self.axes = {axis: 1000 * axis for axis in range(1, 6)}
+        self.refuse_psi: float | None = None  # moveToPos fails (no IK) for psi above it
 
     def _status(self, name: str, *args: object) -> int:
         self.calls.append((name, args))
         return self.fail.pop(name, 1)
 
     def initKatana(self, config_file, ip_address):  # noqa: N802
-        return self._status("initKatana", config_file, ip_address)
+        return self._status("initKatana", config_file.value, ip_address.value)
 
     def calibrate(self, axis):
         return self._status("calibrate", axis)
@@ -63,18 +70,22 @@ class FakeKNI:
         return self._status("allMotorsOff")
 
     def openGripper(self):  # noqa: N802
-        self.target = OPEN
+        if self.gripper_present:
+            self.target = self.open
         return self._status("openGripper")
 
     def closeGripper(self):  # noqa: N802
-        self.target = CLOSED if self.block_at is None else self.block_at
+        if self.gripper_present:
+            self.target = self.closed if self.block_at is None else self.block_at
         return self._status("closeGripper")
 
     def _move(self, name, pos, velocity, acceleration):
         p = pos.contents
         values = (p.X, p.Y, p.Z, p.phi, p.theta, p.psi)
         status = self._status(name, values, velocity, acceleration)
-        if status == 1:
+        if name == "moveToPos" and self.refuse_psi is not None and p.psi > self.refuse_psi:
+            return -1
+        if status == 1 and self.moving:
             self.pose = values
         return status
 
@@ -90,14 +101,29 @@ class FakeKNI:
         return self._status("getPosition")
 
     def getEncoder(self, axis, value):  # noqa: N802
-        delta = self.target - self.encoder
-        self.encoder += max(-self.step, min(self.step, delta))
-        value.contents.value = self.encoder
+        if axis == 6:
+            delta = self.target - self.encoder
+            self.encoder += max(-self.step, min(self.step, delta))
+            value.contents.value = self.encoder
+        else:
+            value.contents.value = self.axes[axis]
         return self._status("getEncoder", axis)
 
     def getNumberOfMotors(self):  # noqa: N802
         self.calls.append(("getNumberOfMotors", ()))
         return self.motors
+
+    def unblock(self):
+        return self._status("unblock")
+
+    def setCollisionDetection(self, axis, state):  # noqa: N802
+        return self._status("setCollisionDetection", axis, state)
+
+    def setPositionCollisionLimit(self, axis, limit):  # noqa: N802
+        return self._status("setPositionCollisionLimit", axis, limit)
+
+    def setVelocityCollisionLimit(self, axis, limit):  # noqa: N802
+        return self._status("setVelocityCollisionLimit", axis, limit)
 
     def names(self) -> list[str]:
         """The call names, polls of the gripper encoder and position left out."""
@@ -107,13 +133,17 @@ class FakeKNI:
         return [(n, *a) for n, a in self.calls if n in ("moveToPos", "moveToPosLin")]
 
 
+CONNECT = ["initKatana", "getNumberOfMotors", "calibrate"]
+GRIPPER_CHECK = ["openGripper", "closeGripper", "openGripper"]
+
+
 def _config(**changes) -> KatanaConfig:
     return dataclasses.replace(KatanaConfig(), **changes)
 
 
 def _arm(fake: FakeKNI | None = None, **changes) -> tuple[KatanaArm, FakeKNI]:
     fake = fake or FakeKNI()
-    arm = KatanaArm(_config(**changes), lib=fake, sleep=lambda s: None)
+    arm = KatanaArm(_config(**changes), DirectKNI(fake), sleep=lambda s: None)
     return arm, fake
 
 
@@ -194,23 +224,14 @@ def test_katana_arm_is_an_arm():
     assert isinstance(arm, Arm)
 
 
-def test_connect_initialises_calibrates_and_opens():
+def test_connect_initialises_calibrates_and_checks_the_gripper():
     arm, fake = _arm(ip_address="10.0.0.7", config_file="/opt/kni/katana6M180.cfg")
     arm.connect()
-    assert fake.names() == ["initKatana", "calibrate", "getNumberOfMotors", "openGripper"]
+    assert fake.names() == CONNECT + GRIPPER_CHECK
     assert fake.calls[0] == ("initKatana", (b"/opt/kni/katana6M180.cfg", b"10.0.0.7"))
-    assert fake.calls[1] == ("calibrate", (0,))
+    assert ("calibrate", (0,)) in fake.calls
+    assert fake.encoder == OPEN
     assert arm.position()[:3] == pytest.approx((0.3, 0.0, 0.3))
-    arm.close()
-    assert fake.names()[-1] == "allMotorsOff"
-    arm.close()  # idempotent
-    assert fake.names().count("allMotorsOff") == 1
-
-
-def test_connect_without_calibration_switches_the_motors_on():
-    arm, fake = _arm(calibrate=False)
-    arm.connect()
-    assert fake.names()[:2] == ["initKatana", "allMotorsOn"]
 
 
 def test_pick_and_place_sends_the_right_millimetres_and_angles():
@@ -218,6 +239,7 @@ def test_pick_and_place_sends_the_right_millimetres_and_angles():
     with arm:
         arm.reach(0.1, 0.2, 0.1, 0.3)
         arm.move_down(0.0125)
+        fake.block_at = 20000
         assert arm.grasp() is True
         arm.move_up(0.1)
         arm.reach(-0.05, 0.1, 0.1, -0.4)
@@ -225,11 +247,10 @@ def test_pick_and_place_sends_the_right_millimetres_and_angles():
         arm.release()
         arm.move_up(0.1)
         arm.move_out_of_view()
-    assert fake.names() == [
-        "initKatana", "calibrate", "getNumberOfMotors", "openGripper",
+    assert fake.names() == CONNECT + GRIPPER_CHECK + [
         "moveToPos", "moveToPosLin", "closeGripper", "moveToPosLin",
         "moveToPos", "moveToPosLin", "openGripper", "moveToPosLin",
-        "moveToPosLin", "moveToPos", "allMotorsOff",
+        "moveToPosLin", "moveToPos",
     ]  # fmt: skip
     expected = [
         ("moveToPos", (0.1, 0.2, 0.1, 0.3)),
@@ -255,6 +276,14 @@ def test_pick_and_place_sends_the_right_millimetres_and_angles():
     assert moves[1][1][2] == pytest.approx(12.5)
 
 
+def test_every_move_reads_the_pose_back():
+    arm, fake = _arm()
+    arm.connect()
+    n = len(fake.calls)
+    arm.reach(0.1, 0.2, 0.1, 0.3)
+    assert [name for name, _ in fake.calls[n:]] == ["moveToPos", "getPosition"]
+
+
 def test_primitives_use_the_base_pose():
     base = BasePose(x=0.0, y=-0.4, z=-0.01, yaw=math.pi / 2)
     arm, fake = _arm(base=base)
@@ -265,7 +294,7 @@ def test_primitives_use_the_base_pose():
 
 
 def test_grasp_reports_an_empty_gripper():
-    arm, fake = _arm(FakeKNI(block_at=None))
+    arm, fake = _arm()
     arm.connect()
     arm.reach(0.0, 0.0, 0.05, 0.0)
     assert arm.grasp() is False
@@ -273,7 +302,7 @@ def test_grasp_reports_an_empty_gripper():
 
 
 def test_grasp_waits_for_a_slow_start():
-    fake = FakeKNI(block_at=None)
+    fake = FakeKNI()
     arm, _ = _arm(fake)
     arm.connect()
     arm.reach(0.0, 0.0, 0.05, 0.0)
@@ -290,9 +319,10 @@ def test_grasp_waits_for_a_slow_start():
 
 
 def test_a_gripper_that_never_stops_raises():
-    arm, fake = _arm(FakeKNI(block_at=None, step=100), gripper_timeout_s=0.5)
-    fake.encoder = fake.target = OPEN
+    arm, fake = _arm()
     arm.connect()
+    fake.step = 100
+    arm.config = dataclasses.replace(arm.config, gripper_timeout_s=0.5)
     with pytest.raises(ArmError, match=r"gripper \(axis 6\) was still moving"):
         arm.grasp()
 
@@ -332,9 +362,19 @@ def test_failed_status_raises_arm_error_naming_the_call():
     assert "KNI moveToPosLin(X=100.000, Y=200.000, Z=20.000" in message
     assert "velocity=50, acceleration=1" in message
     assert "status -1 (ERR_FAILED)" in message
-    fake.fail["closeGripper"] = -10
-    with pytest.raises(ArmError, match=r"closeGripper\(\) failed with status -10 "):
+    assert fake.moves()[-1][0] == "moveToPosLin"  # a linear move is not retried
+    assert [n for n, *_ in fake.moves()].count("moveToPosLin") == 1
+    fake.fail["closeGripper"] = -1
+    with pytest.raises(ArmError, match=r"closeGripper\(\) failed with status -1 "):
         arm.grasp()
+
+
+def test_a_status_the_wrapper_never_returns_is_named_as_such():
+    arm, fake = _arm()
+    arm.connect()
+    fake.fail["openGripper"] = -10
+    with pytest.raises(ArmError, match=r"status -10 \(not a kni_wrapper status"):
+        arm.release()
 
 
 def test_failed_init_names_the_address():
@@ -351,6 +391,7 @@ def test_too_few_motors_for_the_gripper_axis():
     arm, _ = _arm(fake)
     with pytest.raises(ArmError, match="gripper_axis=6"):
         arm.connect()
+    assert fake.moves() == []
 
 
 def test_primitives_need_a_connection():
@@ -360,6 +401,155 @@ def test_primitives_need_a_connection():
     with pytest.raises(ArmError, match="not connected"):
         arm.grasp()
     assert fake.calls == []
+
+
+# --- issue case 2: leaving the adapter never drops the arm -----------------------------
+
+
+def test_an_error_in_a_with_block_leaves_the_motors_on():
+    arm, fake = _arm()
+    with pytest.raises(WorkspaceError), arm:
+        arm.reach(0.5, 0.0, 0.1, 0.0)
+    assert "allMotorsOff" not in fake.names()
+    with pytest.raises(ArmError, match="not connected"):
+        arm.reach(0.0, 0.0, 0.1, 0.0)  # closed all the same
+
+
+def test_close_leaves_the_motors_on():
+    arm, fake = _arm()
+    arm.connect()
+    arm.close()
+    arm.close()  # idempotent
+    assert "allMotorsOff" not in fake.names()
+
+
+def test_shutdown_parks_then_switches_the_motors_off():
+    arm, fake = _arm()
+    arm.connect()
+    arm.reach(0.1, 0.1, 0.05, 0.0)
+    arm.shutdown()
+    names = fake.names()
+    assert names[-3:] == ["moveToPosLin", "moveToPos", "allMotorsOff"]
+    assert fake.moves()[-1][1] == pytest.approx(table_to_arm(0.0, -0.35, 0.35, 0.0, BasePose()))
+
+
+def test_shutdown_keeps_the_motors_on_when_parking_fails():
+    arm, fake = _arm()
+    arm.connect()
+    arm.reach(0.1, 0.1, 0.05, 0.0)
+    fake.fail["moveToPos"] = -1
+    fake.refuse_psi = -10.0  # the retry at yaw + pi fails too
+    with pytest.raises(ArmError, match="at yaw and at yaw \\+ pi"):
+        arm.shutdown()
+    assert "allMotorsOff" not in fake.names()
+
+
+def test_emergency_stop_switches_the_motors_off_at_once():
+    arm, fake = _arm()
+    arm.connect()
+    n = len(fake.moves())
+    arm.emergency_stop()
+    assert fake.names()[-1] == "allMotorsOff"
+    assert len(fake.moves()) == n
+
+
+# --- issue case 3: honest grasps ---------------------------------------------------------
+
+
+def test_a_gripper_that_never_moves_is_refused_before_the_first_move():
+    fake = FakeKNI()
+    fake.gripper_present = False  # `isPresent: NO`: the calls succeed, nothing moves
+    arm, _ = _arm(fake)
+    with pytest.raises(ArmError, match=r"did not move on closeGripper.*isPresent: NO"):
+        arm.connect()
+    assert fake.moves() == []
+
+
+def test_encoders_of_another_katana_are_refused_at_connect():
+    fake = FakeKNI()
+    fake.open, fake.closed = 31000, -16768  # the Katana 300's .cfg [GRIPPER] values
+    arm, _ = _arm(fake)  # the adapter set up with the 6M180's 30770 / 12240
+    with pytest.raises(ArmError, match=r"closed to -16768.*gripper_closed_encoder=12240"):
+        arm.connect()
+    assert fake.moves() == []
+    arm, _ = _arm(fake, gripper_open_encoder=31000, gripper_closed_encoder=-16768)
+    arm.connect()
+    arm.reach(0.0, 0.0, 0.05, 0.0)
+    assert arm.grasp() is False  # the empty gripper closes fully: not "held"
+    fake.block_at = 5000
+    arm.release()
+    assert arm.grasp() is True
+
+
+def test_a_grasp_that_does_not_move_the_fingers_raises():
+    arm, fake = _arm()
+    arm.connect()
+    fake.gripper_present = False  # the gripper stops answering after connect
+    with pytest.raises(ArmError, match=r"gripper \(axis 6\) did not close: encoder 30770"):
+        arm.grasp()
+
+
+# --- issue case 5: moves read back, calibration checked, retries, unblock ---------------
+
+
+def test_a_move_that_reports_success_without_moving_raises():
+    arm, fake = _arm()
+    fake.pose = table_to_arm(0.0, 0.1, 0.2, 0.0, BasePose())
+    arm.connect()
+    fake.moving = False
+    with pytest.raises(ArmError, match=r"returned success, but the arm reads .* 173\.2 mm off"):
+        arm.reach(0.1, 0.2, 0.1, 0.3)
+    fake.moving = True
+    arm.move_down(0.05)  # the next move starts from the pose read back, not the target
+    assert fake.moves()[-1][1][:3] == pytest.approx((0.0, 100.0, 50.0), abs=1e-9)
+
+
+def test_calibrate_false_needs_encoder_ranges():
+    with pytest.raises(ConfigError, match=r"katana\.encoder_ranges=None.*calibrate: false"):
+        _config(calibrate=False)
+
+
+def test_an_uncalibrated_arm_is_refused_before_the_first_move():
+    ranges = ((500, 1500), (1500, 2500), (2500, 3500), (3500, 4500), (4500, 5500))
+    fake = FakeKNI()
+    fake.axes[3] = 0  # axis 3 outside its calibrated range
+    arm, _ = _arm(fake, calibrate=False, encoder_ranges=ranges)
+    with pytest.raises(ArmError, match=r"axis 3 reads encoder 0, outside .*\[2500, 3500\]"):
+        arm.connect()
+    assert fake.moves() == []
+    assert "openGripper" not in fake.names()
+    fake.axes[3] = 3000
+    arm, _ = _arm(fake, calibrate=False, encoder_ranges=ranges)
+    arm.connect()
+    assert fake.names()[:3] == ["initKatana", "getNumberOfMotors", "allMotorsOn"]
+
+
+def test_a_ptp_move_without_an_ik_solution_is_retried_at_yaw_plus_pi():
+    arm, fake = _arm()
+    arm.connect()
+    *_, psi = table_to_arm(0.1, 0.2, 0.1, 0.3, BasePose())
+    fake.refuse_psi = psi - 1e-6  # the wrist cannot reach this psi ...
+    arm.reach(0.1, 0.2, 0.1, 0.3)
+    (_, first, *_), (_, second, *_) = fake.moves()
+    assert first[5] == pytest.approx(psi)
+    assert abs(math.remainder(second[5] - first[5], 2 * math.pi)) == pytest.approx(math.pi)
+    assert second[:5] == pytest.approx(first[:5])
+    *_, yaw = arm.position()  # ... so the fingers' axis is the same, turned by pi
+    assert abs(math.remainder(yaw - 0.3, 2 * math.pi)) == pytest.approx(math.pi)
+    arm.move_down(0.05)  # the vertical keeps the yaw that was reached
+    assert fake.moves()[-1][1][5] == pytest.approx(second[5])
+
+
+def test_collision_limits_are_set_at_connect_and_unblock_recovers():
+    arm, fake = _arm(collision_limits=(300, 200))
+    arm.connect()
+    limits = [(n, a) for n, a in fake.calls if n.startswith("set")]
+    assert ("setPositionCollisionLimit", (1, 300)) in limits
+    assert ("setVelocityCollisionLimit", (6, 200)) in limits
+    assert ("setCollisionDetection", (1, True)) in limits
+    assert len(limits) == 2 * 6 + 1
+    arm.unblock()
+    assert fake.names()[-1] == "unblock"
 
 
 # --- configuration -----------------------------------------------------------------------
@@ -409,97 +599,18 @@ def test_config_from_a_mapping():
         from_mapping(KatanaConfig, {"workspace": {"x": [1, 0], "y": [0, 1], "z": [0, 1]}})
 
 
-# --- the real ctypes path: a stub libkni_wrapper built with gcc ----------------------------
-
-STUB_C = textwrap.dedent(
-    r"""
-    #include <string.h>
-    struct TPos { double X, Y, Z; double phi, theta, psi; };
-
-    static int next_status = 1, last_velocity, last_acceleration, last_axis, encoder = 20000;
-    static char last_call[32], last_config[256], last_ip[64];
-    static struct TPos last_pos, current = {100.0, 200.0, 300.0, 0.25, 3.0, -0.5};
-
-    static int done(const char *name) {
-        int status = next_status;
-        strncpy(last_call, name, sizeof last_call - 1);
-        next_status = 1;
-        return status;
-    }
-    int initKatana(char *configFile, char *ipaddress) {
-        strncpy(last_config, configFile, sizeof last_config - 1);
-        strncpy(last_ip, ipaddress, sizeof last_ip - 1);
-        return done("initKatana");
-    }
-    int calibrate(int axis) { last_axis = axis; return done("calibrate"); }
-    int allMotorsOn(void) { return done("allMotorsOn"); }
-    int allMotorsOff(void) { return done("allMotorsOff"); }
-    int openGripper(void) { return done("openGripper"); }
-    int closeGripper(void) { return done("closeGripper"); }
-    static int move(const char *name, struct TPos *pos, int velocity, int acceleration) {
-        last_pos = *pos; current = *pos;
-        last_velocity = velocity; last_acceleration = acceleration;
-        return done(name);
-    }
-    int moveToPos(struct TPos *pos, int velocity, int acceleration) {
-        return move("moveToPos", pos, velocity, acceleration);
-    }
-    int moveToPosLin(struct TPos *targetPos, int velocity, int acceleration) {
-        return move("moveToPosLin", targetPos, velocity, acceleration);
-    }
-    int getPosition(struct TPos *pos) { *pos = current; return done("getPosition"); }
-    int getEncoder(int axis, int *value) {
-        last_axis = axis; *value = encoder;
-        return done("getEncoder");
-    }
-    int getNumberOfMotors(void) { return 6; }
-
-    /* test hooks, read through C's own field names */
-    void stub_set_status(int status) { next_status = status; }
-    void stub_set_encoder(int value) { encoder = value; }
-    double stub_last_field(int i) {
-        switch (i) {
-            case 0: return last_pos.X;
-            case 1: return last_pos.Y;
-            case 2: return last_pos.Z;
-            case 3: return last_pos.phi;
-            case 4: return last_pos.theta;
-            default: return last_pos.psi;
-        }
-    }
-    int stub_last_velocity(void) { return last_velocity; }
-    int stub_last_acceleration(void) { return last_acceleration; }
-    int stub_last_axis(void) { return last_axis; }
-    const char *stub_last_call(void) { return last_call; }
-    const char *stub_last_config(void) { return last_config; }
-    const char *stub_last_ip(void) { return last_ip; }
-    """
-)
-
-
-def _compile(directory, name: str, source: str) -> str:
-    gcc = shutil.which("gcc")
-    if gcc is None:
-        pytest.fail("gcc is needed to build the stub KNI library for the ctypes test")
-    c_file, so_file = directory / f"{name}.c", directory / f"lib{name}.so"
-    c_file.write_text(source)
-    subprocess.run(
-        [gcc, "-shared", "-fPIC", "-O0", "-Wall", "-o", str(so_file), str(c_file)],
-        check=True,
-        capture_output=True,
-    )
-    return str(so_file)
+# --- the real ctypes path: the stub libkni_wrapper, in this process --------------------
 
 
 @pytest.fixture(scope="module")
 def stub_path(tmp_path_factory):
-    return _compile(tmp_path_factory.mktemp("kni"), "kni_stub", STUB_C)
+    return kni_stub.build(tmp_path_factory.mktemp("kni"))
 
 
 def _hooks(path: str) -> ctypes.CDLL:
     hooks = ctypes.CDLL(path)
     hooks.stub_last_field.argtypes, hooks.stub_last_field.restype = [ctypes.c_int], ctypes.c_double
-    for name in ("stub_last_call", "stub_last_config", "stub_last_ip"):
+    for name in ("stub_last_call", "stub_kept_config", "stub_kept_ip"):
         getattr(hooks, name).restype = ctypes.c_char_p
     return hooks
 
@@ -517,36 +628,43 @@ def test_real_ctypes_marshalling_through_a_stub_library(stub_path):
     hooks = _hooks(stub_path)
     arm = KatanaArm(
         _config(library=stub_path, ip_address="10.1.2.3", velocity=77, acceleration=2),
+        DirectKNI(load_kni(stub_path)),
         sleep=lambda s: None,
-    )  # lib=None: loaded through load_kni
+    )
     arm.connect()
-    assert hooks.stub_last_config() == b"katana6M180.cfg"
-    assert hooks.stub_last_ip() == b"10.1.2.3"
+    # KNI keeps the char* it was given: the buffers must outlive the call
+    gc.collect()
+    junk = [bytes(range(256)) * 4 for _ in range(1000)]
+    assert hooks.stub_kept_config() == b"katana6M180.cfg"
+    assert hooks.stub_kept_ip() == b"10.1.2.3"
+    del junk
     # getPosition filled C's current pose {100, 200, 300, 0.25, 3.0, -0.5} by field name
     assert arm.position() == pytest.approx(arm_to_table(100, 200, 300, 0.25, 3.0, -0.5, BasePose()))
 
     arm.reach(0.1, -0.05, 0.08, 0.7)
-    assert hooks.stub_last_call() == b"moveToPos"
+    assert hooks.stub_last_call() == b"getPosition"  # read back after the move
     sent = [hooks.stub_last_field(i) for i in range(6)]
     assert sent == pytest.approx(table_to_arm(0.1, -0.05, 0.08, 0.7, BasePose()))
     assert sent[:3] == pytest.approx((100.0, -50.0, 80.0))
     assert (hooks.stub_last_velocity(), hooks.stub_last_acceleration()) == (77, 2)
 
     arm.move_down(0.02)
-    assert hooks.stub_last_call() == b"moveToPosLin"
     assert hooks.stub_last_field(2) == pytest.approx(20.0)
 
-    hooks.stub_set_encoder(20000)  # the fingers stopped on a block
+    hooks.stub_set_block(20000)  # the fingers stop on a block
     assert arm.grasp() is True
     assert hooks.stub_last_axis() == 6
-    hooks.stub_set_encoder(CLOSED)
-    assert arm.gripper_encoder() == CLOSED
+    hooks.stub_set_block(0)
+    arm.release()
+    assert arm.gripper_encoder() == OPEN
 
-    hooks.stub_set_status(-3)
-    with pytest.raises(ArmError, match=r"moveToPosLin\(.*status -3 \(ERR_STATE_MISMATCH\)"):
+    hooks.stub_set_status(-1)
+    with pytest.raises(ArmError, match=r"moveToPosLin\(.*status -1 \(ERR_FAILED\)"):
         arm.move_up(0.1)
+    arm.unblock()
+    assert hooks.stub_unblocked() == 1
     arm.close()
-    assert hooks.stub_last_call() == b"allMotorsOff"
+    assert hooks.stub_motors_on() == 1  # close() never switches the motors off
 
 
 def test_load_kni_on_a_missing_path_names_it(tmp_path):
@@ -554,10 +672,24 @@ def test_load_kni_on_a_missing_path_names_it(tmp_path):
     with pytest.raises(ArmError, match=f"cannot load the KNI library '{missing}'"):
         load_kni(missing)
     with pytest.raises(ArmError, match="cannot load"):
-        KatanaArm(_config(library=str(missing)))
+        KatanaArm(_config(library=str(missing)))  # the worker reports it
 
 
 def test_load_kni_on_a_library_without_the_functions(tmp_path):
-    path = _compile(tmp_path, "not_kni", "int initKatana(char *a, char *b) { return 1; }\n")
+    path = kni_stub.compile_c(
+        tmp_path, "not_kni", "int initKatana(char *a, char *b) { return 1; }\n"
+    )
     with pytest.raises(ArmError, match=r"has no function 'calibrate'"):
+        load_kni(path)
+
+
+def test_load_kni_on_a_library_with_missing_symbols(tmp_path):
+    """KNI's own build leaves `lib/linux/kni.so` without the objects it calls into."""
+    source = kni_stub.SOURCE.replace(
+        "int getNumberOfMotors(void) { return 6; }",
+        "extern int kni_base_motors(void);\n"
+        "int getNumberOfMotors(void) { return kni_base_motors(); }",
+    )
+    path = kni_stub.compile_c(tmp_path, "kni_partial", source)
+    with pytest.raises(ArmError, match=r"cannot load .*undefined symbol: kni_base_motors"):
         load_kni(path)

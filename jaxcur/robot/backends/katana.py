@@ -1,30 +1,29 @@
-"""A Neuronics Katana behind the `Arm` seam, through KNI's C interface (ctypes).
+"""A Neuronics Katana behind the `Arm` seam, through KNI's C interface in a watched process.
 
-KNI (Katana Native Interface, Neuronics AG) ships a C wrapper, `libkni_wrapper.so`, declared
-in `include/kni_wrapper/kni_wrapper.h` and implemented in `src/kni_wrapper/kni_wrapper.cpp`
-(KNI 4.3.0; a copy is vendored in the ROS driver uos/katana_driver under `kni/KNI_4.3.0/`).
-The signatures bound by `load_kni`, as declared there::
+Every KNI call runs in a worker process behind a watchdog (`jaxcur.robot.backends.kni`):
+KNI can `exit()` or block forever, and neither may take the play loop with it. A failed,
+timed-out or dead call becomes an `ArmError` naming the call; the loop then stops with its
+state saved.
 
-    struct TPos { double X, Y, Z; double phi, theta, psi; };   // mm and radians
-    int initKatana(char* configFile, char* ipaddress);  // TCP, port fixed to 5566 inside
-    int calibrate(int axis);                  // axis is ignored: calibrates every axis
-    int allMotorsOn(void);  int allMotorsOff(void);
-    int openGripper(void);  int closeGripper(void);   // start the move, do not wait
-    int moveToPos(struct TPos* pos, int velocity, int acceleration);        // PTP, IK
-    int moveToPosLin(struct TPos* targetPos, int velocity, int acceleration);  // linear
-    int getPosition(struct TPos* pos);
-    int getEncoder(int axis, int& value);     // C++ reference: a pointer in the C ABI
-    int getNumberOfMotors(void);              // the count, or -1 on failure
+Safe stops. Nothing here switches the motors off on an error: an unpowered Katana falls
+onto the table. `close()` (and leaving a `with` block, on an error or not) ends the
+connection and leaves the motors on, so the arm holds where it is. The motors go off only
+in `shutdown()`, after the park pose is reached and read back, or in `emergency_stop()`,
+an operator's call.
 
-Return convention (header comments "returns -1 on failure, 1 if successful"; the .cpp
-returns `ERR_SUCCESS` from the header's enum `{ERR_NONE = 0, ERR_SUCCESS = 1}` and
-`ERR_FAILED` on a caught exception): success is exactly 1. The negative codes are KNI's
-`cdlCOMExceptions.h` enum, `ERR_FAILED = -1` to `ERR_PERIPHERAL = -13`
-(`STATUS_NAMES`). Every status other than 1 raises `ArmError` naming the call.
+Honest moves and grasps. Every move reads the pose back (`getPosition`) and raises unless
+it lies within `pose_tolerance` of the target (KNI can report success without moving). A
+grasp is held only if the gripper encoder moved towards closed and stopped more than
+`grasp_margin` short of `gripper_closed_encoder`; a gripper that does not move raises.
+`connect()` opens and closes the empty gripper once and refuses an arm whose gripper does
+not reach the configured encoders (a missing gripper, `isPresent: NO` in the `.cfg`, makes
+KNI's gripper calls succeed without moving), and refuses an uncalibrated arm
+(`calibrate: false` with an encoder outside `encoder_ranges`) before the first move.
 
 Frames. KNI coordinates are the arm base frame in millimetres: z up the base axis, x and
-y horizontal. `BasePose` places that frame on the table (metres, yaw about z), so
-`table_to_arm` is a translation, a rotation by `-base.yaw` and a scale by 1000.
+y horizontal, z = 0 on the shoulder axis (about 0.20 m above the base plate). `BasePose`
+places that frame on the table (metres, yaw about z), so `table_to_arm` is a translation,
+a rotation by `-base.yaw` and a scale by 1000.
 
 Orientation. KNI uses Z-X-Z Euler angles, R = Rz(phi) Rx(theta) Rz(psi) (in
 `KatanaKinematics6M180::DK`: phi = atan2(R13, -R23), theta = acos(R33),
@@ -36,112 +35,53 @@ theta5 = -psi). The horizontal direction of the tool x-axis is
 `phi + atan2(cos(theta) sin(psi), cos(psi))`, which for theta = pi is `phi - psi`; the
 gripper yaw in table coordinates is that direction plus `base.yaw` plus `yaw_offset`
 (a calibration constant: the angle of the fingers' closing axis from the tool x-axis).
-A two-finger gripper is symmetric under yaw + pi; KNI raises (status -1) when the wrist
-cannot reach psi, so a caller may pass yaw modulo pi.
+A two-finger gripper is symmetric under yaw + pi, and the wrist can reach some targets
+only that way: a PTP move KNI refuses (no IK solution, status -1) is tried once more at
+yaw + pi.
 
-One arm per process: the C wrapper keeps its connection in file-static globals.
+One arm per process: the C wrapper keeps its connection in file-static globals (one
+worker per `KatanaArm`).
 """
 
 from __future__ import annotations
 
-import ctypes
 import dataclasses
+import logging
 import math
-import os
 import time
 from collections.abc import Callable, Mapping
-from typing import Any, Protocol
+from typing import Any
 
 from jaxcur.config import check_real, fail, is_int, is_real
+from jaxcur.robot.backends.kni import (
+    KNI,
+    KNI_FAILED,
+    KNI_SUCCESS,
+    SIGNATURES,
+    DirectKNI,
+    KNIProcess,
+    KNITimeouts,
+    TPos,
+    load_kni,
+    status_name,
+)
 from jaxcur.robot.seams import DEFAULT_WORKSPACE, ArmError, Workspace
 
-KNI_SUCCESS = 1  # kni_wrapper.h: enum {ERR_NONE = 0, ERR_SUCCESS = 1}
-STATUS_NAMES = {  # kni_wrapper.h and KNI/cdlCOMExceptions.h
-    1: "ERR_SUCCESS",
-    0: "ERR_NONE",
-    -1: "ERR_FAILED",
-    -2: "ERR_INVALID_ARGUMENT",
-    -3: "ERR_STATE_MISMATCH",
-    -4: "ERR_TYPE_MISMATCH",
-    -5: "ERR_RANGE_MISMATCH",
-    -6: "ERR_AXIS_HEARTBEAT",
-    -7: "ERR_AXIS_OPERATIONAL",
-    -8: "ERR_AXIS_MOVE",
-    -9: "ERR_AXIS_MOVE_POLY",
-    -10: "ERR_AXIS_COLLISION",
-    -11: "ERR_AXIS_ANY",
-    -12: "ERR_CRC",
-    -13: "ERR_PERIPHERAL",
-}
+__all__ = [
+    "SIGNATURES",
+    "BasePose",
+    "DirectKNI",
+    "KNIProcess",
+    "KNITimeouts",
+    "KatanaArm",
+    "KatanaConfig",
+    "TPos",
+    "arm_to_table",
+    "load_kni",
+    "table_to_arm",
+]
 
-
-class TPos(ctypes.Structure):
-    """kni_wrapper.h `struct TPos`: position in mm, Z-X-Z Euler angles in radians."""
-
-    _fields_ = [
-        ("X", ctypes.c_double),
-        ("Y", ctypes.c_double),
-        ("Z", ctypes.c_double),
-        ("phi", ctypes.c_double),
-        ("theta", ctypes.c_double),
-        ("psi", ctypes.c_double),
-    ]
-
-
-_POS = ctypes.POINTER(TPos)
-_INT = ctypes.c_int
-SIGNATURES: dict[str, tuple[list[Any], Any]] = {  # name: (argtypes, restype)
-    "initKatana": ([ctypes.c_char_p, ctypes.c_char_p], _INT),
-    "calibrate": ([_INT], _INT),
-    "allMotorsOn": ([], _INT),
-    "allMotorsOff": ([], _INT),
-    "openGripper": ([], _INT),
-    "closeGripper": ([], _INT),
-    "moveToPos": ([_POS, _INT, _INT], _INT),
-    "moveToPosLin": ([_POS, _INT, _INT], _INT),
-    "getPosition": ([_POS], _INT),
-    "getEncoder": ([_INT, ctypes.POINTER(_INT)], _INT),
-    "getNumberOfMotors": ([], _INT),
-}
-
-
-class KNILibrary(Protocol):
-    """The subset of `libkni_wrapper.so` that `KatanaArm` calls (see `SIGNATURES`)."""
-
-    def initKatana(self, config_file: bytes, ip_address: bytes) -> int: ...  # noqa: N802
-    def calibrate(self, axis: int) -> int: ...
-    def allMotorsOn(self) -> int: ...  # noqa: N802
-    def allMotorsOff(self) -> int: ...  # noqa: N802
-    def openGripper(self) -> int: ...  # noqa: N802
-    def closeGripper(self) -> int: ...  # noqa: N802
-    def moveToPos(self, pos: Any, velocity: int, acceleration: int) -> int: ...  # noqa: N802
-    def moveToPosLin(self, pos: Any, velocity: int, acceleration: int) -> int: ...  # noqa: N802
-    def getPosition(self, pos: Any) -> int: ...  # noqa: N802
-    def getEncoder(self, axis: int, value: Any) -> int: ...  # noqa: N802
-    def getNumberOfMotors(self) -> int: ...  # noqa: N802
-
-
-def load_kni(path: str | os.PathLike[str]) -> ctypes.CDLL:
-    """Loads the KNI C wrapper and sets argtypes/restype of every function `KatanaArm` uses.
-
-    `path` is a file path, or a bare name looked up like `dlopen` does (LD_LIBRARY_PATH).
-    Raises `ArmError` naming the path if the library cannot be loaded or lacks a function.
-    """
-    try:
-        lib = ctypes.CDLL(os.fspath(path))
-    except OSError as err:
-        raise ArmError(f"cannot load the KNI library {os.fspath(path)!r}: {err}") from err
-    for name, (argtypes, restype) in SIGNATURES.items():
-        try:
-            function = getattr(lib, name)
-        except AttributeError as err:
-            raise ArmError(
-                f"the KNI library {os.fspath(path)!r} has no function {name!r}: "
-                "expected Neuronics' libkni_wrapper (kni_wrapper.h)"
-            ) from err
-        function.argtypes = argtypes
-        function.restype = restype
-    return lib
+log = logging.getLogger("katana")
 
 
 # --- frames ------------------------------------------------------------------------------
@@ -232,18 +172,20 @@ def arm_to_table(
 
 @dataclasses.dataclass(frozen=True)
 class KatanaConfig:
-    """How to reach the Katana and how its frame sits on the table.
+    """How to reach the Katana, how its frame sits on the table, and what it may do.
 
-    velocity and acceleration go to `moveToPos`/`moveToPosLin`, which pass them to
-    `setMaxVelocity`/`setMaxAccel` for every axis (velocity also caps linear moves);
-    kni_wrapper.h allows velocity 1-180 and acceleration 1 or 2. `park` is the out-of-view
-    pose (table x, y, z, yaw); it must lie in `workspace`. The gripper encoders are those
-    of the .cfg file's [GRIPPER] section (the defaults are the values kni_wrapper.cpp's
-    `setGripper` hard-codes). Built from a config file's mapping with
+    `velocity` goes to `moveToPos`/`moveToPosLin`, which pass it to `setMaxVelocity`: the
+    velocity limit of every motor (kni_wrapper.h allows 1-180) and also the linear speed
+    of linear moves in mm/s (`setMaximumLinearVelocity`, which KNI clamps to 1-300).
+    `acceleration` (1 or 2) is passed to `setMaxAccel`, but KNI 4.3's moves ignore it.
+    `park` is the out-of-view pose (table x, y, z, yaw); it must lie in `workspace`. The
+    gripper encoders are those of the arm's `.cfg` [GRIPPER] section (docs/robot.md lists
+    the values shipped with KNI); `connect()` checks the empty gripper reaches them.
+    Built from a config file's mapping with
     `jaxcur.config.from_mapping(KatanaConfig, raw, "katana")`.
     """
 
-    library: str = "libkni_wrapper.so"
+    library: str = "libkni_wrapper.so"  # see docs/robot.md, "Building KNI"
     config_file: str = "katana6M180.cfg"  # KNI's configfiles450/ or configfiles300/
     ip_address: str = "192.168.1.1"  # the Katana's factory address; port 5566 is fixed
     base: BasePose = BasePose()
@@ -254,8 +196,18 @@ class KatanaConfig:
     pitch: float = math.pi  # theta of a top-down grasp: pi = straight down
     yaw_offset: float = 0.0  # radians from the tool x-axis to the fingers' closing axis
     calibrate: bool = True  # run KNI's calibration in connect() (needed after power-on)
+    # calibrate: false resumes on an arm calibrated since power-on; connect() then checks
+    # every axis encoder lies in its (low, high) range (1-based axis order), and refuses
+    # the arm otherwise. Required with calibrate: false.
+    encoder_ranges: tuple[tuple[int, int], ...] | None = None
+    # (position, velocity) collision limits set on every axis at connect, with KNI's
+    # collision detection on; None leaves the controller's settings as they are.
+    collision_limits: tuple[int, int] | None = None
+    pose_tolerance: float = 0.005  # metres between a move's target and the pose read back
+    yaw_tolerance: float = 0.05  # radians, the same for the yaw (modulo pi)
+    timeouts: KNITimeouts = dataclasses.field(default_factory=KNITimeouts)
     gripper_axis: int = 6  # 1-based; the last motor of a 6M arm
-    gripper_open_encoder: int = 30770
+    gripper_open_encoder: int = 30770  # .cfg [GRIPPER]; kni_wrapper.cpp's setGripper's
     gripper_closed_encoder: int = 12240
     grasp_margin: int = 500  # encoder counts short of closed that mean "a block is held"
     gripper_tolerance: int = 20  # counts between polls that count as "not moving"
@@ -276,6 +228,8 @@ class KatanaConfig:
             check_real(f"katana.base.{key}", getattr(self.base, key))
         if not isinstance(self.workspace, Workspace):
             fail("katana.workspace", self.workspace, "expected a Workspace")
+        if not isinstance(self.timeouts, KNITimeouts):
+            fail("katana.timeouts", self.timeouts, "expected a KNITimeouts")
         if len(self.park) != 4 or not all(is_real(v) for v in self.park):
             fail("katana.park", self.park, "expected 4 finite numbers (x, y, z metres, yaw)")
         if not self.workspace.contains(*self.park[:3]):
@@ -298,6 +252,19 @@ class KatanaConfig:
             fail("katana.yaw_offset", self.yaw_offset, "expected a finite number (radians)")
         if not isinstance(self.calibrate, bool):
             fail("katana.calibrate", self.calibrate, "expected true or false")
+        self._check_ranges()
+        if self.collision_limits is not None and (
+            len(self.collision_limits) != 2
+            or not all(is_int(v) and v > 0 for v in self.collision_limits)
+        ):
+            fail(
+                "katana.collision_limits",
+                self.collision_limits,
+                "expected null or [position, velocity]: two integers > 0",
+            )
+        for key in ("pose_tolerance", "yaw_tolerance"):
+            if not is_real(getattr(self, key)) or not getattr(self, key) > 0:
+                fail(f"katana.{key}", getattr(self, key), "expected a number > 0")
         if not is_int(self.gripper_axis) or self.gripper_axis < 1:
             fail(
                 "katana.gripper_axis", self.gripper_axis, "expected an integer >= 1 (1-based axis)"
@@ -313,20 +280,49 @@ class KatanaConfig:
                     f"katana.{key}", getattr(self, key), "expected an integer >= 0 (encoder counts)"
                 )
         span = abs(self.gripper_open_encoder - self.gripper_closed_encoder)
-        if self.grasp_margin >= span:
-            fail("katana.grasp_margin", self.grasp_margin, f"expected < |open - closed| = {span}")
+        if not self.gripper_tolerance < self.grasp_margin < span / 2:
+            fail(
+                "katana.grasp_margin",
+                self.grasp_margin,
+                f"expected gripper_tolerance={self.gripper_tolerance} < grasp_margin < "
+                f"|open - closed| / 2 = {span / 2:g}",
+            )
         for key in ("gripper_poll_s", "gripper_timeout_s"):
             if not is_real(getattr(self, key)) or not getattr(self, key) > 0:
                 fail(f"katana.{key}", getattr(self, key), "expected a number > 0 (seconds)")
         if not is_real(self.gripper_min_s) or self.gripper_min_s < 0:
             fail("katana.gripper_min_s", self.gripper_min_s, "expected a number >= 0 (seconds)")
 
+    def _check_ranges(self) -> None:
+        ranges = self.encoder_ranges
+        if ranges is None:
+            if not self.calibrate:
+                fail(
+                    "katana.encoder_ranges",
+                    None,
+                    "expected one [low, high] encoder range per axis with calibrate: false "
+                    "(KNI cannot tell whether the arm was calibrated since power-on, so the "
+                    "adapter checks the encoders it reads lie in these ranges)",
+                )
+            return
+        if not all(
+            len(pair) == 2 and is_int(pair[0]) and is_int(pair[1]) and pair[0] < pair[1]
+            for pair in ranges
+        ):
+            fail(
+                "katana.encoder_ranges",
+                ranges,
+                "expected a list of [low, high] integer pairs with low < high",
+            )
+        if len(ranges) < self.gripper_axis - 1:
+            fail(
+                "katana.encoder_ranges",
+                ranges,
+                f"expected a range for each of the {self.gripper_axis - 1} arm axes",
+            )
+
 
 # --- the arm ----------------------------------------------------------------------------
-
-
-def _status_name(code: int) -> str:
-    return STATUS_NAMES.get(code, "unknown status")
 
 
 def _format_args(args: Mapping[str, Any]) -> str:
@@ -334,6 +330,11 @@ def _format_args(args: Mapping[str, Any]) -> str:
         return f"{value:.3f}" if isinstance(value, float) else repr(value)
 
     return ", ".join(f"{k}={show(v)}" for k, v in args.items())
+
+
+def _yaw_gap(a: float, b: float) -> float:
+    """|a - b| modulo pi (the two-finger gripper's symmetry)."""
+    return abs(math.remainder(a - b, math.pi))
 
 
 class KatanaArm:
@@ -348,23 +349,24 @@ class KatanaArm:
     reads only current-controlled axes, so it is not used): after `closeGripper` the
     gripper axis encoder is polled until it changes by at most `gripper_tolerance`
     between polls (and `gripper_min_s` has passed, so a slow start is not read as
-    "stopped"); a block is held when it stopped more than `grasp_margin` counts short of
-    `gripper_closed_encoder`, i.e. something kept the fingers apart.
+    "stopped"); a block is held when the fingers moved towards closed and stopped more
+    than `grasp_margin` counts short of `gripper_closed_encoder`.
 
-    `lib` is the loaded library or any object with the same functions (tests pass a
-    fake); by default `load_kni(config.library)`. Use `connect()`/`close()` or a `with`.
+    `kni` is what runs the calls: by default a `KNIProcess` (the worker) on
+    `config.library`; tests pass a `DirectKNI` on a fake. Use `connect()` and `close()`,
+    or a `with` block; neither switches the motors off (see the module docstring).
     """
 
     def __init__(
         self,
         config: KatanaConfig,
-        lib: KNILibrary | None = None,
+        kni: KNI | None = None,
         *,
         sleep: Callable[[float], None] = time.sleep,
     ) -> None:
         self.config = config
         self.workspace = config.workspace
-        self.lib = lib if lib is not None else load_kni(config.library)
+        self.kni: KNI = kni if kni is not None else KNIProcess(config.library, config.timeouts)
         self._sleep = sleep
         self._connected = False
         self._pose: tuple[float, float, float, float] | None = None  # table x, y, z, yaw
@@ -372,37 +374,106 @@ class KatanaArm:
     # -- connection --
 
     def connect(self) -> None:
-        """initKatana (+ calibrate, or allMotorsOn), check the gripper axis, open the gripper."""
+        """initKatana; collision limits; calibrate (or motors on and the encoder check);
+        the motor count; the gripper check (open, close empty, open); the pose."""
         cfg = self.config
         self._call(
             "initKatana",
-            os.fsencode(cfg.config_file),
-            cfg.ip_address.encode(),
+            cfg.config_file,
+            cfg.ip_address,
             shown={"configFile": cfg.config_file, "ipaddress": cfg.ip_address},
             require_connection=False,
         )
         self._connected = True
+        motors, _ = self.kni.call("getNumberOfMotors")
+        if motors < cfg.gripper_axis:
+            raise ArmError(
+                f"KNI getNumberOfMotors() returned {motors}"
+                f"{f' ({status_name(motors)})' if motors < 0 else ''}; "
+                f"katana.gripper_axis={cfg.gripper_axis} needs at least that many motors"
+            )
+        if cfg.collision_limits is not None:
+            position, velocity = cfg.collision_limits
+            for axis in range(1, motors + 1):
+                self._call("setPositionCollisionLimit", axis, position, shown={"axis": axis})
+                self._call("setVelocityCollisionLimit", axis, velocity, shown={"axis": axis})
+            self._call("setCollisionDetection", 1, True, shown={"state": True})
         if cfg.calibrate:
             self._call("calibrate", 0, shown={"axis": 0})
         else:
             self._call("allMotorsOn")
-        motors = int(self.lib.getNumberOfMotors())
-        if motors < cfg.gripper_axis:
-            raise ArmError(
-                f"KNI getNumberOfMotors() returned {motors}"
-                f"{f' ({_status_name(motors)})' if motors < 0 else ''}; "
-                f"katana.gripper_axis={cfg.gripper_axis} needs at least that many motors"
-            )
-        self._call("openGripper")
-        self._wait_gripper()
+            self.check_calibrated()
+        self.check_gripper()
         self._pose = self.position()
 
+    def check_calibrated(self) -> None:
+        """ArmError unless every arm axis encoder lies in `encoder_ranges` (an arm not
+        calibrated since power-on reads encoders outside them)."""
+        ranges = self.config.encoder_ranges or ()
+        for axis, (low, high) in enumerate(ranges[: self.config.gripper_axis - 1], 1):
+            value = self.encoder(axis)
+            if not low <= value <= high:
+                raise ArmError(
+                    f"axis {axis} reads encoder {value}, outside katana.encoder_ranges "
+                    f"[{low}, {high}]: the arm looks uncalibrated; refusing to move it. "
+                    "Run with katana.calibrate=true"
+                )
+
+    def check_gripper(self) -> None:
+        """Opens, closes (empty) and opens the gripper; ArmError unless it reaches the
+        configured open and closed encoders (a missing gripper never moves)."""
+        cfg = self.config
+        self._call("openGripper")
+        opened = self._wait_gripper()
+        self._call("closeGripper")
+        closed = self._wait_gripper()
+        self._call("openGripper")
+        reopened = self._wait_gripper()
+        far_open = abs(opened - cfg.gripper_open_encoder) > cfg.grasp_margin
+        far_closed = abs(closed - cfg.gripper_closed_encoder) > cfg.grasp_margin
+        if abs(closed - opened) <= cfg.gripper_tolerance:
+            raise ArmError(
+                f"the gripper (axis {cfg.gripper_axis}) did not move on closeGripper "
+                f"(encoder {opened} -> {closed}): no gripper, or `isPresent: NO` in "
+                f"{cfg.config_file}'s [GRIPPER] section; refusing to play without one"
+            )
+        if far_open or far_closed or abs(reopened - cfg.gripper_open_encoder) > cfg.grasp_margin:
+            raise ArmError(
+                f"the empty gripper opened to {opened}, closed to {closed} and reopened to "
+                f"{reopened}, not within grasp_margin={cfg.grasp_margin} of "
+                f"katana.gripper_open_encoder={cfg.gripper_open_encoder} and "
+                f"gripper_closed_encoder={cfg.gripper_closed_encoder}: set them to "
+                f"{cfg.config_file}'s [GRIPPER] values"
+            )
+
     def close(self) -> None:
-        """allMotorsOff. The arm then goes limp: park it (move_out_of_view) before."""
+        """Ends the connection (the worker) and leaves the motors on: the arm holds."""
         if self._connected:
-            self._connected = False
-            self._pose = None
+            log.info("Katana disconnected with its motors on: it holds its position")
+        self._connected = False
+        self._pose = None
+        self.kni.close()
+
+    def shutdown(self) -> None:
+        """Parks the arm (`move_out_of_view`, read back), then switches the motors off and
+        closes. If parking fails the motors stay on and the ArmError propagates."""
+        self.move_out_of_view()
+        self._call("allMotorsOff")
+        self.close()
+
+    def emergency_stop(self) -> None:
+        """An operator's call: switches every motor off now, wherever the arm is (it falls
+        onto the table), then closes. Use the Katana's own stop if the worker is frozen."""
+        try:
             self._call("allMotorsOff", require_connection=False)
+        finally:
+            self.close()
+
+    def unblock(self) -> None:
+        """Clears the controllers' collision stop (KNI `unblock`) so the arm moves again;
+        the pose is read anew."""
+        self._call("unblock")
+        self._pose = self.position()
 
     def __enter__(self) -> KatanaArm:
         self.connect()
@@ -415,19 +486,16 @@ class KatanaArm:
 
     def position(self) -> tuple[float, float, float, float]:
         """The gripper's current table pose (x, y, z metres, yaw) from getPosition."""
-        pos = TPos()
-        self._call("getPosition", ctypes.pointer(pos), shown={})
-        return arm_to_table(
-            pos.X, pos.Y, pos.Z, pos.phi, pos.theta, pos.psi, self.config.base,
-            self.config.yaw_offset,
-        )  # fmt: skip
+        values = self._call("getPosition", shown={})
+        return arm_to_table(*values, self.config.base, self.config.yaw_offset)
+
+    def encoder(self, axis: int) -> int:
+        """The encoder of `axis` (1-based), from getEncoder."""
+        return int(self._call("getEncoder", axis, shown={"axis": axis}))
 
     def gripper_encoder(self) -> int:
         """The gripper axis encoder, from getEncoder."""
-        value = ctypes.c_int(0)
-        axis = self.config.gripper_axis
-        self._call("getEncoder", axis, ctypes.pointer(value), shown={"axis": axis})
-        return int(value.value)
+        return self.encoder(self.config.gripper_axis)
 
     # -- the Arm primitives --
 
@@ -453,10 +521,21 @@ class KatanaArm:
         self._move("moveToPosLin", x, y, z, yaw)
 
     def grasp(self) -> bool:
-        """closeGripper, wait for the fingers to stop; True if they stopped on a block."""
+        """closeGripper, wait for the fingers to stop; True if they stopped on a block.
+
+        ArmError if the fingers did not move towards closed (a gripper that does not move
+        would otherwise read as holding)."""
+        cfg = self.config
+        start = self.gripper_encoder()
         self._call("closeGripper")
         stopped = self._wait_gripper()
-        return abs(stopped - self.config.gripper_closed_encoder) > self.config.grasp_margin
+        towards = (stopped - start) * (cfg.gripper_closed_encoder - cfg.gripper_open_encoder)
+        if towards <= 0 or abs(stopped - start) <= cfg.gripper_tolerance:
+            raise ArmError(
+                f"the gripper (axis {cfg.gripper_axis}) did not close: encoder {start} -> "
+                f"{stopped} after closeGripper"
+            )
+        return abs(stopped - cfg.gripper_closed_encoder) > cfg.grasp_margin
 
     def release(self) -> None:
         """openGripper and wait until the fingers have stopped opening."""
@@ -485,15 +564,17 @@ class KatanaArm:
         *args: Any,
         shown: Mapping[str, Any] | None = None,
         require_connection: bool = True,
-    ) -> None:
+    ) -> Any:
+        """Runs a KNI call; ArmError naming it and its arguments unless it returns 1."""
         if require_connection:
             self._require_connection()
-        status = int(getattr(self.lib, name)(*args))
+        status, value = self.kni.call(name, *args)
         if status != KNI_SUCCESS:
             described = _format_args(shown if shown is not None else {})
             raise ArmError(
-                f"KNI {name}({described}) failed with status {status} ({_status_name(status)})"
+                f"KNI {name}({described}) failed with status {status} ({status_name(status)})"
             )
+        return value
 
     def _current(self) -> tuple[float, float, float, float]:
         self._require_connection()
@@ -502,15 +583,36 @@ class KatanaArm:
         return self._pose
 
     def _move(self, function: str, x: float, y: float, z: float, yaw: float) -> None:
+        """One move, retried once at yaw + pi if a PTP move has no IK solution; then the
+        pose is read back and compared with the target."""
         cfg = self.config
         self._require_connection()
-        values = table_to_arm(x, y, z, yaw, cfg.base, cfg.pitch, cfg.yaw_offset)
-        pos = TPos(*values)
-        shown = dict(zip(("X", "Y", "Z", "phi", "theta", "psi"), values, strict=True))
-        shown.update(velocity=cfg.velocity, acceleration=cfg.acceleration)
         self._pose = None  # unknown if the move fails part-way
-        self._call(function, ctypes.pointer(pos), cfg.velocity, cfg.acceleration, shown=shown)
-        self._pose = (x, y, z, yaw)
+        tries = (yaw, _wrap(yaw + math.pi)) if function == "moveToPos" else (yaw,)
+        for attempt, target_yaw in enumerate(tries):
+            values = table_to_arm(x, y, z, target_yaw, cfg.base, cfg.pitch, cfg.yaw_offset)
+            status, _ = self.kni.call(function, list(values), cfg.velocity, cfg.acceleration)
+            if status == KNI_SUCCESS:
+                break
+            shown = dict(zip(("X", "Y", "Z", "phi", "theta", "psi"), values, strict=True))
+            shown.update(velocity=cfg.velocity, acceleration=cfg.acceleration)
+            if status == KNI_FAILED and attempt + 1 < len(tries):
+                log.info("KNI %s(%s) failed; trying yaw + pi", function, _format_args(shown))
+                continue
+            raise ArmError(
+                f"KNI {function}({_format_args(shown)}) failed with status {status} "
+                f"({status_name(status)})" + (" at yaw and at yaw + pi" if attempt > 0 else "")
+            )
+        got = self.position()
+        off = math.dist(got[:3], (x, y, z))
+        if off > cfg.pose_tolerance or _yaw_gap(got[3], target_yaw) > cfg.yaw_tolerance:
+            raise ArmError(
+                f"KNI {function} to (x={x:.4f}, y={y:.4f}, z={z:.4f}, yaw={target_yaw:.3f}) "
+                f"returned success, but the arm reads (x={got[0]:.4f}, y={got[1]:.4f}, "
+                f"z={got[2]:.4f}, yaw={got[3]:.3f}): {1000 * off:.1f} mm off "
+                f"(katana.pose_tolerance={cfg.pose_tolerance} m)"
+            )
+        self._pose = (x, y, z, target_yaw)
 
     def _wait_gripper(self) -> int:
         """Polls the gripper encoder until it stops moving; returns where it stopped."""
