@@ -5,6 +5,7 @@
     jaxcur-play hydra.run.dir=results/play/run3 resume=true      # continue
     jaxcur-play faults.rate=0.1                                  # inject faults (sim)
     jaxcur-play robot=katana robot.calibration=calibration.json
+    jaxcur-play robot=katana dry_run=true                        # connect, check, park
 
 (`python experiments/play.py ...` runs the same from a checkout.) Writes into the run
 directory: interactions.parquet (one row per interaction), checkpoint.npz (learner, world
@@ -14,8 +15,10 @@ run's figures (host compute and wall time per interaction). Exit code 1: a key o
 Hydra's schema (`PlayJob`) refuses; 2: a bad config value, or a run directory that holds
 another run (checked before anything is written: a fresh run never replaces a log,
 resume=true continues only the same config, where only `interactions` may grow) or an
-output that could not be written; 3: a clean stop on an unhandled fault (resume with
-resume=true).
+output that could not be written, or a failed dry run; 3: a clean stop on an unhandled
+fault, a failed arm included (resume with resume=true). The arm is never switched off on a
+stop: a Katana holds its position with its motors on (`power_off=true` parks it and
+switches it off after a finished run or dry run).
 """
 
 from __future__ import annotations
@@ -44,7 +47,8 @@ from jaxcur.robot.play import PlayConfig, PlayStoppedError, Rig
 from jaxcur.robot.reporting.report import injected_counts, write_report
 from jaxcur.robot.reporting.video import VideoWriter, read_video
 from jaxcur.robot.rundir import open_player
-from jaxcur.robot.simtools.rigs import kind_of, make_rig, recorded
+from jaxcur.robot.seams import ArmError
+from jaxcur.robot.simtools.rigs import katana_dry_run, kind_of, make_rig, recorded
 
 log = logging.getLogger("play")
 SEGMENT = 10  # interactions per video segment: a crash loses at most this much video
@@ -64,15 +68,19 @@ class PlayJob(PlayConfig):
     frames: tuple[int, ...] = (0, 1, 2, 50, 100, 149)  # interactions whose overlays go to PNG
     progress: bool = True  # log one line per interaction
     compile_cache: str = "auto"  # JAX's persistent compile cache (jaxcur.compile_cache)
+    dry_run: bool = False  # robot=katana: connect, check, read the pose, park; no play
+    power_off: bool = False  # robot=katana: after a finished run or dry run, park, motors off
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        for key in ("resume", "video", "progress"):
+        for key in ("resume", "video", "progress", "dry_run", "power_off"):
             check_bool(key, getattr(self, key))
         check_cache(self.compile_cache)
         if isinstance(self.frames, str) or not all(is_int(k) and k >= 0 for k in self.frames):
             fail("frames", self.frames, "expected a list of interaction numbers >= 0")
-        kind_of(self.robot)
+        if kind_of(self.robot) != "katana" and (self.dry_run or self.power_off):
+            key = "dry_run" if self.dry_run else "power_off"
+            fail(key, True, "expected robot=katana: it is for a real arm")
 
     @property
     def play(self) -> PlayConfig:
@@ -146,7 +154,21 @@ def main(cfg: DictConfig) -> None:
             compile_cache.enable(job.compile_cache)
         except ConfigError as error:
             launch.stop(f"config error: {error}")
+        if job.dry_run:
+            dry_run(job)
+            return
         play(cfg, job, Path(HydraConfig.get().run.dir))
+
+
+def dry_run(job: PlayJob) -> None:
+    """`dry_run=true`: `rigs.katana_dry_run`, its result printed as one JSON line."""
+    try:
+        seen = katana_dry_run(job.robot, job.power_off)
+    except ConfigError as error:
+        launch.stop(f"config error: {error}")
+    except ArmError as error:
+        launch.stop(f"dry run failed: {error}")
+    print(json.dumps(seen))
 
 
 def play(cfg: DictConfig, job: PlayJob, run_dir: Path) -> None:
@@ -201,6 +223,8 @@ def play(cfg: DictConfig, job: PlayJob, run_dir: Path) -> None:
 
     try:
         player.run(progress)
+        if job.power_off:
+            player.rig.arm.shutdown()  # type: ignore[attr-defined]  # a KatanaArm (parse)
         video.close()
         frame = read_log(run_dir)
         summary = write_report(
@@ -216,9 +240,16 @@ def play(cfg: DictConfig, job: PlayJob, run_dir: Path) -> None:
     except PlayStoppedError as stop:
         video.close()
         launch.stop(f"stopped: {stop} (resume with resume=true)", code=3)
+    except ArmError as error:  # only shutdown() raises here: the loop turns its own into stops
+        video.close()
+        launch.stop(f"power_off: {error}; the motors stay on", code=3)
     except (OSError, NumericsError, store.CorruptRunError) as error:
         video.close()
         launch.stop(f"{error}; the run stopped unfinished (resume with resume=true)")
+    finally:
+        close = getattr(player.rig.arm, "close", None)
+        if close is not None:
+            close()  # a Katana's motors stay on: it holds where it is
     figures = {
         "interactions": len(frame),
         "host_ms_median": summary["host_ms_median"],

@@ -49,7 +49,7 @@ from jaxcur.robot.pipeline.perception import Detection, PerceptionConfig
 from jaxcur.robot.pipeline.safety import SafetyConfig, SafetyMonitor, Verdict
 from jaxcur.robot.pipeline.teacher import Hand, Teacher, TeacherNeededError
 from jaxcur.robot.reporting.overlay import draw_overlay
-from jaxcur.robot.seams import Arm, Camera, CameraError
+from jaxcur.robot.seams import Arm, ArmError, Camera, CameraError
 from jaxcur.robot.simtools.faults import FaultConfig
 
 if TYPE_CHECKING:
@@ -216,7 +216,10 @@ class Player:
     def run(self, progress: Callable[[int, Record], None] | None = None) -> list[Record]:
         """Plays until `config.interactions` interactions are logged."""
         while self.step < self.config.interactions:
-            record = self.interact()
+            try:
+                record = self.interact()
+            except ArmError as error:  # the arm holds (backends never switch motors off)
+                raise self._stop(f"the arm failed: {error}") from None
             if progress is not None:
                 progress(self.step, record)
         return self.rows

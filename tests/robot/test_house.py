@@ -50,6 +50,7 @@ KATANA_WITHOUT_MUJOCO = textwrap.dedent(
     from jaxcur.robot.play import Player
     from jaxcur.robot.reporting.video import VideoWriter
     from jaxcur.robot.simtools.rigs import katana_rig, recorded
+    from jaxcur.robot.backends.kni import DirectKNI
     from tests.robot.test_katana import FakeKNI
 
     root, tmp = sys.argv[1], sys.argv[2]
@@ -72,7 +73,7 @@ KATANA_WITHOUT_MUJOCO = textwrap.dedent(
     section = recorded(job.robot)
     assert section["katana"]["ip_address"] == "10.0.0.2", section
     assert section["katana"]["library"] == "libkni_wrapper.so", section
-    rig = katana_rig(job.robot, lib=FakeKNI())
+    rig = katana_rig(job.robot, kni=DirectKNI(FakeKNI()))
     assert rig.arm.config.ip_address == "10.0.0.2"
     assert rig.camera.snapshot().shape == (480, 640, 3)
     player = Player(job.play, rig, tmp)

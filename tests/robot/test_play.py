@@ -317,3 +317,76 @@ def test_the_loop_plays_a_signal_registered_outside_the_package(tmp_path):
     assert all(table[h, a] == 1.0 for h, a in untried)  # its `first` value
     for row in log.itertuples():
         assert 0.0 <= table[row.state, row.action] <= 4.0  # (y - w.x)^2 of a try
+
+
+def test_a_failed_arm_stops_the_loop_cleanly_with_its_state_saved(tmp_path):
+    """An ArmError mid-interaction (a dead KNI worker, a move read back off target) is a
+    clean stop: the interactions done are logged and checkpointed, and a resume goes on."""
+    from jaxcur.robot import checkpoint
+    from jaxcur.robot.play import PlayStoppedError
+    from jaxcur.robot.seams import ArmError
+
+    config = PlayConfig(interactions=4, seed=1)
+    player = started(config, tmp_path)
+    player.interact()
+    player.interact()
+    reach = player.rig.arm.reach
+
+    def dead(*args):
+        raise ArmError("the KNI worker exited with code 1 during moveToPos")
+
+    player.rig.arm.reach = dead
+    with pytest.raises(PlayStoppedError, match=r"interaction 2: the arm failed: the KNI worker"):
+        player.run()
+    player.rig.arm.reach = reach
+    player.rig.sim.close()
+    assert len(read_log(tmp_path)) == 2
+    assert checkpoint.load(tmp_path / CHECKPOINT_NAME, player._init(player.params)).step == 2
+    resumed = play(tmp_path, 4, resume=True, seed=1)
+    assert resumed.step == 4 and len(read_log(tmp_path)) == 4
+
+
+def test_dry_run_and_power_off_are_for_a_real_arm():
+    from jaxcur.apps.play import PlayJob
+
+    with pytest.raises(ConfigError, match=r"dry_run=True.*robot=katana"):
+        PlayJob(robot={"kind": "sim"}, dry_run=True)
+    with pytest.raises(ConfigError, match=r"power_off=True.*robot=katana"):
+        PlayJob(robot={"kind": "sim"}, power_off=True)
+
+
+@pytest.mark.parametrize("mode", ["", "refuse", "no_gripper"])
+def test_the_katana_dry_run_connects_checks_and_parks(tmp_path, mode):
+    """`robot=katana dry_run=true` on the stub library: no calibration file, no camera,
+    no run directory written; a failing arm is exit code 2 with KNI's reason."""
+    from omegaconf import OmegaConf
+
+    from jaxcur.config import from_mapping
+    from jaxcur.robot.backends.katana import KatanaConfig
+    from tests.robot import kni_stub
+
+    stub = kni_stub.build(tmp_path)
+    run = [
+        sys.executable,
+        "experiments/play.py",
+        "robot=katana",
+        "dry_run=true",
+        f"+robot.katana.library={stub}",
+        f"hydra.run.dir={tmp_path}/run",
+    ]
+    env = {**os.environ, "KNI_STUB_MODE": mode}
+    done = subprocess.run(run, cwd=ROOT, capture_output=True, text=True, timeout=300, env=env)
+    if mode == "":
+        assert done.returncode == 0, done.stderr[-2000:]
+        seen = json.loads(done.stdout.strip().splitlines()[-1])
+        assert seen["dry_run"] == "ok" and seen["motors"] == "on"
+        raw = OmegaConf.to_container(OmegaConf.load(ROOT / "jaxcur/configs/robot/katana.yaml"))
+        park = from_mapping(KatanaConfig, raw.get("katana"), "katana").park
+        assert seen["parked"] == pytest.approx(park, abs=1e-4)  # read back at the park pose
+        assert not (tmp_path / "run" / "interactions.parquet").exists()
+    elif mode == "refuse":
+        assert done.returncode == 2
+        assert "dry run failed: the KNI worker exited with code 1 during initKatana" in done.stderr
+    else:
+        assert done.returncode == 2
+        assert "did not move on closeGripper" in done.stderr

@@ -486,8 +486,8 @@ class KatanaArm:
 
     def position(self) -> tuple[float, float, float, float]:
         """The gripper's current table pose (x, y, z metres, yaw) from getPosition."""
-        values = self._call("getPosition", shown={})
-        return arm_to_table(*values, self.config.base, self.config.yaw_offset)
+        x, y, z, phi, theta, psi = self._call("getPosition", shown={})
+        return arm_to_table(x, y, z, phi, theta, psi, self.config.base, self.config.yaw_offset)
 
     def encoder(self, axis: int) -> int:
         """The encoder of `axis` (1-based), from getEncoder."""

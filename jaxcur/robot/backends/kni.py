@@ -323,9 +323,7 @@ class KNIProcess:
             )
         else:
             why = "Nothing more was sent to the arm: it holds its last target, motors on."
-        raise ArmError(
-            f"the KNI worker exited with code {code} during {name}. {why}{self._said()}"
-        )
+        raise ArmError(f"the KNI worker exited with code {code} during {name}. {why}{self._said()}")
 
     def _said(self) -> str:
         lines = [line for line in self.output if line.strip()]

@@ -17,6 +17,7 @@ import numpy as np
 
 from jaxcur.config import ConfigError, fail, from_mapping
 from jaxcur.robot.backends.katana import KatanaArm, KatanaConfig
+from jaxcur.robot.backends.kni import KNI
 from jaxcur.robot.backends.opencv_camera import CameraConfig
 from jaxcur.robot.geometry import BLOCK_SIZE, COLOURS, spaced
 from jaxcur.robot.pipeline.calibration import Calibration
@@ -143,11 +144,11 @@ def _free_spot(sim: Sim, colour: str, x: float, y: float) -> tuple[float, float]
     return x, y
 
 
-def katana_rig(robot: Mapping[str, Any], connect: bool = True, lib: Any = None) -> Rig:
+def katana_rig(robot: Mapping[str, Any], connect: bool = True, kni: KNI | None = None) -> Rig:
     """A real Katana through KNI and an OpenCV camera, with a calibration from file.
 
-    `lib` is the KNI library or a stand-in for it (tests pass a fake); by default the
-    config's. `connect` false leaves the arm unconnected."""
+    `kni` runs the KNI calls (tests pass a `DirectKNI` on a fake); by default a worker
+    process on the config's library. `connect` false leaves the arm unconnected."""
     path = robot.get("calibration")
     if not path or path == "???" or not Path(path).exists():
         raise ConfigError(
@@ -155,8 +156,39 @@ def katana_rig(robot: Mapping[str, Any], connect: bool = True, lib: Any = None) 
             "jaxcur.robot.pipeline.calibration.calibrate (see docs/robot.md)"
         )
     camera = from_mapping(CameraConfig, robot.get("camera"), "robot.camera").open()
-    arm = KatanaArm(from_mapping(KatanaConfig, robot.get("katana"), "katana"), lib)
+    arm = KatanaArm(from_mapping(KatanaConfig, robot.get("katana"), "katana"), kni)
     if connect:
         arm.connect()
     colours = tuple(robot.get("colours") or COLOURS)
     return Rig(camera, arm, Calibration.from_json(path), colours)
+
+
+def katana_dry_run(
+    robot: Mapping[str, Any], power_off: bool = False, kni: KNI | None = None
+) -> dict[str, Any]:
+    """Connects the Katana (calibrating it, or checking it is calibrated), checks the
+    gripper, reads the pose, parks and reads the pose back; no block is moved and no
+    camera or calibration is needed. The motors stay on unless `power_off`
+    (`KatanaArm.shutdown`). Returns what it saw."""
+    if kind_of(robot) != "katana":
+        fail("dry_run", True, "expected robot=katana: a dry run checks a real arm")
+    config = from_mapping(KatanaConfig, robot.get("katana"), "katana")
+    arm = KatanaArm(config, kni)
+    try:
+        arm.connect()
+        before = arm.position()
+        if power_off:
+            arm.shutdown()
+        else:
+            arm.move_out_of_view()
+        parked = arm.position() if not power_off else config.park
+    finally:
+        arm.close()
+    return {
+        "dry_run": "ok",
+        "ip_address": config.ip_address,
+        "calibrated": "by connect" if config.calibrate else "checked against encoder_ranges",
+        "pose_before": [round(v, 4) for v in before],
+        "parked": [round(v, 4) for v in parked],
+        "motors": "off" if power_off else "on",
+    }
