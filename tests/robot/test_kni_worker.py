@@ -7,6 +7,8 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import subprocess
+import sys
 import time
 
 import pytest
@@ -122,3 +124,30 @@ def test_a_missing_library_is_named_by_the_worker(tmp_path, monkeypatch):
     missing = tmp_path / "libkni_wrapper.so"
     with pytest.raises(ArmError, match=f"cannot load the KNI library '{missing}'"):
         _arm(str(missing), monkeypatch)
+
+
+def _check(library: str):
+    return subprocess.run(
+        [sys.executable, "-m", "jaxcur.robot.backends.kni", "--check", library],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+def test_the_library_check_passes_a_whole_wrapper(stub_path):
+    done = _check(stub_path)
+    assert done.returncode == 0, done.stderr
+    assert "loads and defines the 15 functions" in done.stdout
+
+
+def test_the_library_check_names_a_symbol_no_linked_object_defines(tmp_path):
+    """As KNI's own `lib/linux/kni.so` does: the wrapper without KNI's base objects."""
+    source = kni_stub.SOURCE.replace(
+        "int getNumberOfMotors(void) { return 6; }",
+        "extern int kni_base_motors(void);\n"
+        "int getNumberOfMotors(void) { return kni_base_motors(); }",
+    )
+    done = _check(kni_stub.compile_c(tmp_path, "kni_partial", source))
+    assert done.returncode == 1
+    assert "not usable" in done.stderr and "undefined symbol: kni_base_motors" in done.stderr

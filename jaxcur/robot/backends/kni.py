@@ -365,10 +365,31 @@ def serve(library: str, fd: int) -> None:
         conn.send_bytes(json.dumps(reply).encode())
 
 
-def main(argv: Sequence[str]) -> None:
-    """`python -m jaxcur.robot.backends.kni LIBRARY FD` (started by `KNIProcess`)."""
+def check(library: str) -> str:
+    """Loads `library` in a worker, as the adapter does, without connecting to an arm;
+    returns a line saying it is usable, or raises `ArmError` saying why not (a missing
+    file, a function it lacks, a symbol it needs that no linked object defines)."""
+    worker = KNIProcess(library)
+    worker.close()
+    return f"ok: {library} loads and defines the {len(SIGNATURES)} functions the adapter binds"
+
+
+def main(argv: Sequence[str]) -> int:
+    """`python -m jaxcur.robot.backends.kni --check LIBRARY`: `check`, exit code 1 if the
+    library is unusable. `... LIBRARY FD` is the worker (started by `KNIProcess`)."""
+    if len(argv) == 2 and argv[0] == "--check":
+        try:
+            print(check(argv[1]))
+        except ArmError as error:
+            print(f"not usable: {error}", file=sys.stderr)
+            return 1
+        return 0
+    if len(argv) != 2 or not argv[1].isdigit():
+        print("usage: python -m jaxcur.robot.backends.kni --check LIBRARY", file=sys.stderr)
+        return 2
     serve(argv[0], int(argv[1]))
+    return 0
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    sys.exit(main(sys.argv[1:]))
