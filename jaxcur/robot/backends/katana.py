@@ -108,8 +108,11 @@ def _wrap(angle: float) -> float:
 
 
 def _kni_atan1(x: float, y: float) -> float:
-    """KNI_MHF::atan1(x, y): the angle of (x, y) in [0, 2 pi), pi/2 on the y-axis."""
+    """KNI_MHF::atan1(x, y): the angle of (x, y) in [0, 2 pi), pi/2 on the y-axis, 0 at
+    the origin."""
     if x == 0.0:
+        if y == 0.0:
+            return 0.0
         return math.pi / 2.0 + (math.pi if y < 0.0 else 0.0)
     angle = math.atan(y / x)
     if x < 0.0:
