@@ -195,6 +195,8 @@ def play(cfg: DictConfig, job: PlayJob, run_dir: Path) -> None:
         launch.stop(str(error))
     except ConfigError as error:
         launch.stop(f"config error: {error}")
+    except ArmError as error:  # connecting the arm failed: nothing was played
+        launch.stop(f"the arm failed: {error}")
     if player is None:
         log.info("%s already holds this finished run; nothing to do", run_dir)
         return

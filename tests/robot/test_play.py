@@ -390,3 +390,32 @@ def test_the_katana_dry_run_connects_checks_and_parks(tmp_path, mode):
     else:
         assert done.returncode == 2
         assert "did not move on closeGripper" in done.stderr
+
+
+def test_a_katana_that_cannot_connect_stops_play_before_it_starts(tmp_path):
+    """`initKatana` calling exit(1) (nothing at the address) ends the KNI worker, not the
+    loop: the entry point stops with exit code 2 and KNI's reason, having played nothing."""
+    from jaxcur.robot.pipeline.calibration import Calibration
+    from jaxcur.robot.reporting.video import VideoWriter
+    from tests.robot import kni_stub
+
+    scale = (0.001, 0.0009375)  # metres per pixel on the table and at 75 mm
+    homographies = [[[s, 0, -320 * s], [0, -s, 240 * s], [0, 0, 1]] for s in scale]
+    Calibration((0.0, 0.075), np.array(homographies)).to_json(tmp_path / "calibration.json")
+    with VideoWriter(tmp_path / "camera.avi") as video:
+        video.append(np.full((480, 640, 3), 120, np.uint8))
+    run = [
+        sys.executable,
+        "experiments/play.py",
+        "robot=katana",
+        f"robot.calibration={tmp_path}/calibration.json",
+        f"+robot.camera.source={tmp_path}/camera.avi",
+        "+robot.camera.warmup=0",
+        f"robot.katana.library={kni_stub.build(tmp_path)}",
+        f"hydra.run.dir={tmp_path}/run",
+    ]
+    env = {**os.environ, "KNI_STUB_MODE": "refuse"}
+    done = subprocess.run(run, cwd=ROOT, capture_output=True, text=True, timeout=300, env=env)
+    assert done.returncode == 2, done.stderr[-2000:]
+    assert "the arm failed: the KNI worker exited with code 1 during initKatana" in done.stderr
+    assert not (tmp_path / "run" / LOG_NAME).exists()

@@ -345,6 +345,7 @@ def serve(library: str, fd: int) -> None:
     with contextlib.suppress(OSError, AttributeError):  # die with the parent (Linux)
         ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     conn = Connection(fd)
+    libc = ctypes.CDLL(None)
     try:
         kni = DirectKNI(load_kni(library))
     except ArmError as error:
@@ -361,7 +362,7 @@ def serve(library: str, fd: int) -> None:
             reply: dict[str, Any] = {"status": status, "value": value}
         except (ArmError, TypeError, ValueError, ctypes.ArgumentError) as error:
             reply = {"error": f"{type(error).__name__}: {error}"}
-        sys.stdout.flush()
+        libc.fflush(None)  # KNI's std::cout, so its messages reach the log with the reply
         conn.send_bytes(json.dumps(reply).encode())
 
 
