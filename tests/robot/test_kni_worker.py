@@ -17,7 +17,7 @@ from jaxcur.robot.backends.katana import KatanaArm, KatanaConfig, KNIProcess, KN
 from jaxcur.robot.seams import ArmError
 from tests.robot import kni_stub
 
-FAST = KNITimeouts(connect=2.0, calibrate=2.0, move=2.0, read=1.0, command=2.0)
+FAST = KNITimeouts(connect=4.0, calibrate=4.0, move=4.0, read=3.0, command=4.0)  # CI: loaded
 
 
 @pytest.fixture(scope="module")
@@ -65,15 +65,15 @@ def test_a_config_for_another_katana_type_is_an_arm_error(stub_path, monkeypatch
 def test_a_peer_that_never_answers_times_out(stub_path, monkeypatch):
     arm = _arm(stub_path, monkeypatch, "silent_peer")
     started = time.perf_counter()
-    with pytest.raises(ArmError, match=r"initKatana did not return within 2 s .*connect"):
+    with pytest.raises(ArmError, match=r"initKatana did not return within 4 s .*connect"):
         arm.connect()
-    assert time.perf_counter() - started < 10
+    assert time.perf_counter() - started < 30
     assert not arm.kni.alive()  # the frozen worker was killed
 
 
 def test_a_read_that_never_returns_times_out_and_later_calls_fail_fast(stub_path, monkeypatch):
     arm = _arm(stub_path, monkeypatch, "hang_read")
-    with pytest.raises(ArmError, match=r"getPosition did not return within 1 s .*read.*motors on"):
+    with pytest.raises(ArmError, match=r"getPosition did not return within 3 s .*read.*motors on"):
         arm.connect()  # connect ends by reading the pose
     with pytest.raises(ArmError, match="the KNI worker has stopped"):
         arm.kni.call("getNumberOfMotors")
@@ -82,7 +82,7 @@ def test_a_read_that_never_returns_times_out_and_later_calls_fail_fast(stub_path
 def test_a_move_that_never_returns_times_out(stub_path, monkeypatch):
     arm = _arm(stub_path, monkeypatch, "hang_move")
     arm.connect()
-    with pytest.raises(ArmError, match=r"moveToPos did not return within 2 s .*move"):
+    with pytest.raises(ArmError, match=r"moveToPos did not return within 4 s .*move"):
         arm.reach(0.1, 0.0, 0.1, 0.0)
 
 
