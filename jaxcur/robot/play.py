@@ -42,7 +42,7 @@ from jaxcur.robot.log import LOG_NAME, Record
 from jaxcur.robot.pipeline import frame, memory, motor
 from jaxcur.robot.pipeline.attention import Scene
 from jaxcur.robot.pipeline.calibration import Calibration
-from jaxcur.robot.pipeline.choice import Choice, Chosen, choose, rank_pairs
+from jaxcur.robot.pipeline.choice import Choice, Chosen, choose, choose_floor, rank_pairs
 from jaxcur.robot.pipeline.memory import Inference, WorldModel
 from jaxcur.robot.pipeline.motor import MotorConfig
 from jaxcur.robot.pipeline.perception import Detection, PerceptionConfig
@@ -260,6 +260,12 @@ class Player:
             with now.host:
                 found = self._choose(model, ranked, rng, now)
         choice = found.choice
+        if choice is None:  # the last resort: free floor farther out (only where play stopped)
+            with now.host:
+                choice = choose_floor(
+                    model, ranked, self._scene(model), self.rig.calibration, self.safety, rng,
+                    now.interventions,
+                )  # fmt: skip
         if choice is None:
             raise self._stop("no placement the scene admits passed the safety monitor")
         s, a = choice.placement.state, choice.placement.action

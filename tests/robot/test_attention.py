@@ -384,3 +384,21 @@ def test_floor_mask_does_not_restrict_stacks():
     surfaces = SCENES["single"]
     nothing = np.zeros(IMAGE_HW, dtype=bool)
     assert admitted_pairs(surfaces, nothing) == admitted_pairs(surfaces) - {(0, 0)}
+
+
+def test_free_points_start_at_the_free_point_and_keep_their_spacing():
+    surfaces = SCENES["stack2"]
+    allowed = rect(150, 330, 200, 440)
+    scene = attention.Scene(surfaces, allowed)
+    points = scene.free_points(12, 15.0)
+    assert points[0] == scene.free_point()
+    assert len(points) == 12
+    for i, p in enumerate(points):
+        u, v = p
+        assert allowed[v, u] and state_action(surfaces, p)[0] == 0  # free floor, allowed
+        assert all(np.hypot(p[0] - q[0], p[1] - q[1]) >= 15.0 for q in points[:i])
+    centre = np.argwhere(allowed).mean(axis=0)[::-1]  # (u, v)
+    distances = [np.hypot(*(np.array(p) - centre)) for p in points]
+    assert min(np.diff(distances)) >= -1e-9  # nearest the centre of the allowed area first
+    nothing = np.zeros(IMAGE_HW, dtype=bool)
+    assert attention.Scene(surfaces, nothing).free_points(5, 10.0) == []

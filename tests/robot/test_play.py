@@ -419,3 +419,38 @@ def test_a_katana_that_cannot_connect_stops_play_before_it_starts(tmp_path):
     assert done.returncode == 2, done.stderr[-2000:]
     assert "the arm failed: the KNI worker exited with code 1 during initKatana" in done.stderr
     assert not (tmp_path / "run" / LOG_NAME).exists()
+
+
+def test_the_floor_fallback_tries_free_floor_farther_out(tmp_path):
+    """Where the free point `search` offers is vetoed for clearance (seed 1 met this at
+    interaction 48: the point lay beside a three-block tower), `choose_floor` tries free
+    floor farther from the centre; `choose` itself is unchanged and still finds nothing."""
+    from jaxcur.robot.pipeline.choice import choose_floor
+    from jaxcur.robot.pipeline.safety import Verdict
+
+    config = PlayConfig(interactions=1, seed=0)
+    player = started(config, tmp_path)
+    rig, model = player.rig, player.model
+    scene = player._scene(model)
+    first = rig.calibration.pixel_to_table(np.asarray(scene.free_point(), dtype=float), 0.0)
+    check_place = player.safety.check_place
+
+    def crowded(world, x, y, s, colour):  # vetoed within 3 cm of the first free point
+        verdict = check_place(world, x, y, s, colour)
+        if np.hypot(x - first[0], y - first[1]) >= 0.03:
+            return verdict
+        veto = {"kind": "veto_clearance", "move": "place", "obstacles": ["test"]}
+        return dataclasses.replace(verdict, allowed=False, interventions=(veto,))
+
+    player.safety.check_place = crowded
+    rng, ranked = np.random.default_rng(0), [(0, 0)]
+    args = (model, ranked, scene, rig.calibration, player.safety, rng)
+    assert choose(*args, []).choice is None
+    interventions = []
+    choice = choose_floor(*args, interventions)
+    assert choice is not None and choice.placement.state == 0 and choice.placement.rank == 0
+    assert np.hypot(choice.target.x - first[0], choice.target.y - first[1]) >= 0.03
+    assert isinstance(choice.place, Verdict) and choice.place.allowed
+    assert any(i["kind"] == "veto_clearance" for i in interventions)  # the near ones, logged
+    assert choose_floor(model, [(1, 5)], scene, rig.calibration, player.safety, rng, []) is None
+    rig.sim.close()

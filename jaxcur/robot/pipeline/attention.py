@@ -17,6 +17,7 @@ doubled coordinates, where corners and centres are integers, so it is exact.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Iterable, Sequence
 
 import cv2
@@ -418,11 +419,9 @@ class Scene:
         lv, lu = lv - r0, lu - c0
         return np.where(mask[lv, lu] > 0, inside[lv, lu] - 0.5, 0.5 - outside[lv, lu])
 
-    def free_point(self) -> tuple[int, int] | None:
-        """The free-floor grid point nearest the centroid of the allowed grid points, if any.
-
-        Free: no stack top in the field (state 0), and allowed by the floor mask.
-        """
+    def _floor_distance(self) -> np.ndarray | None:
+        """Squared pixel distance of each grid point from the centroid of the allowed grid
+        points; inf where the point is not free floor. None if nothing is allowed."""
         if self.allowed is None:
             cu, cv_ = self.us.mean(), self.vs.mean()
         elif self.allowed.any():
@@ -435,11 +434,38 @@ class Scene:
         if self.allowed is not None:
             distance[~self.allowed] = np.inf
         distance[self.rows, self.cols][self.state > 0] = np.inf
+        return distance
+
+    def free_point(self) -> tuple[int, int] | None:
+        """The free-floor grid point nearest the centroid of the allowed grid points, if any.
+
+        Free: no stack top in the field (state 0), and allowed by the floor mask.
+        """
+        distance = self._floor_distance()
+        if distance is None:
+            return None
         best = np.argmin(distance)  # ties: first in raster order
         v, u = np.unravel_index(best, distance.shape)
         if np.isinf(distance[v, u]):
             return None
         return int(self.us[u]), int(self.vs[v])
+
+    def free_points(self, limit: int, spacing: float) -> list[tuple[int, int]]:
+        """Up to `limit` free-floor grid points, nearest the centroid first as in
+        `free_point` (whose point comes first), each at least `spacing` px from those
+        before it."""
+        distance = self._floor_distance()
+        if distance is None:
+            return []
+        points: list[tuple[int, int]] = []
+        for flat in np.argsort(distance, axis=None, kind="stable"):
+            v, u = np.unravel_index(flat, distance.shape)
+            if np.isinf(distance[v, u]) or len(points) == limit:
+                break
+            point = (int(self.us[u]), int(self.vs[v]))
+            if all(math.dist(point, q) >= spacing for q in points):
+                points.append(point)
+        return points
 
     def admits(self, state: int) -> bool:
         return state == 0 or (state in self.support and state < MAX_HEIGHT)

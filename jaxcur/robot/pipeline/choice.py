@@ -73,27 +73,70 @@ def choose(
             break
         placement = dataclasses.replace(found, rank=start + found.rank)
         start = placement.rank + 1
-        s = placement.state
-        x, y = calibration.pixel_to_table(np.asarray(placement.point, dtype=float), s * BLOCK_SIZE)
-        below = stack_under(model, calibration, placement.point, s)
-        target = Target(float(x), float(y), s, below)
-        vetoed = []
-        for picked in pick_candidates(model, calibration, placement, below, rng):
-            pick = safety.check_pick(model, picked)
-            interventions.extend(pick.interventions)
-            if not pick.allowed:
-                vetoed.append(picked)
-                every.append(picked)
-                continue
-            place = safety.check_place(model, target.x, target.y, s, picked)
-            interventions.extend(place.interventions)
-            if place.allowed:
-                return Chosen(Choice(placement, target, picked, pick, place), tuple(jammed))
-            vetoed = []  # the place is vetoed whichever block is carried: no jam
-            break
+        choice, jam, vetoed = _try(model, placement, calibration, safety, rng, interventions)
+        if choice is not None:
+            return Chosen(choice, tuple(jammed))
+        every.extend(vetoed)
         if placement.rank == 0:
-            jammed = vetoed
+            jammed = jam
     return Chosen(None, tuple(jammed or every))
+
+
+def choose_floor(
+    model: WorldModel,
+    ranked: list[tuple[int, int]],
+    scene: Scene,
+    calibration: CalibrationLike,
+    safety: SafetyMonitor,
+    rng: np.random.Generator,
+    interventions: list[dict],
+    tries: int = 40,
+    spacing: float = 10.0,
+) -> Choice | None:
+    """The last resort when `choose` found nothing: the floor pair (0, 0) at free-floor
+    points farther from the centre than the one `search` offers (up to `tries` of them,
+    `spacing` px apart, nearest first). A free point next to a tower can be vetoed for the
+    fingers' clearance while free floor farther out is not."""
+    if (0, 0) not in ranked:
+        return None
+    rank = ranked.index((0, 0))
+    bits = np.zeros(len(attention.BIT_OFFSETS), dtype=bool)
+    for point in scene.free_points(tries, spacing):
+        placement = Placement(point, 0, 0, bits.copy(), rank)
+        choice, *_ = _try(model, placement, calibration, safety, rng, interventions)
+        if choice is not None:
+            return choice
+    return None
+
+
+def _try(
+    model: WorldModel,
+    placement: Placement,
+    calibration: CalibrationLike,
+    safety: SafetyMonitor,
+    rng: np.random.Generator,
+    interventions: list[dict],
+) -> tuple[Choice | None, list[str], list[str]]:
+    """The placement with the first pick candidate whose pick and place pass the monitor;
+    else None, the jammed blocks (those whose picks were vetoed, none when the place was
+    vetoed: it is vetoed whichever block is carried) and every block whose pick was vetoed."""
+    s = placement.state
+    x, y = calibration.pixel_to_table(np.asarray(placement.point, dtype=float), s * BLOCK_SIZE)
+    below = stack_under(model, calibration, placement.point, s)
+    target = Target(float(x), float(y), s, below)
+    vetoed = []
+    for picked in pick_candidates(model, calibration, placement, below, rng):
+        pick = safety.check_pick(model, picked)
+        interventions.extend(pick.interventions)
+        if not pick.allowed:
+            vetoed.append(picked)
+            continue
+        place = safety.check_place(model, target.x, target.y, s, picked)
+        interventions.extend(place.interventions)
+        if place.allowed:
+            return Choice(placement, target, picked, pick, place), vetoed, vetoed
+        return None, [], vetoed
+    return None, vetoed, vetoed
 
 
 def pick_candidates(
