@@ -355,7 +355,7 @@ def test_dry_run_and_power_off_are_for_a_real_arm():
         PlayJob(robot={"kind": "sim"}, power_off=True)
 
 
-@pytest.mark.parametrize("mode", ["", "refuse", "no_gripper"])
+@pytest.mark.parametrize("mode", ["", "power_off", "refuse", "no_gripper"])
 def test_the_katana_dry_run_connects_checks_and_parks(tmp_path, mode):
     """`robot=katana dry_run=true` on the stub library: no calibration file, no camera,
     no run directory written; a failing arm is exit code 2 with KNI's reason."""
@@ -374,12 +374,15 @@ def test_the_katana_dry_run_connects_checks_and_parks(tmp_path, mode):
         f"+robot.katana.library={stub}",
         f"hydra.run.dir={tmp_path}/run",
     ]
-    env = {**os.environ, "KNI_STUB_MODE": mode}
+    if mode == "power_off":
+        run.append("power_off=true")
+    env = {**os.environ, "KNI_STUB_MODE": "" if mode == "power_off" else mode}
     done = subprocess.run(run, cwd=ROOT, capture_output=True, text=True, timeout=300, env=env)
-    if mode == "":
+    if mode in ("", "power_off"):
         assert done.returncode == 0, done.stderr[-2000:]
         seen = json.loads(done.stdout.strip().splitlines()[-1])
-        assert seen["dry_run"] == "ok" and seen["motors"] == "on"
+        assert seen["dry_run"] == "ok"
+        assert seen["motors"] == ("off" if mode else "on")
         raw = OmegaConf.to_container(OmegaConf.load(ROOT / "jaxcur/configs/robot/katana.yaml"))
         park = from_mapping(KatanaConfig, raw.get("katana"), "katana").park
         assert seen["parked"] == pytest.approx(park, abs=1e-4)  # read back at the park pose

@@ -468,7 +468,7 @@ class KatanaArm:
         """An operator's call: switches every motor off now, wherever the arm is (it falls
         onto the table), then closes. Use the Katana's own stop if the worker is frozen."""
         try:
-            self._call("allMotorsOff", require_connection=False)
+            self._call("allMotorsOff")
         finally:
             self.close()
 

@@ -177,11 +177,10 @@ def katana_dry_run(
     try:
         arm.connect()
         before = arm.position()
+        arm.move_out_of_view()
+        parked = arm.position()
         if power_off:
-            arm.shutdown()
-        else:
-            arm.move_out_of_view()
-        parked = arm.position() if not power_off else config.park
+            arm.shutdown()  # at the park pose already: read back once more, motors off
     finally:
         arm.close()
     return {
