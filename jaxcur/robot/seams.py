@@ -75,7 +75,8 @@ class Arm(Protocol):
     """The motor primitives of paper §III-B step 7, in table coordinates (metres).
 
     Each primitive checks the workspace before moving and raises `WorkspaceError`
-    (nothing moved) or `ArmError` (the move failed).
+    (nothing moved) or `ArmError` (the move failed). A backend never powers the arm down
+    on an error: the arm holds where it is, and the play loop stops with its state saved.
     """
 
     workspace: Workspace
