@@ -214,7 +214,8 @@ def test_a_robot_key_the_yaml_leaves_at_its_default_is_set_without_a_plus(
         )
         typo = entry.parse(compose("play", ["robot.placement_nois=0.002"]))
     assert sim.robot == {"kind": "sim", "placement_noise": 0.002}
-    assert katana.robot["katana"] == {"library": "/k/kni.so"}
+    assert katana.robot["katana"]["library"] == "/k/kni.so"  # set over katana.yaml's keys,
+    assert katana.robot["katana"]["base"]["z"] == 0.2015  # which stay
     with pytest.raises(ConfigError, match=re.escape("unknown config key 'robot.placement_nois'")):
         sim_rig(typo.robot, typo.play, tmp_path / "calibration.json")
     assert not (tmp_path / "calibration.json").exists()
