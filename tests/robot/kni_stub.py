@@ -185,3 +185,16 @@ def compile_c(directory: Path, name: str, source: str) -> str:
 def build(directory: Path) -> str:
     """The stub library, built into `directory`."""
     return compile_c(directory, "kni_stub", SOURCE)
+
+
+def build_partial(directory: Path) -> str:
+    """The stub with `getNumberOfMotors` calling `kni_base_motors`, which no linked object
+    defines, as KNI's own `lib/linux/kni.so` leaves its base objects out; built into
+    `directory`."""
+    source = SOURCE.replace(
+        "int getNumberOfMotors(void) { return 6; }",
+        "extern int kni_base_motors(void);\n"
+        "int getNumberOfMotors(void) { return kni_base_motors(); }",
+    )
+    assert source != SOURCE
+    return compile_c(directory, "kni_partial", source)

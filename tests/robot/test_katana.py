@@ -685,11 +685,6 @@ def test_load_kni_on_a_library_without_the_functions(tmp_path):
 
 def test_load_kni_on_a_library_with_missing_symbols(tmp_path):
     """KNI's own build leaves `lib/linux/kni.so` without the objects it calls into."""
-    source = kni_stub.SOURCE.replace(
-        "int getNumberOfMotors(void) { return 6; }",
-        "extern int kni_base_motors(void);\n"
-        "int getNumberOfMotors(void) { return kni_base_motors(); }",
-    )
-    path = kni_stub.compile_c(tmp_path, "kni_partial", source)
+    path = kni_stub.build_partial(tmp_path)
     with pytest.raises(ArmError, match=r"cannot load .*undefined symbol: kni_base_motors"):
         load_kni(path)

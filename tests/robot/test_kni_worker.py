@@ -143,11 +143,6 @@ def test_the_library_check_passes_a_whole_wrapper(stub_path):
 
 def test_the_library_check_names_a_symbol_no_linked_object_defines(tmp_path):
     """As KNI's own `lib/linux/kni.so` does: the wrapper without KNI's base objects."""
-    source = kni_stub.SOURCE.replace(
-        "int getNumberOfMotors(void) { return 6; }",
-        "extern int kni_base_motors(void);\n"
-        "int getNumberOfMotors(void) { return kni_base_motors(); }",
-    )
-    done = _check(kni_stub.compile_c(tmp_path, "kni_partial", source))
+    done = _check(kni_stub.build_partial(tmp_path))
     assert done.returncode == 1
     assert "not usable" in done.stderr and "undefined symbol: kni_base_motors" in done.stderr

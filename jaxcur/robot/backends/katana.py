@@ -432,15 +432,15 @@ class KatanaArm:
         closed = self._wait_gripper()
         self._call("openGripper")
         reopened = self._wait_gripper()
-        far_open = abs(opened - cfg.gripper_open_encoder) > cfg.grasp_margin
-        far_closed = abs(closed - cfg.gripper_closed_encoder) > cfg.grasp_margin
         if abs(closed - opened) <= cfg.gripper_tolerance:
             raise ArmError(
                 f"the gripper (axis {cfg.gripper_axis}) did not move on closeGripper "
                 f"(encoder {opened} -> {closed}): no gripper, or `isPresent: NO` in "
                 f"{cfg.config_file}'s [GRIPPER] section; refusing to play without one"
             )
-        if far_open or far_closed or abs(reopened - cfg.gripper_open_encoder) > cfg.grasp_margin:
+        open_, shut = cfg.gripper_open_encoder, cfg.gripper_closed_encoder
+        ends = [(opened, open_), (closed, shut), (reopened, open_)]
+        if any(abs(read - want) > cfg.grasp_margin for read, want in ends):
             raise ArmError(
                 f"the empty gripper opened to {opened}, closed to {closed} and reopened to "
                 f"{reopened}, not within grasp_margin={cfg.grasp_margin} of "
@@ -457,12 +457,15 @@ class KatanaArm:
         self._pose = None
         self.kni.close()
 
-    def shutdown(self) -> None:
+    def shutdown(self) -> tuple[float, float, float, float]:
         """Parks the arm (`move_out_of_view`, read back), then switches the motors off and
-        closes. If parking fails the motors stay on and the ArmError propagates."""
+        closes; returns the park pose read back. If parking fails the motors stay on and
+        the ArmError propagates."""
         self.move_out_of_view()
+        parked = self.position()
         self._call("allMotorsOff")
         self.close()
+        return parked
 
     def emergency_stop(self) -> None:
         """An operator's call: switches every motor off now, wherever the arm is (it falls

@@ -270,16 +270,20 @@ class KNIProcess:
 
     def close(self) -> None:
         """Ends the worker (which ends KNI's connection; nothing is sent to the arm)."""
-        if self._process.poll() is not None and self._conn is None:
-            return
+        self._end(5.0)
+
+    def _end(self, grace: float) -> int:
+        """Closes the socket (the worker then exits after its call), waits up to `grace` s
+        for the worker and kills it if it is still running (blocked inside KNI); returns
+        its exit code."""
         if self._conn is not None:
             self._conn.close()
             self._conn = None
         try:
-            self._process.wait(timeout=5.0)
-        except subprocess.TimeoutExpired:  # blocked inside KNI
+            return self._process.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
             self._process.kill()
-            self._process.wait()
+            return self._process.wait()
 
     def _wait(self, name: str, timeout: float) -> dict[str, Any]:
         assert self._conn is not None
@@ -290,10 +294,7 @@ class KNIProcess:
         except (EOFError, OSError):
             ready, reply = True, {}
         if not ready:
-            self._process.kill()
-            self._process.wait()
-            self._conn.close()
-            self._conn = None
+            self._end(0.0)
             raise ArmError(
                 f"KNI {name} did not return within {timeout:g} s (katana.timeouts."
                 f"{KINDS.get(name, 'command') if name in SIGNATURES else 'start'}); the KNI "
@@ -307,14 +308,7 @@ class KNIProcess:
         return reply
 
     def _dead(self, name: str) -> None:
-        assert self._conn is not None
-        self._conn.close()
-        self._conn = None
-        try:
-            code = self._process.wait(timeout=5.0)
-        except subprocess.TimeoutExpired:
-            self._process.kill()
-            code = self._process.wait()
+        code = self._end(5.0)
         self._reader.join(timeout=1.0)
         if name == "initKatana":
             why = (
@@ -342,10 +336,10 @@ def serve(library: str, fd: int) -> None:
     """The worker: loads `library`, then runs each request `{"call", "args"}` read from the
     socket `fd` and answers `{"status", "value"}` (or `{"error"}`) until the socket closes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    with contextlib.suppress(OSError, AttributeError):  # die with the parent (Linux)
-        ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    conn = Connection(fd)
     libc = ctypes.CDLL(None)
+    with contextlib.suppress(AttributeError):  # die with the parent (Linux only)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    conn = Connection(fd)
     try:
         kni = DirectKNI(load_kni(library))
     except ArmError as error:

@@ -177,10 +177,11 @@ def katana_dry_run(
     try:
         arm.connect()
         before = arm.position()
-        arm.move_out_of_view()
-        parked = arm.position()
         if power_off:
-            arm.shutdown()  # at the park pose already: read back once more, motors off
+            parked = arm.shutdown()
+        else:
+            arm.move_out_of_view()
+            parked = arm.position()
     finally:
         arm.close()
     return {
