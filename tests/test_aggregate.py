@@ -13,7 +13,9 @@ import pandas as pd
 import pytest
 import yaml
 
-from jaxcur import plots, results, stats, store
+from jaxcur.analysis import plots, stats, sweep_tables
+from jaxcur.core import constants
+from jaxcur.io import store
 
 ROOT = Path(__file__).resolve().parents[1]
 ALPHAS = (0.1, 1)
@@ -38,7 +40,7 @@ def run_values(run: int, method: str) -> dict[str, np.ndarray]:
     return {
         name: scale(alpha, gamma, method) * (k + 1) * decay * rng.uniform(0.8, 1.2, (SEEDS, 1))
         + rng.uniform(0, 0.05, (SEEDS, STEPS + 1))
-        for k, name in enumerate(results.CURVE_METRICS)
+        for k, name in enumerate(constants.CURVE_METRICS)
     }
 
 
@@ -94,10 +96,10 @@ def write_run(run_dir: Path, run: int, wall_time: float = 1.0, done: bool = True
 
 
 def table_of(root: Path) -> pd.DataFrame:
-    """`results.sweep_table` of every finished run under `root`."""
+    """`sweep_tables.sweep_table` of every finished run under `root`."""
     finished, _ = store.finished_runs(root)
     kinds = [(run_dir, store.read_marker(run_dir)[1]["kind"]) for run_dir in finished]
-    return results.sweep_table(root, kinds)
+    return sweep_tables.sweep_table(root, kinds)
 
 
 def write_sweep(root: Path, wall_time: float = 1.0) -> Path:
@@ -172,19 +174,19 @@ def test_identical_sweeps_give_equal_tables(tmp_path: Path) -> None:
 
 
 def test_parse_override() -> None:
-    assert results.parse_override("agent.alpha=0.1") == ("agent.alpha", 0.1)
-    assert results.parse_override("+agent.lr=null") == ("agent.lr", None)
-    assert results.parse_override("++steps=20") == ("steps", 20)
-    assert results.parse_override("agent.lr=1e-3") == ("agent.lr", 1e-3)
-    assert results.parse_override("agent.reward=observed") == ("agent.reward", "observed")
-    assert results.parse_override("methods=[random,curiosity]") == (
+    assert sweep_tables.parse_override("agent.alpha=0.1") == ("agent.alpha", 0.1)
+    assert sweep_tables.parse_override("+agent.lr=null") == ("agent.lr", None)
+    assert sweep_tables.parse_override("++steps=20") == ("steps", 20)
+    assert sweep_tables.parse_override("agent.lr=1e-3") == ("agent.lr", 1e-3)
+    assert sweep_tables.parse_override("agent.reward=observed") == ("agent.reward", "observed")
+    assert sweep_tables.parse_override("methods=[random,curiosity]") == (
         "methods",
         "[random,curiosity]",
     )
-    assert results.parse_override("hydra.job.chdir=false") is None
-    assert results.parse_override("hydra/launcher=joblib") is None
-    assert results.parse_override("~agent.alpha") is None
-    assert results.parse_override("~agent.alpha=1") is None
+    assert sweep_tables.parse_override("hydra.job.chdir=false") is None
+    assert sweep_tables.parse_override("hydra/launcher=joblib") is None
+    assert sweep_tables.parse_override("~agent.alpha") is None
+    assert sweep_tables.parse_override("~agent.alpha=1") is None
 
 
 @pytest.mark.parametrize(
@@ -210,7 +212,7 @@ def test_parse_override() -> None:
     ],
 )
 def test_parse_override_reads_values_as_hydra_does(text: str, expected: tuple) -> None:
-    key, value = results.parse_override(text)
+    key, value = sweep_tables.parse_override(text)
     assert (key, value) == expected
     assert type(value) is type(expected[1])  # 10 stays an int, '1' a string
 
@@ -235,7 +237,7 @@ def test_sweep_table_of_nothing_is_empty(tmp_path: Path) -> None:
 
 
 def test_plots_and_results_agree_on_the_fixed_columns() -> None:
-    assert plots.SWEEP_FIXED == results.SWEEP_FIXED
+    assert plots.SWEEP_FIXED == sweep_tables.SWEEP_FIXED
 
 
 def grid_means(table: pd.DataFrame, method: str, value: str, x: str, y: str) -> np.ndarray:

@@ -92,7 +92,7 @@ def test_wrong_type_or_unknown_key_is_rejected_at_compose(
 def test_bench_measures_any_signal_against_curiosity() -> None:
     """A plug-in signal is benchmarked like a built-in (no NumPy reference: shown as —), and
     each case's throughput is given relative to curiosity's at the same seed count."""
-    from jaxcur import benchmark
+    from jaxcur.analysis import benchmark
 
     measured = benchmark.run(
         methods=["curiosity", "surprise"],

@@ -1,4 +1,4 @@
-"""experiments/compare.py and jaxcur.compare: every run kind read, pairing, the tables."""
+"""experiments/compare.py and jaxcur.analysis.compare: every run kind read, pairing, the tables."""
 
 from __future__ import annotations
 
@@ -10,7 +10,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jaxcur import compare, stats, store
+from jaxcur.analysis import compare, stats
+from jaxcur.io import store
 from tests.robot.test_play import play
 from tests.test_trust import GRID_A, SWEEP, TINY, script
 

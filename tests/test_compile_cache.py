@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from jaxcur import compile_cache
-from jaxcur.config import ConfigError
+from jaxcur.core.checks import ConfigError
+from jaxcur.engine import compile_cache
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -22,7 +22,7 @@ import hashlib, json, sys
 import jax, numpy as np
 from jaxcur import compile_cache
 from jaxcur.config import ExperimentConfig
-from jaxcur.experiment import run_batch
+from jaxcur.engine.experiment import run_batch
 events = []
 jax.monitoring.register_event_listener(lambda name, **kw: events.append(name))
 compile_cache.enable(sys.argv[1])

@@ -17,19 +17,16 @@ from omegaconf import OmegaConf
 from jaxcur.config import (
     BENCH_QUICK,
     SWEPT,
-    AgentConfig,
     BenchConfig,
-    ConfigError,
     ExperimentConfig,
     Fig5Config,
     GridConfig,
     SweepConfig,
-    WorldConfig,
-    agent_params,
-    fail,
     from_mapping,
-    schema,
 )
+from jaxcur.config.hydra import schema
+from jaxcur.core.checks import ConfigError, fail
+from jaxcur.core.params import AgentConfig, WorldConfig, agent_params
 
 CONFIGS = Path(__file__).resolve().parents[1] / "jaxcur" / "configs"
 
@@ -272,8 +269,9 @@ def test_a_tuple_is_shown_as_the_list_it_was_written_as() -> None:
 
 
 def test_the_swept_keys_are_the_grid_and_the_agent_fields() -> None:
-    from jaxcur import results, sweep
+    from jaxcur.analysis import sweep_tables
+    from jaxcur.config import jobs
 
     assert tuple(f.name for f in dataclasses.fields(GridConfig)) == SWEPT
     assert set(SWEPT) <= {f.name for f in dataclasses.fields(AgentConfig)}
-    assert results.SWEPT is SWEPT and sweep.SWEPT is SWEPT
+    assert jobs.SWEPT is SWEPT and sweep_tables.SWEPT is SWEPT

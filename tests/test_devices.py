@@ -10,16 +10,16 @@ from pathlib import Path
 import numpy as np
 
 from jaxcur.config import ExperimentConfig
-from jaxcur.experiment import run_batch
+from jaxcur.engine.experiment import run_batch
 
 SCRIPT = """
 import sys
 import numpy as np
-from jaxcur.devices import use_host_cores
+from jaxcur.engine.devices import use_host_cores
 use_host_cores(2)
 import jax
 from jaxcur.config import ExperimentConfig
-from jaxcur.experiment import run_batch
+from jaxcur.engine.experiment import run_batch
 assert len(jax.devices()) == 2, jax.devices()
 config = ExperimentConfig(methods=("curiosity",), seeds=5, steps=120, chunk=50)
 result = run_batch(config, "curiosity", progress=False)

@@ -10,9 +10,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcur import reference
-from jaxcur.config import AgentConfig, ExperimentConfig, WorldConfig, agent_params
-from jaxcur.experiment import StepRecord, make_run, replay_draws, run_batch, seed_keys
+from jaxcur.config import ExperimentConfig
+from jaxcur.core.params import AgentConfig, WorldConfig, agent_params
+from jaxcur.engine.experiment import StepRecord, make_run, replay_draws, run_batch, seed_keys
+from jaxcur.reference import replay
 
 TRAJECTORY = ("state", "action", "outcome", "next_state")
 VARIANTS = {
@@ -56,7 +57,7 @@ def test_jax_run_replays_reference(variant: str) -> None:
         draws = [replay_draws(key, n_blocks, config.steps, "float64", max_height) for key in keys]
     falls = 0
     for i, seed_draws in enumerate(draws):
-        ref = reference.run(**seed_draws, method=method, agent=agent)
+        ref = replay.run(**seed_draws, method=method, agent=agent)
         for name in TRAJECTORY:
             np.testing.assert_array_equal(getattr(result.records, name)[i], getattr(ref, name))
         for name in ("distance", "margin_error"):
@@ -241,7 +242,7 @@ def test_traced_tables_are_the_same_in_any_batch() -> None:
 
 
 def test_trace_slots_place_each_traced_row_in_its_group() -> None:
-    from jaxcur.experiment import group_size, trace_slots
+    from jaxcur.engine.experiment import group_size, trace_slots
 
     n_local, n_devices = 250, 2  # groups of 125: rows 0-124, 125-249, 250-374, 375-499
     assert group_size(n_local) == 125

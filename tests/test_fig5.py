@@ -12,7 +12,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jaxcur import plots, store
+from jaxcur.analysis import plots
+from jaxcur.io import store
 
 ROOT = Path(__file__).resolve().parents[1]
 METRIC_COLUMNS = [

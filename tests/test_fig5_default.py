@@ -7,7 +7,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from jaxcur import compare
+from jaxcur.analysis import compare
 from tests.test_fig5 import fig5
 
 

@@ -12,7 +12,8 @@ import pandas as pd
 import pytest
 import yaml
 
-from jaxcur import plots, stats, store
+from jaxcur.analysis import plots, stats
+from jaxcur.io import store
 
 ROOT = Path(__file__).resolve().parents[1]
 N = 4

@@ -1,4 +1,5 @@
-"""The unrolled Threefry lowering (`jaxcur.lowering`) draws the same bits as JAX's default."""
+"""The unrolled Threefry lowering (`jaxcur.engine.lowering`) draws the same bits as JAX's
+default."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import jax.extend.random as jax_random
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcur import experiment, lowering
+from jaxcur.engine import experiment, lowering
 
 ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
 
@@ -78,7 +79,7 @@ print(json.dumps(out))
 def test_engine_draws_equal_jax_default() -> None:
     """Every draw of the engine (seed keys, true models, step noise) compiled with the
     unrolled lowering equals the same draws in a process that keeps JAX's rolled one."""
-    keep_default = "import jaxcur.lowering as l; l._state['done'] = True"
+    keep_default = "import jaxcur.engine.lowering as l; l._state['done'] = True"
     out = subprocess.run(
         [sys.executable, "-c", DRAWS.format(setup=keep_default)],
         capture_output=True,

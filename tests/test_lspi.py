@@ -7,8 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcur import lspi, reference
-from jaxcur.config import TIE_TOLERANCE
+from jaxcur.core import lspi
+from jaxcur.core.constants import TIE_TOLERANCE
+from jaxcur.reference import replay
 
 N_ACTIONS = 6
 
@@ -168,7 +169,7 @@ def test_plan_finds_the_optimal_q(maybe_jit, gamma, seed):
         np.testing.assert_array_equal(warm.policy, policy)
         np.testing.assert_allclose(warm.q, q, atol=1e-12)
 
-    q_ref, policy_ref = reference.policy_iteration(probs, reward, gamma, start, 50)
+    q_ref, policy_ref = replay.policy_iteration(probs, reward, gamma, start, 50)
     np.testing.assert_allclose(q, q_ref, atol=1e-9)
     np.testing.assert_array_equal(policy, policy_ref)
 

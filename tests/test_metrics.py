@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcur import metrics
+from jaxcur.core import metrics
 
 INPUTS = np.concatenate([np.eye(6), np.ones((6, 1))], axis=1)
 

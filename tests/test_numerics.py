@@ -10,19 +10,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcur import numerics, rls, world
-from jaxcur.config import (
-    MAX_BLOCKS,
-    AgentConfig,
-    ConfigError,
-    ExperimentConfig,
-    WorldConfig,
-    agent_params,
-    check_alpha,
-    from_mapping,
-)
-from jaxcur.experiment import make_run, run_batch, seed_keys
-from jaxcur.numerics import NumericsError
+from jaxcur.config import ExperimentConfig, from_mapping
+from jaxcur.core import params, rls, world
+from jaxcur.core.checks import ConfigError
+from jaxcur.core.constants import MAX_BLOCKS
+from jaxcur.core.params import AgentConfig, WorldConfig, agent_params, check_alpha
+from jaxcur.engine import numerics
+from jaxcur.engine.experiment import make_run, run_batch, seed_keys
+from jaxcur.engine.numerics import NumericsError
 
 
 def _plain_rls_matrix(states: np.ndarray, actions: np.ndarray, n_blocks: int, alpha: float):
@@ -196,7 +191,7 @@ def test_config_refuses_alpha_outside_float32_range(alpha: float) -> None:
         from_mapping(ExperimentConfig, {"agent": {"alpha": alpha}, "dtype": "float32"})
     message = str(error.value)
     assert f"agent.alpha={alpha!r}" in message and "dtype=float32" in message
-    low, high = numerics.alpha_range("float32")
+    low, high = params.alpha_range("float32")
     assert f"[{low:.3g}, {high:.3g}]" in message
 
 
@@ -205,7 +200,7 @@ def test_alpha_range_ends_keep_the_first_update_in_the_normal_range(dtype: str) 
     """At the ends of the range one Sherman-Morrison update from the prior is finite and its
     new entries normal; a factor HEADROOM beyond, it overflows (small alpha) or its new
     entries fall below the normal range (large alpha)."""
-    low, high = numerics.alpha_range(dtype)
+    low, high = params.alpha_range(dtype)
     check_alpha(low, dtype)
     check_alpha(high, dtype)
     tiny = np.finfo(dtype).tiny
@@ -220,8 +215,8 @@ def test_alpha_range_ends_keep_the_first_update_in_the_normal_range(dtype: str) 
             a_inv = first_update(alpha)
             assert np.isfinite(a_inv).all()
             assert abs(a_inv[2, 6]) >= tiny  # -1 / (alpha^2 (1 + 2/alpha)), zero in the prior
-        assert not np.isfinite(first_update(low / numerics.HEADROOM)).all()
-        assert abs(first_update(high * numerics.HEADROOM)[2, 6]) < tiny
+        assert not np.isfinite(first_update(low / params.HEADROOM)).all()
+        assert abs(first_update(high * params.HEADROOM)[2, 6]) < tiny
     with pytest.raises(ConfigError):
         check_alpha(low * 0.99, dtype)
     with pytest.raises(ConfigError):

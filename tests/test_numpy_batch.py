@@ -6,9 +6,9 @@ import jax
 import numpy as np
 import pytest
 
-from jaxcur import numpy_batch, reference
-from jaxcur.config import AgentConfig
-from jaxcur.experiment import replay_draws, seed_keys
+from jaxcur.core.params import AgentConfig
+from jaxcur.engine.experiment import replay_draws, seed_keys
+from jaxcur.reference import numpy_batch, replay
 
 TRAJECTORY = ("state", "action", "outcome", "next_state")
 SEEDS, STEPS = 6, 150
@@ -43,10 +43,10 @@ def seed_draws(stacked: dict[str, np.ndarray], i: int) -> dict[str, np.ndarray]:
 def assert_replays(
     out: dict[str, np.ndarray], stacked: dict[str, np.ndarray], method: str, agent: AgentConfig
 ) -> None:
-    """Every seed of `out` is `reference.run` on that seed's draws."""
+    """Every seed of `out` is `replay.run` on that seed's draws."""
     falls = 0
     for i in range(len(stacked["true_model"])):
-        ref = reference.run(**seed_draws(stacked, i), method=method, agent=agent)
+        ref = replay.run(**seed_draws(stacked, i), method=method, agent=agent)
         for name in TRAJECTORY:
             np.testing.assert_array_equal(out[name][i], getattr(ref, name), err_msg=name)
         for name in ("distance", "margin_error"):
@@ -104,9 +104,7 @@ def test_policy_iteration_is_the_reference_per_seed(max_iter: int) -> None:
     policy[: seeds // 2] = 0
     q, improved = numpy_batch.policy_iteration(probs, reward, 0.9, policy, max_iter)
     for i in range(seeds):
-        q_ref, improved_ref = reference.policy_iteration(
-            probs[i], reward[i], 0.9, policy[i], max_iter
-        )
+        q_ref, improved_ref = replay.policy_iteration(probs[i], reward[i], 0.9, policy[i], max_iter)
         np.testing.assert_array_equal(improved[i], improved_ref)
         np.testing.assert_allclose(q[i], q_ref, rtol=1e-12, atol=1e-14)
 

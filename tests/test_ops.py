@@ -1,4 +1,4 @@
-"""The fixed-order contractions of jaxcur.ops: the right values, and the same bits for a
+"""The fixed-order contractions of jaxcur.core.ops: the right values, and the same bits for a
 row alone as inside any batch."""
 
 import jax
@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcur import ops
+from jaxcur.core import ops
 
 
 @pytest.mark.parametrize("seed", [0, 1])

@@ -9,8 +9,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jaxcur import plots
-from jaxcur.results import CURVE_METRICS, curves_frame, read_parquet, write_atomic
+from jaxcur.analysis import plots
+from jaxcur.analysis.frames import curves_frame
+from jaxcur.core.constants import CURVE_METRICS
+from jaxcur.io.files import read_parquet, write_atomic
 
 
 def test_read_parquet_sees_whole_versions_while_a_writer_replaces_the_file(tmp_path):
@@ -87,7 +89,7 @@ def test_fig5_draws_a_one_seed_curve_without_a_band():
 
 
 def test_method_column_is_a_categorical_over_the_jobs_methods():
-    from jaxcur.results import method_column
+    from jaxcur.analysis.frames import method_column
 
     methods = ["random", "optimistic", "curiosity"]
     parts = [pd.Series(method_column(m, 3, methods)) for m in methods]

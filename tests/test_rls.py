@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcur import rewards, rls, world
+from jaxcur.core import rewards, rls, world
 
 DIM = 7
 INPUTS = np.concatenate([np.eye(6), np.ones((6, 1))], axis=1)

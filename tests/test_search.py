@@ -74,7 +74,8 @@ def test_a_bad_objective_is_refused_before_any_work(
 
 def test_the_area_objective_is_the_mean_of_the_seeds_areas(tmp_path: Path) -> None:
     from jaxcur.apps.fig5 import Objective
-    from jaxcur.config import ConfigError, Fig5Config, ObjectiveConfig
+    from jaxcur.config import Fig5Config, ObjectiveConfig
+    from jaxcur.core.checks import ConfigError
 
     done = script("fig5", *TINY, "methods=[random,curiosity]", f"hydra.run.dir={tmp_path}")
     assert done.returncode == 0, done.stderr

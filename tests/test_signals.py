@@ -12,10 +12,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcur import reference, signals
-from jaxcur.agent import make_agent
-from jaxcur.config import AgentConfig, ConfigError, ExperimentConfig, WorldConfig, agent_params
-from jaxcur.experiment import run_batch
+from jaxcur.config import ExperimentConfig
+from jaxcur.core import signals
+from jaxcur.core.agent import make_agent
+from jaxcur.core.checks import ConfigError
+from jaxcur.core.params import AgentConfig, WorldConfig, agent_params
+from jaxcur.engine.experiment import run_batch
+from jaxcur.reference import replay
 
 ROOT = Path(__file__).resolve().parents[1]
 N = 4
@@ -57,8 +60,8 @@ def _replay(method: str, agent: AgentConfig, steps: int):
             lambda st: signal.table(signals.Learner(st.predictors, st.model), st.signal)
         )
         observe = jax.jit(jax_agent.observe)
-        learner = reference.Learner(N, agent)
-        ref = reference.SIGNALS[method](learner, agent, true_model)
+        learner = replay.Learner(N, agent)
+        ref = replay.SIGNALS[method](learner, agent, true_model)
         for s, a, y, s_next in _transitions(3, steps):
             yield np.asarray(table(state)), ref.table()
             state = observe(state, jnp.int32(s), jnp.int32(a), y > 0, jnp.int32(s_next), params)
@@ -131,7 +134,7 @@ def test_unknown_method_lists_the_registered_signals() -> None:
 def test_registration_rules() -> None:
     with pytest.raises(ValueError, match="kind='sometimes'"):
         signals.register("odd", lambda config: None, kind="sometimes")
-    with pytest.raises(ValueError, match=r"'kl' is already registered by jaxcur\.signals\.kl"):
+    with pytest.raises(ValueError, match=r"'kl' is already registered by jaxcur\.core\.signals\.kl"):
         signals.register("kl", lambda config: None, kind="observed")
     assert signals.BUILTIN == (
         "random",
@@ -231,7 +234,7 @@ def _broken(config: AgentConfig) -> signals.Signal:
 
 
 def test_a_non_finite_reward_table_stops_the_run_naming_the_step() -> None:
-    from jaxcur.numerics import NumericsError
+    from jaxcur.engine.numerics import NumericsError
 
     signals.register("broken", _broken, kind="expected", cite="a test's NaN signal")
     config = ExperimentConfig(

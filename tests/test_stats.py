@@ -1,4 +1,4 @@
-"""jaxcur.stats against direct NumPy computations on fixed data."""
+"""jaxcur.analysis.stats against direct NumPy computations on fixed data."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jaxcur import stats
+from jaxcur.analysis import stats
 
 RNG = np.random.default_rng(12345)
 DATA = RNG.gamma(2.0, 1.5, size=(60, 3))  # 60 seeds, 3 points: skewed, as distances are

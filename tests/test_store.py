@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from jaxcur import store
-from jaxcur.results import write_atomic
+from jaxcur.io import store
+from jaxcur.io.files import write_atomic
 
 CONFIG = {"agent": {"alpha": 1.0, "gamma": 0.9}, "seeds": 4, "progress": True}
 

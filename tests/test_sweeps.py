@@ -85,7 +85,7 @@ def test_thread_flags_are_accepted_by_this_jaxlib() -> None:
         "from jaxcur.apps import fig5; fig5.use_cores(1); "
         "import os, jax, jax.numpy as jnp; "
         "assert len(jax.devices()) == 1, jax.devices(); "
-        "from jaxcur.devices import THREAD_FLAGS; "
+        "from jaxcur.engine.devices import THREAD_FLAGS; "
         "assert all(f in os.environ['XLA_FLAGS'] for f in THREAD_FLAGS); "
         "x = jnp.ones((64, 64)); print(float(jax.jit(lambda a: (a @ a).sum())(x)))"
     )

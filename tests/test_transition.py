@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcur import transition
+from jaxcur.core import transition
 
 N_ACTIONS = 6
 

@@ -17,8 +17,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from jaxcur import store
 from jaxcur.config import ExperimentConfig, from_mapping
+from jaxcur.io import store
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"} | {"MUJOCO_GL": "egl"}

@@ -7,9 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from jaxcur import sweep
-from jaxcur.config import ConfigError, ExperimentConfig, grid_points
-from jaxcur.experiment import run_batch
+from jaxcur.analysis import sweep_tables
+from jaxcur.config import ExperimentConfig, grid_points
+from jaxcur.core.checks import ConfigError
+from jaxcur.engine import sweep
+from jaxcur.engine.experiment import run_batch
 
 CONFIG = ExperimentConfig(methods=("curiosity",), seeds=3, steps=40, chunk=20, trace_seeds=())
 GRID = {"alpha": [0.5, 2.0], "gamma": [0.5, 0.9], "transition_lr": [None, 0.2]}
@@ -18,7 +20,8 @@ GRID = {"alpha": [0.5, 2.0], "gamma": [0.5, 0.9], "transition_lr": [None, 0.2]}
 def test_grid_points_equal_separate_runs() -> None:
     points = grid_points(CONFIG, GRID)
     assert len(points) == 8
-    table = sweep.run_grid(CONFIG, "curiosity", points, progress=False)
+    result = sweep.run_grid(CONFIG, "curiosity", points, progress=False)
+    table = sweep_tables.grid_frame(CONFIG, "curiosity", points, result)
     assert len(table) == 8 * CONFIG.seeds
     for point in points[::3]:  # a few points, each as its own run
         agent = dataclasses.replace(CONFIG.agent, **point)
@@ -54,7 +57,9 @@ def test_a_point_of_a_signal_sweep_equals_its_separate_run() -> None:
     """Any registered signal sweeps: kl keeps a state of its own, batched per grid point."""
     config = dataclasses.replace(CONFIG, methods=("kl",), steps=30)
     points = grid_points(config, {"alpha": [0.5, 2.0], "transition_lr": [None, 0.2]})
-    table = sweep.run_grid(config, "kl", points, progress=False)
+    table = sweep_tables.grid_frame(
+        config, "kl", points, sweep.run_grid(config, "kl", points, progress=False)
+    )
     point = points[-1]
     alone = run_batch(
         dataclasses.replace(config, agent=dataclasses.replace(config.agent, **point)),

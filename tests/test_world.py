@@ -9,8 +9,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcur import reference, world
-from jaxcur.config import ConfigError, WorldConfig
+from jaxcur.core import world
+from jaxcur.core.checks import ConfigError
+from jaxcur.core.params import WorldConfig
+from jaxcur.reference import replay
 
 N_ACTIONS = 6
 
@@ -123,7 +125,7 @@ def test_available_states_on_random_configurations(n):
     for _ in range(20):
         stacks = random_stacks(rng, n)
         expected = np.zeros(n + 1, bool)
-        expected[sorted(reference.BlockWorld(n, stacks).available_states())] = True
+        expected[sorted(replay.BlockWorld(n, stacks).available_states())] = True
         np.testing.assert_array_equal(available_states(from_stacks(stacks, n)), expected)
 
 
@@ -136,7 +138,7 @@ def test_max_height_caps_the_available_states(maybe_jit, n, h):
         stacks = random_stacks(rng, n)
         state = from_stacks(stacks, n)
         expected = np.zeros(h + 1, bool)
-        expected[sorted(reference.BlockWorld(n, stacks, max_height=h).available_states())] = True
+        expected[sorted(replay.BlockWorld(n, stacks, max_height=h).available_states())] = True
         mask = np.asarray(available_states(state))
         np.testing.assert_array_equal(mask, expected)
         assert mask[0] and not mask[h:].any()  # never a placement on a tower of height >= H
@@ -166,7 +168,7 @@ def test_rollout_with_max_height_never_exceeds_it(seed):
         np.asarray, jax.vmap(world.sample_noise, (0, None))(jax.random.split(key, steps), n)
     )
     state = world.init(n)
-    ref = reference.BlockWorld(n, max_height=h)
+    ref = replay.BlockWorld(n, max_height=h)
     tallest = 0
     for t in range(steps):
         available = np.flatnonzero(np.asarray(available_states(state)))
@@ -303,7 +305,7 @@ def test_step_label_from_margin_and_flip_noise(maybe_jit, flip, stable):
     assert to_stacks(new) == expected
 
 
-def _replay(ref: reference.BlockWorld, draws: world.WorldNoise, s, a, u) -> tuple[bool, int]:
+def _replay(ref: replay.BlockWorld, draws: world.WorldNoise, s, a, u) -> tuple[bool, int]:
     return ref.execute(
         s,
         a,
@@ -331,12 +333,12 @@ def test_step_matches_reference_on_random_configurations(seed):
     for trial in range(trials):
         stacks = random_stacks(rng, n)
         state = from_stacks(stacks, n)
-        s = int(rng.choice(sorted(reference.BlockWorld(n, stacks).available_states())))
+        s = int(rng.choice(sorted(replay.BlockWorld(n, stacks).available_states())))
         a = int(rng.integers(N_ACTIONS))
         draws = jax.tree.map(lambda leaf, trial=trial: leaf[trial], all_draws)
         u = models[trial]
         new, outcome = step(draws, state, s, a, u)
-        ref = reference.BlockWorld(n, copy.deepcopy(stacks))
+        ref = replay.BlockWorld(n, copy.deepcopy(stacks))
         stable, s_next = _replay(ref, draws, s, a, u)
         assert to_stacks(new) == {tuple(stack) for stack in ref.stacks}
         assert bool(outcome.stable) == stable
@@ -355,7 +357,7 @@ def test_rollout_keeps_invariants_and_matches_reference(seed):
         np.asarray, jax.vmap(world.sample_noise, (0, None))(jax.random.split(key, steps), n)
     )
     state = world.init(n)
-    ref = reference.BlockWorld(n)
+    ref = replay.BlockWorld(n)
     visited = set()
     for t in range(steps):
         available = np.flatnonzero(np.asarray(available_states(state)))

@@ -21,7 +21,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from jaxcur.cli import argument_parser, fail
+from jaxcur.apps.cli import argument_parser, fail
 
 PROG = "jaxcur-aggregate"  # its console script: usage lines and the provenance it records
 
@@ -48,7 +48,8 @@ def main(argv: list[str] | None = None) -> int:
     # Imported here, not at the top: matplotlib loads slowly, and usage errors stay instant.
     import pandas as pd
 
-    from jaxcur import plots, results, store
+    from jaxcur.analysis import plots, sweep_tables
+    from jaxcur.io import files, store
 
     finished, unfinished = store.finished_runs(root)
     for run_dir in unfinished:
@@ -67,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     if not runs:
         return fail(f"{root} holds no finished run to aggregate (fig5 or sweep, with {store.DONE})")
     try:
-        table = results.sweep_table(root, runs)
+        table = sweep_tables.sweep_table(root, runs)
     except ValueError as error:
         return fail(str(error))
     if table.empty:
@@ -78,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
         return fail(f"no finished run of {root} has method {method!r}; methods: {methods}")
     out = root / OUT
     path = out / "sweep.parquet"
-    results.write_atomic(path, lambda tmp: table.to_parquet(tmp, index=False))
+    files.write_atomic(path, lambda tmp: table.to_parquet(tmp, index=False))
     print(f"wrote {path} ({len(table)} rows)")
 
     def save(figure, path: Path) -> None:
@@ -97,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     finals = chosen.groupby("run", sort=False)["final_distance"].mean()
     best, worst = str(finals.idxmin()), str(finals.idxmax())
-    labels = {run: results.override_label(root / run) or run for run in (best, worst)}
+    labels = {run: sweep_tables.override_label(root / run) or run for run in (best, worst)}
     if best != worst and labels[best] == labels[worst]:
         labels = {run: f"{run}: {label}" for run, label in labels.items()}
     try:

@@ -19,8 +19,13 @@ import hydra
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
-from jaxcur import benchmark, launch, signals, store
-from jaxcur.config import BenchConfig, ConfigError, from_mapping, schema
+from jaxcur.analysis import benchmark
+from jaxcur.apps import launch
+from jaxcur.config import BenchConfig, from_mapping
+from jaxcur.config.hydra import schema
+from jaxcur.core import signals
+from jaxcur.core.checks import ConfigError
+from jaxcur.io import store
 
 log = logging.getLogger("bench")
 

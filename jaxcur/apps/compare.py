@@ -11,7 +11,7 @@ bench and perception_eval runs and unfinished runs are skipped with a note; a fi
 whose files do not match its manifest stops it with exit 2, naming the file). Per method
 (a fig5 method, a sweep's method at a grid point, or the play runs of one config, a seed a
 run) and per point (chosen steps, default 100, 500 and the final step, and the area under the
-curve), it computes with `jaxcur.stats`:
+curve), it computes with `jaxcur.analysis.stats`:
 
 - the mean and the IQM with 95% stratified percentile-bootstrap intervals;
 - for every pair (or each method against `--against METHOD`), the difference (paired over
@@ -37,8 +37,8 @@ import hashlib
 import sys
 from pathlib import Path
 
-from jaxcur.cli import argument_parser, fail, positive_int
-from jaxcur.config import CURVE_METRICS  # not via jaxcur.results: pandas loads slowly
+from jaxcur.apps.cli import argument_parser, fail, positive_int
+from jaxcur.core.constants import CURVE_METRICS
 
 PROG = "jaxcur-compare"  # its console script: usage lines and the provenance it records
 
@@ -128,7 +128,8 @@ def main(argv: list[str] | None = None) -> int:
     import numpy as np
     import pandas as pd
 
-    from jaxcur import compare, plots, stats, store
+    from jaxcur.analysis import compare, plots, stats
+    from jaxcur.io import store
 
     try:
         groups, notes = compare.read_groups(args.dirs, args.metric)

@@ -6,7 +6,7 @@
 Writes into the run directory: metrics.parquet (one row per method, seed and step),
 curves.csv (mean and 95% interval per method and step), trace.parquet (the traced seeds'
 tables, Fig. 7), fig5.png, config.yaml, meta.json (package versions, git commit, JAX backend,
-wall time) and, last, DONE.json (the manifest: jaxcur.store). A directory holding another
+wall time) and, last, DONE.json (the manifest: jaxcur.io.store). A directory holding another
 run is refused with exit 2 before anything is written; one holding a killed run is cleared.
 
 Sweeps run one job per combination of overrides (`-m`), one after another by default or
@@ -39,11 +39,17 @@ from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from jaxcur import compile_cache, launch, plots, results, signals, stats, store
-from jaxcur.config import ConfigError, ExperimentConfig, Fig5Config, from_mapping, schema
-from jaxcur.devices import use_host_cores
-from jaxcur.experiment import run_batch
-from jaxcur.numerics import NumericsError
+from jaxcur.analysis import frames, plots, stats
+from jaxcur.apps import launch
+from jaxcur.config import ExperimentConfig, Fig5Config, from_mapping
+from jaxcur.config.hydra import schema
+from jaxcur.core import signals
+from jaxcur.core.checks import ConfigError
+from jaxcur.engine import compile_cache
+from jaxcur.engine.devices import use_host_cores
+from jaxcur.engine.experiment import run_batch
+from jaxcur.engine.numerics import NumericsError
+from jaxcur.io import provenance, store
 
 log = logging.getLogger("fig5")
 
@@ -125,16 +131,16 @@ def run(
     if writer is None:
         log.info("%s already holds this finished run; skipping it", out_dir)
         return pd.read_csv(out_dir / "curves.csv")
-    frames, curves, traces = [], [], []
+    metrics_parts, curves, traces = [], [], []
     for method in config.methods:
         log.info("%s: %d seeds x %d steps", method, config.seeds, config.steps)
         # the traced seeds' tables come from the same program as everyone's records
         result = run_batch(config, method, progress=progress, trace=config.trace_seeds)
-        frames.append(results.metrics_frame(method, result, config.methods))
-        curves.append(results.curves_frame(method, result))
+        metrics_parts.append(frames.metrics_frame(method, result, config.methods))
+        curves.append(frames.curves_frame(method, result))
         if config.trace_seeds:
             traces.append(
-                results.tables_frame(method, list(config.trace_seeds), result, config.methods)
+                frames.tables_frame(method, list(config.trace_seeds), result, config.methods)
             )
         final = curves[-1].iloc[-1]
         log.info(
@@ -145,7 +151,7 @@ def run(
             final["distance_lo"],
             final["distance_hi"],
         )
-    metrics = pd.concat(frames, ignore_index=True)
+    metrics = pd.concat(metrics_parts, ignore_index=True)
     curve_table = pd.concat(curves, ignore_index=True)
     writer.write("metrics.parquet", lambda tmp: metrics.to_parquet(tmp))
     writer.write("curves.csv", lambda tmp: curve_table.to_csv(tmp, index=False))
@@ -153,7 +159,7 @@ def run(
         trace = pd.concat(traces, ignore_index=True)
         writer.write("trace.parquet", lambda tmp: trace.to_parquet(tmp))
     plots.save_png(plots.fig5(curve_table), writer.path("fig5.png"))
-    results.finish_run(writer, config, started, overrides=overrides or [])
+    provenance.finish_run(writer, config, started, overrides=overrides or [])
     log.info("wrote %s", out_dir)
     return curve_table
 

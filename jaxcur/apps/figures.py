@@ -20,7 +20,7 @@ from pathlib import Path
 
 import yaml
 
-from jaxcur.cli import argument_parser, fail, positive_int
+from jaxcur.apps.cli import argument_parser, fail, positive_int
 
 PROG = "jaxcur-figures"  # its console script: usage lines and the provenance it records
 
@@ -74,7 +74,8 @@ def main(argv: list[str] | None = None) -> int:
         return fail(f"run directory {run_dir} does not exist")
 
     # Imported here, not at the top: matplotlib loads slowly, and usage errors stay instant.
-    from jaxcur import compare, plots, results, stats, store
+    from jaxcur.analysis import compare, frames, plots, stats
+    from jaxcur.io import files, store
 
     try:
         marker = compare.open_run(run_dir, PROG)
@@ -86,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     metrics_path = run_dir / "metrics.parquet"
     try:
         n_blocks = n_blocks_of(run_dir / "config.yaml")
-        metrics = results.read_parquet(metrics_path, columns=[*results.ROW_KEYS, "state"])
+        metrics = files.read_parquet(metrics_path, columns=[*frames.ROW_KEYS, "state"])
     except (ValueError, OSError) as error:
         return fail(str(error))
     outputs = {}
@@ -100,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     trace_path = run_dir / "trace.parquet"
     if trace_path.is_file():
         try:
-            trace = results.read_parquet(trace_path)
+            trace = files.read_parquet(trace_path)
         except (ValueError, OSError) as error:
             return fail(f"cannot read {trace_path}: {error}")
         if trace.empty:

@@ -13,7 +13,7 @@ object: scenes, detection_recall, false_detections, centroid_err_px_max, angle_e
 calib_err_mm_max (the detected centroid of every visible block with nothing on it, mapped
 to the table at its true top height, against its true xy) and ms_per_frame_median (the
 median wall time of `process_frame`). Writes the table (scenes.csv) and the JSON
-(summary.json) into the run directory, with its manifest (DONE.json, jaxcur.store); a
+(summary.json) into the run directory, with its manifest (DONE.json, jaxcur.io.store); a
 directory holding this finished evaluation is not evaluated again.
 """
 
@@ -36,8 +36,11 @@ import pandas as pd
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
-from jaxcur import launch, store
-from jaxcur.config import ConfigError, check_bool, check_int, fail, from_mapping, schema
+from jaxcur.apps import launch
+from jaxcur.config import from_mapping
+from jaxcur.config.hydra import schema
+from jaxcur.core.checks import ConfigError, check_bool, check_int, fail
+from jaxcur.io import store
 from jaxcur.robot.backends.sim import Sim, SimCamera, SimConfig, calibrate_sim
 from jaxcur.robot.geometry import BLOCK_SIZE
 from jaxcur.robot.pipeline import frame

@@ -39,9 +39,13 @@ from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from jaxcur import compile_cache, launch, store
-from jaxcur.config import ConfigError, check_bool, check_cache, fail, from_mapping, is_int, schema
-from jaxcur.numerics import NumericsError
+from jaxcur.apps import launch
+from jaxcur.config import check_cache, from_mapping
+from jaxcur.config.hydra import schema
+from jaxcur.core.checks import ConfigError, check_bool, fail, is_int
+from jaxcur.engine import compile_cache
+from jaxcur.engine.numerics import NumericsError
+from jaxcur.io import store
 from jaxcur.robot.log import Record, read_log
 from jaxcur.robot.play import PlayConfig, PlayStoppedError, Rig
 from jaxcur.robot.reporting.report import injected_counts, write_report
@@ -67,7 +71,7 @@ class PlayJob(PlayConfig):
     video: bool = True  # write play.mp4 (camera frames with overlays)
     frames: tuple[int, ...] = (0, 1, 2, 50, 100, 149)  # interactions whose overlays go to PNG
     progress: bool = True  # log one line per interaction
-    compile_cache: str = "auto"  # JAX's persistent compile cache (jaxcur.compile_cache)
+    compile_cache: str = "auto"  # JAX's persistent compile cache (jaxcur.engine.compile_cache)
     dry_run: bool = False  # robot=katana: connect, check, read the pose, park; no play
     power_off: bool = False  # robot=katana: after a finished run or dry run, park, motors off
 

@@ -6,7 +6,7 @@
 
 Writes sweep.parquet into the run directory: one row per grid point, method and seed, with
 the final distance, final margin error and the area under each curve; plus config.yaml
-(with the grid), meta.json and, last, DONE.json (the manifest: jaxcur.store). The grid is
+(with the grid), meta.json and, last, DONE.json (the manifest: jaxcur.io.store). The grid is
 part of the run's identity: a finished directory of the same config and grid is skipped on
 rerun, one of another is refused (exit 2) before anything is written.
 """
@@ -24,18 +24,16 @@ from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from jaxcur import compile_cache, launch, results, signals, store, sweep
-from jaxcur.config import (
-    SWEPT,
-    ConfigError,
-    ExperimentConfig,
-    SweepConfig,
-    from_mapping,
-    grid_points,
-    schema,
-)
-from jaxcur.devices import use_host_cores
-from jaxcur.numerics import NumericsError
+from jaxcur.analysis import sweep_tables
+from jaxcur.apps import launch
+from jaxcur.config import SWEPT, ExperimentConfig, SweepConfig, from_mapping, grid_points
+from jaxcur.config.hydra import schema
+from jaxcur.core import signals
+from jaxcur.core.checks import ConfigError
+from jaxcur.engine import compile_cache, sweep
+from jaxcur.engine.devices import use_host_cores
+from jaxcur.engine.numerics import NumericsError
+from jaxcur.io import provenance, store
 
 log = logging.getLogger("sweep")
 
@@ -87,11 +85,16 @@ def run(
     started = time.perf_counter()
     log.info("%d grid points x %d seeds x %d steps", len(points), config.seeds, config.steps)
     table = pd.concat(
-        [sweep.run_grid(config, method, points, progress) for method in config.methods],
+        [
+            sweep_tables.grid_frame(
+                config, method, points, sweep.run_grid(config, method, points, progress)
+            )
+            for method in config.methods
+        ],
         ignore_index=True,
     )
     writer.write("sweep.parquet", lambda tmp: table.to_parquet(tmp))
-    results.finish_run(writer, config, started, grid=grid, overrides=overrides)
+    provenance.finish_run(writer, config, started, grid=grid, overrides=overrides)
     summary = table.groupby(["method", *SWEPT], dropna=False)["final_distance"].mean()
     log.info("mean final distance:\n%s", summary.to_string())
     log.info("wrote %s", writer.dir)

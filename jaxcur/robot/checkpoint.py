@@ -17,8 +17,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcur import store
-from jaxcur.agent import AgentState
+from jaxcur.core.agent import AgentState
+from jaxcur.io import store
 from jaxcur.robot.pipeline.memory import WorldModel
 
 CHECKPOINT_NAME = "checkpoint.npz"

@@ -20,8 +20,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from jaxcur.config import N_ACTIONS
-from jaxcur.results import read_parquet
+from jaxcur.core.constants import N_ACTIONS
+from jaxcur.io.files import read_parquet
 from jaxcur.robot.geometry import MAX_HEIGHT
 
 LOG_NAME = "interactions.parquet"

@@ -5,7 +5,7 @@ the available (state, action) pairs, (5) attention finds a placement point for t
 the scene admits, (6) a block outside that field is picked at random, (7) the motor
 primitives move it, (8) the predictor predicts, (9–10) the outcome is perceived and
 inferred, (11) the predictor, transition model and values are updated. The agent is the
-batch engine's (`jaxcur.agent.make_agent`), one agent, unbatched, each function jitted once.
+batch engine's (`jaxcur.core.agent.make_agent`), one agent, unbatched, each function jitted once.
 
 The steps live in `pipeline/` (`frame`: perception and memory per frame; `choice`: the
 ranking, attention's search and the safety monitor; `teacher`: when a teacher steps in);
@@ -32,9 +32,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcur import numerics, signals, store
-from jaxcur.agent import AgentState, make_agent, tables
-from jaxcur.config import N_ACTIONS, AgentConfig, ConfigError, agent_params, check_alpha, check_int
+from jaxcur.core import signals
+from jaxcur.core.agent import AgentState, make_agent, tables
+from jaxcur.core.checks import ConfigError, check_int
+from jaxcur.core.constants import N_ACTIONS
+from jaxcur.core.params import AgentConfig, agent_params, check_alpha
+from jaxcur.engine import numerics
+from jaxcur.io import store
 from jaxcur.robot import checkpoint, log
 from jaxcur.robot.checkpoint import CHECKPOINT_NAME, Checkpoint
 from jaxcur.robot.geometry import BLOCK_SIZE, IMAGE_HW, MAX_HEIGHT, PLAY_AREA
@@ -66,7 +70,7 @@ class PlayConfig:
 
     interactions: int = 150
     seed: int = 0
-    method: str = "curiosity"  # any registered signal but an oracle (`jaxcur.signals`)
+    method: str = "curiosity"  # any registered signal but an oracle (`jaxcur.core.signals`)
     plugins: tuple[str, ...] = ()  # modules imported first: they register signals of their own
     agent: AgentConfig = dataclasses.field(default_factory=AgentConfig)
     max_height: int = MAX_HEIGHT
@@ -534,7 +538,8 @@ class Player:
         )
 
     def _check_numerics(self, agent_state: AgentState, step: int) -> None:
-        """Stops before logging a step whose RLS inverse lost precision (`jaxcur.numerics`)."""
+        """Stops before logging a step whose RLS inverse lost precision
+        (`jaxcur.engine.numerics`)."""
         numerics.check_precision(
             f"play {self.config.method}",
             np.asarray(agent_state.predictors.a_inv)[None],

@@ -1,6 +1,6 @@
 """A play run's directory: its identity, and opening it fresh or to resume.
 
-A run is identified by its typed `PlayConfig` and the robot section (`jaxcur.store`); a
+A run is identified by its typed `PlayConfig` and the robot section (`jaxcur.io.store`); a
 fresh run never replaces another's log, and `resume=true` continues only the same config,
 where only `interactions` may grow (`GROWS_ON_RESUME`).
 """
@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from jaxcur import signals, store
+from jaxcur.core import signals
+from jaxcur.io import store
 from jaxcur.robot.checkpoint import CHECKPOINT_NAME
 from jaxcur.robot.log import LOG_NAME
 from jaxcur.robot.play import PlayConfig, Player, Rig

@@ -12,7 +12,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from jaxcur.config import fail
+from jaxcur.core.checks import fail
 
 
 class CameraError(RuntimeError):

@@ -2,8 +2,8 @@
 
 import jax.numpy as jnp
 
-from jaxcur import rls, signals
-from jaxcur.config import AgentConfig
+from jaxcur.core import rls, signals
+from jaxcur.core.params import AgentConfig
 
 
 def surprise(config: AgentConfig) -> signals.Signal:

@@ -7,9 +7,9 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from jaxcur import store
-from jaxcur.agent import make_agent
-from jaxcur.config import AgentConfig, agent_params
+from jaxcur.core.agent import make_agent
+from jaxcur.core.params import AgentConfig, agent_params
+from jaxcur.io import store
 from jaxcur.robot import checkpoint
 from jaxcur.robot.backends.sim import Sim
 from jaxcur.robot.checkpoint import CHECKPOINT_NAME, Checkpoint

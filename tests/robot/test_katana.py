@@ -11,7 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from jaxcur.config import ConfigError, from_mapping
+from jaxcur.config import from_mapping
+from jaxcur.core.checks import ConfigError
 from jaxcur.robot.backends.katana import (
     SIGNATURES,
     BasePose,

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from jaxcur.config import N_ACTIONS
+from jaxcur.core.constants import N_ACTIONS
 from jaxcur.robot import log
 from jaxcur.robot.geometry import MAX_HEIGHT
 from jaxcur.robot.log import Record

@@ -11,7 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from jaxcur.config import ConfigError, from_mapping
+from jaxcur.config import from_mapping
+from jaxcur.core.checks import ConfigError
 from jaxcur.robot.backends.sim import Sim, SimCamera, SimConfig
 from jaxcur.robot.geometry import BLOCK_SIZE
 from jaxcur.robot.pipeline import perception
@@ -72,7 +73,7 @@ def test_the_schema_keeps_the_default_rules_and_merges_one_channel() -> None:
     """Hydra's schema holds every default rule, so an override changes one channel."""
     from omegaconf import OmegaConf
 
-    from jaxcur.config import schema
+    from jaxcur.config.hydra import schema
 
     node = OmegaConf.merge(schema(PerceptionConfig), {"rules": {"red": {"L": [60, 250]}}})
     config = from_mapping(PerceptionConfig, OmegaConf.to_container(node), "perception")

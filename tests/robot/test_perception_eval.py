@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from jaxcur import store
+from jaxcur.io import store
 
 ROOT = Path(__file__).resolve().parents[2]
 KEYS = {

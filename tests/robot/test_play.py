@@ -11,7 +11,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jaxcur.config import ConfigError
+from jaxcur.core.checks import ConfigError
+from jaxcur.io.store import RunRefusedError
 from jaxcur.robot.checkpoint import CHECKPOINT_NAME
 from jaxcur.robot.log import LOG_NAME, read_log
 from jaxcur.robot.pipeline.choice import choose, rank_pairs
@@ -19,7 +20,6 @@ from jaxcur.robot.play import Notes, PlayConfig
 from jaxcur.robot.rundir import open_player
 from jaxcur.robot.simtools.faults import FaultConfig
 from jaxcur.robot.simtools.rigs import sim_rig
-from jaxcur.store import RunRefusedError
 
 ROOT = Path(__file__).resolve().parents[2]
 SIM = {"kind": "sim"}

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 
-from jaxcur import launch, store
-from jaxcur.config import ConfigError
+from jaxcur.apps import launch
+from jaxcur.core.checks import ConfigError
+from jaxcur.io import store
 from jaxcur.robot.checkpoint import CHECKPOINT_NAME
 from jaxcur.robot.log import LOG_NAME, read_log
 from jaxcur.robot.play import PlayConfig
@@ -133,7 +134,8 @@ def test_write_frame_raises_naming_the_path(tmp_path: Path) -> None:
 
 
 def test_play_refuses_an_alpha_float32_cannot_hold() -> None:
-    from jaxcur.config import AgentConfig, ConfigError
+    from jaxcur.core.checks import ConfigError
+    from jaxcur.core.params import AgentConfig
 
     with pytest.raises(ConfigError, match=r"agent\.alpha=1e-46.*float32"):
         PlayConfig(agent=AgentConfig(alpha=1e-46))
@@ -142,7 +144,7 @@ def test_play_refuses_an_alpha_float32_cannot_hold() -> None:
 def test_play_stops_before_logging_a_step_whose_inverse_lost_precision(tmp_path: Path) -> None:
     """An inverse off by a factor (as float32 rounding leaves it after many tries at a tiny
     alpha, which takes hundreds of interactions to reach) stops the loop unlogged."""
-    from jaxcur.numerics import NumericsError
+    from jaxcur.engine.numerics import NumericsError
 
     player = started(PlayConfig(interactions=3, seed=1), tmp_path)
     player.interact()

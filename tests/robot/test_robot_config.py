@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from jaxcur.config import ConfigError
+from jaxcur.core.checks import ConfigError
 from jaxcur.robot.pipeline.motor import MotorConfig
 from jaxcur.robot.pipeline.safety import SafetyConfig
 from jaxcur.robot.simtools.faults import FAULT_KINDS, FaultConfig

@@ -7,7 +7,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
 import pytest
 
-from jaxcur.config import ConfigError
+from jaxcur.core.checks import ConfigError
 from jaxcur.robot.backends.sim import Sim, SimArm, SimCamera, SimConfig
 from jaxcur.robot.geometry import BLOCK_SIZE, IMAGE_SHAPE
 from jaxcur.robot.seams import Arm, Camera, CameraError, WorkspaceError

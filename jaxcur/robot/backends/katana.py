@@ -52,7 +52,7 @@ import time
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from jaxcur.config import check_real, fail, is_int, is_real
+from jaxcur.core.checks import check_real, fail, is_int, is_real
 from jaxcur.robot.backends.kni import (
     KNI,
     KNI_FAILED,

@@ -54,7 +54,7 @@ from collections.abc import Sequence
 from multiprocessing.connection import Connection
 from typing import Any, Protocol
 
-from jaxcur.config import fail, is_real
+from jaxcur.core.checks import fail, is_real
 from jaxcur.robot.seams import ArmError
 
 log = logging.getLogger("kni")

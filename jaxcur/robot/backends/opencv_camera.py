@@ -22,7 +22,7 @@ import os
 import cv2
 import numpy as np
 
-from jaxcur.config import check_int, fail, is_int
+from jaxcur.core.checks import check_int, fail, is_int
 from jaxcur.robot.geometry import IMAGE_SIZE
 from jaxcur.robot.seams import CameraError
 

@@ -22,7 +22,7 @@ from collections.abc import Mapping, Sequence
 import mujoco
 import numpy as np
 
-from jaxcur.config import ConfigError
+from jaxcur.core.checks import ConfigError
 from jaxcur.robot.geometry import (
     BLOCK_SIZE,
     BOARD_SQUARE,

@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from jaxcur.config import fail, is_real
+from jaxcur.core.checks import fail, is_real
 from jaxcur.robot.geometry import BLOCK_SIZE, MAX_HEIGHT
 from jaxcur.robot.seams import Arm
 

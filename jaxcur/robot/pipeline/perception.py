@@ -30,7 +30,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from jaxcur.config import fail, from_mapping, is_int
+from jaxcur.config import from_mapping
+from jaxcur.core.checks import fail, is_int
 from jaxcur.robot.geometry import IMAGE_SHAPE
 
 CHANNELS = ("L", "a", "b")

@@ -17,7 +17,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from jaxcur.config import fail, is_real
+from jaxcur.core.checks import fail, is_real
 from jaxcur.robot.geometry import BLOCK_SIZE, FINGER, FINGER_X, FINGER_Z
 from jaxcur.robot.pipeline.memory import BlockBelief, WorldModel, block_footprint, rectangle
 from jaxcur.robot.pipeline.motor import MotorConfig, grasp_yaw, grasp_z, release_z

@@ -20,7 +20,8 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from jaxcur import plots, results, stats
+from jaxcur.analysis import frames, plots, stats
+from jaxcur.io import files
 from jaxcur.robot.log import ACTIONS, HEIGHTS, columns
 
 METHOD = "curiosity"
@@ -69,7 +70,7 @@ def trace_frame(log: pd.DataFrame, seed: int) -> pd.DataFrame:
     n_steps, n_pairs = len(log), len(HEIGHTS) * len(ACTIONS)
     return pd.DataFrame(
         {
-            "method": results.method_column(METHOD, n_steps * n_pairs),
+            "method": frames.method_column(METHOD, n_steps * n_pairs),
             "seed": np.full(n_steps * n_pairs, seed, np.int32),
             "step": np.repeat(log["step"].to_numpy(np.int32), n_pairs),
             "height": np.tile(np.repeat(np.asarray(HEIGHTS, np.int32), len(ACTIONS)), n_steps),
@@ -294,11 +295,11 @@ def write_report(
 
     Args:
       path: the path of each output by name (default: under `run_dir`); a run's
-        `jaxcur.store.Run.path`, which enters each into the run's manifest.
+        `jaxcur.io.store.Run.path`, which enters each into the run's manifest.
     """
     path = path or Path(run_dir).joinpath
     report = summary(log, faults_injected)
     plots.save_png(stages_figure(log), path("fig6.png"))
     plots.save_png(progress_figure(log, seed), path("fig7.png"))
-    results.write_json(path("summary.json"), report)
+    files.write_json(path("summary.json"), report)
     return report

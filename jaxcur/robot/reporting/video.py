@@ -12,7 +12,7 @@ from types import TracebackType
 import cv2
 import numpy as np
 
-from jaxcur import results
+from jaxcur.io import files
 from jaxcur.robot.geometry import IMAGE_SIZE
 
 FOURCC = {".mp4": "mp4v", ".avi": "MJPG"}  # codec by container; see VideoWriter
@@ -65,7 +65,7 @@ class VideoWriter:
         self.size = (int(size[0]), int(size[1]))
         self.path.parent.mkdir(parents=True, exist_ok=True)
         # OpenCV picks the container by the extension, so the temporary name keeps it
-        # (results.atomic_path's names end in .tmp); results.write_atomic then moves it.
+        # (files.atomic_path's names end in .tmp); files.write_atomic then moves it.
         fd, tmp = tempfile.mkstemp(
             dir=self.path.parent, prefix=f".{self.path.name}.", suffix=f".tmp{self.path.suffix}"
         )
@@ -114,7 +114,7 @@ class VideoWriter:
                 # OpenCV's writer reports no failure of its own (a full disk, say)
                 raise OSError(f"could not write {self.path}: the video is empty")
             if self._frames:
-                results.write_atomic(self.path, lambda tmp: os.replace(self._tmp, tmp))
+                files.write_atomic(self.path, lambda tmp: os.replace(self._tmp, tmp))
         finally:
             self._tmp.unlink(missing_ok=True)
 

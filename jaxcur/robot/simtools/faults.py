@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from jaxcur.config import fail, is_real
+from jaxcur.core.checks import fail, is_real
 from jaxcur.robot.geometry import BLOCK_SIZE, PLAY_AREA, spaced
 
 if TYPE_CHECKING:  # the config is read on every rig; the injector runs on the stand-in only

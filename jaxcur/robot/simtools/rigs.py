@@ -15,7 +15,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from jaxcur.config import ConfigError, fail, from_mapping
+from jaxcur.config import from_mapping
+from jaxcur.core.checks import ConfigError, fail
 from jaxcur.robot.backends.katana import KatanaArm, KatanaConfig
 from jaxcur.robot.backends.kni import KNI
 from jaxcur.robot.backends.opencv_camera import CameraConfig

@@ -16,7 +16,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from jaxcur.config import N_ACTIONS
+from jaxcur.core.constants import N_ACTIONS
 from jaxcur.robot.backends.sim import BlockPose, Sim
 from jaxcur.robot.geometry import BLOCK_SIZE, MAX_HEIGHT
 from jaxcur.robot.pipeline.memory import BlockBelief, WorldModel

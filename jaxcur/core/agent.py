@@ -1,0 +1,172 @@
+"""The agent: RLS predictors, transition model, LSPI and selection (paper §III-C, SPEC §2),
+rewarded by any registered signal (`jaxcur.core.signals`, SPEC §5).
+
+`make_agent(...)` fixes the static choices (sizes, method, reward kind) and returns pure
+functions for one agent; the experiment vmaps them over seeds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxcur.core import lspi, rewards, rls, signals, transition, world
+from jaxcur.core.constants import N_ACTIONS, TIE_TOLERANCE
+from jaxcur.core.ops import pick
+from jaxcur.core.params import AgentConfig, AgentParams
+from jaxcur.core.rls import RLSState
+from jaxcur.core.sampling import choose
+from jaxcur.core.transition import TransitionModel
+from jaxcur.core.world import FEATURE_DIM, features
+
+
+class AgentState(NamedTuple):
+    """Everything the agent has learned."""
+
+    predictors: RLSState  # a_inv [N, 7, 7], b [N, 7]: one RLS predictor per placement height
+    model: TransitionModel  # probs [N+1, 6, N+1], counts [N+1, 6]
+    policy: jnp.ndarray  # [N+1] int32, the last LSPI policy (warm start)
+    signal: Any  # the signal's own state (a NamedTuple; `jaxcur.core.signals`)
+
+
+class Tables(NamedTuple):
+    """What the agent believes after a step, for the paper's Fig. 7 (recorded on request)."""
+
+    learning_progress: jnp.ndarray  # [H+1, 6], expected LP of every pair, Eq. (4)
+    p_stable: jnp.ndarray  # [H, 6], predicted P(stable) of every pair
+    reward: jnp.ndarray  # [H+1, 6], the signal's table R the agent plans on next
+
+
+def tables(agent: AgentState, reward: Callable[[AgentState], jnp.ndarray]) -> Tables:
+    """The learning-progress, prediction and reward tables of the current agent.
+
+    Args:
+      reward: the agent's reward table (`Agent.reward`); for `curiosity` with the default
+        `agent.reward=observed` it is the LP realised at each pair's last try, which drops
+        exactly when the pair is tried (the paper's Fig. 7 left).
+    """
+    w = jax.vmap(rls.weights)(agent.predictors)
+    p_stable = jnp.clip((1.0 + world.margins(w)) / 2.0, 0.0, 1.0)
+    return Tables(
+        learning_progress=rewards.expected_progress(agent.predictors),
+        p_stable=p_stable,
+        reward=reward(agent),
+    )
+
+
+class Decision(NamedTuple):
+    """The transition chosen at one step."""
+
+    state: jnp.ndarray  # [] int32, placement height s
+    action: jnp.ndarray  # [] int32, a
+    q: jnp.ndarray  # [N+1, 6], the values it was chosen by
+    reward: jnp.ndarray  # [N+1, 6], the reward table planned on
+
+
+class Agent(NamedTuple):
+    init: Callable[..., AgentState]
+    act: Callable[[jnp.ndarray, AgentState, jnp.ndarray, AgentParams], tuple[AgentState, Decision]]
+    observe: Callable[..., AgentState]
+    reward: Callable[[AgentState], jnp.ndarray]  # the table R[N+1, 6] the agent plans on now
+
+
+def select(noise: jnp.ndarray, q: jnp.ndarray, available: jnp.ndarray) -> tuple:
+    """Largest Q among the available transitions, ties within TIE_TOLERANCE broken uniformly.
+
+    Args:
+      noise: [(N+1) * 6] uniform.
+      q: [N+1, 6].
+      available: [N+1, 6] bool.
+
+    Returns:
+      (s, a), int32 scalars.
+    """
+    best = jnp.max(jnp.where(available, q, -jnp.inf))
+    tied = available & (q >= best - TIE_TOLERANCE)
+    flat = choose(tied.reshape(-1), noise)
+    return flat // N_ACTIONS, flat % N_ACTIONS
+
+
+def make_agent(n_blocks: int, config: AgentConfig, method: str, dtype: str = "float32") -> Agent:
+    """Builds the agent for one method.
+
+    Args:
+      n_blocks: N; predictors for heights 0..N-1, states 0..N.
+      config: its static fields (reward kind, LSPI cap) are read here; the numeric ones
+        come in as AgentParams at call time.
+      method: a registered signal (`jaxcur.core.signals.names()`).
+      dtype: float dtype of all learned quantities.
+
+    Raises:
+      ConfigError: `method` is not a registered signal.
+    """
+    n_states = n_blocks + 1
+    signal = signals.get(method).make(config)
+
+    def init(params: AgentParams, true_model: jnp.ndarray | None = None) -> AgentState:
+        """The agent before any data; `true_model` (simulation only) is for oracle signals."""
+        predictor = rls.rls(params.alpha, FEATURE_DIM, dtype).init()
+        predictors = jax.tree.map(lambda leaf: jnp.stack([leaf] * n_blocks), predictor)
+        context = signals.Context(n_blocks, dtype, params.alpha, true_model)
+        return AgentState(
+            predictors=predictors,
+            model=transition.init(n_states, N_ACTIONS, dtype),
+            policy=jnp.zeros(n_states, jnp.int32),
+            signal=signal.init(context),
+        )
+
+    def reward_table(state: AgentState) -> jnp.ndarray:
+        return signal.table(signals.Learner(state.predictors, state.model), state.signal)
+
+    def act(
+        noise: jnp.ndarray, state: AgentState, available: jnp.ndarray, params: AgentParams
+    ) -> tuple[AgentState, Decision]:
+        """Plans with LSPI on the current model and reward and picks a transition.
+
+        Args:
+          noise: [(N+1) * 6] uniform, this step's selection draws.
+          available: [N+1, 6] bool, the available transitions.
+        """
+        reward = reward_table(state)
+        if not signal.plans:
+            q = jnp.zeros_like(reward)
+        else:
+            plan = lspi.plan(
+                state.model.probs, reward, params.gamma, state.policy, config.lspi_max_iter
+            )
+            q = plan.q
+            state = state._replace(policy=plan.policy)
+        s, a = select(noise, q, available)
+        return state, Decision(state=s, action=a, q=q, reward=reward)
+
+    def observe(
+        state: AgentState,
+        s: jnp.ndarray,
+        a: jnp.ndarray,
+        stable: jnp.ndarray,
+        s_next: jnp.ndarray,
+        params: AgentParams,
+    ) -> AgentState:
+        """Updates the predictor of height s with (x_a, y) and the model with (s, a, s')."""
+        x = features(a, dtype)
+        y = jnp.where(stable, 1.0, -1.0).astype(dtype)
+        predictor = rls.rls(params.alpha, FEATURE_DIM, dtype)
+        # Selects, not gathers and scatters: those run serially under vmap on CPU.
+        own = jax.tree.map(lambda leaf: pick(leaf, s), state.predictors)
+        updated = predictor.update(own, x, y)
+        predictors = jax.tree.map(
+            lambda new, old: jnp.stack([jnp.where(s == h, new, old[h]) for h in range(n_blocks)]),
+            updated,
+            state.predictors,
+        )
+        seen = signals.Transition(x, y, s, a, s_next, own, updated, state.model.counts)
+        return state._replace(
+            predictors=predictors,
+            model=transition.update(state.model, s, a, s_next, params.transition_lr),
+            signal=signal.update(state.signal, seen),
+        )
+
+    return Agent(init=init, act=act, observe=observe, reward=reward_table)

@@ -1,0 +1,46 @@
+"""Reward tables R[s, a] over heights 0..N for the planners (SPEC §2)."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from jax.typing import DTypeLike
+
+from jaxcur.core import rls
+from jaxcur.core.constants import N_ACTIONS
+from jaxcur.core.rls import RLSState
+
+
+def with_absorbing_row(table: jnp.ndarray) -> jnp.ndarray:
+    """Appends R[N, :] = 0: nothing can be placed on a stack of all N blocks."""
+    return jnp.concatenate([table, jnp.zeros_like(table[:1])], axis=0)
+
+
+def expected_progress(predictors: RLSState) -> jnp.ndarray:
+    """R[s, a] = LP(s, a) of Eq. (4) for every pair, recomputed from the current A_s^-1.
+
+    Args:
+      predictors: one RLS predictor per placement height, a_inv [N, 7, 7].
+
+    Returns:
+      [N+1, 6].
+    """
+    return with_absorbing_row(rls.progress_from_variance(variances(predictors)))
+
+
+def variances(predictors: RLSState) -> jnp.ndarray:
+    """v[s, a] = x_a^T A_s^-1 x_a for every placement height and action, [N, 6].
+
+    With x_a = e_a + e_bias it is read off A^-1 directly: A[a, a] + 2 A[a, 6] + A[6, 6].
+    """
+    a_inv = predictors.a_inv
+    diagonal = jnp.diagonal(a_inv, axis1=-2, axis2=-1)
+    return diagonal[:, :N_ACTIONS] + 2.0 * a_inv[:, :N_ACTIONS, N_ACTIONS] + diagonal[:, N_ACTIONS:]
+
+
+def optimistic(counts: jnp.ndarray, dtype: DTypeLike = "float32") -> jnp.ndarray:
+    """R-max-like baseline of paper §IV-A: 1 for pairs never tried, else 0.
+
+    Args:
+      counts: n[s, a], [N+1, 6].
+    """
+    return with_absorbing_row((counts[:-1] == 0).astype(dtype))

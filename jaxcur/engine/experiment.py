@@ -1,0 +1,447 @@
+"""The batch experiment: one `lax.scan` over steps per seed, `jit(vmap(...))` over seeds.
+
+`make_run(config, method) -> Run(init, advance, run)`: `run(key, params)` is the whole
+experiment for one seed; `init` and `advance` split it so the host can scan in chunks and
+show progress. Step t's randomness is `fold_in(key, t)`, so chunking, batching and the
+batch size never change a seed's result.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from functools import partial
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh
+from jax.sharding import PartitionSpec as P
+from tqdm.auto import tqdm
+
+from jaxcur.config import ExperimentConfig
+from jaxcur.core import metrics, rls, world
+from jaxcur.core.agent import AgentState, Tables, make_agent, tables
+from jaxcur.core.constants import CURVE_METRICS, N_ACTIONS
+from jaxcur.core.params import AgentParams, agent_params
+from jaxcur.core.world import WorldNoise, WorldState
+from jaxcur.engine import lowering, numerics
+from jaxcur.engine.devices import seed_devices
+
+SEED_GROUP = 128  # seeds a device advances together (see `batched`)
+
+# The engine's draws compile unrolled on CPU: the same bits; `init` compiles in half the time.
+lowering.unroll_threefry()
+
+
+class Carry(NamedTuple):
+    """The scan carry for one seed."""
+
+    key: jax.Array  # [] typed key, root of the per-step keys
+    true_model: jnp.ndarray  # [H, 7], u (H = world.max_height, default N; SPEC §1)
+    world: WorldState
+    agent: AgentState
+    t: jnp.ndarray  # [] int32, steps done
+    bad_reward: jnp.ndarray  # [] int32, the first step whose reward table was not finite; -1
+
+
+class StepRecord(NamedTuple):
+    """What one step did, SPEC §3."""
+
+    state: jnp.ndarray  # [] int32, placement height s
+    action: jnp.ndarray  # [] int32
+    outcome: jnp.ndarray  # [] int8, +1 stable, -1 falling
+    next_state: jnp.ndarray  # [] int32
+    distance: jnp.ndarray  # [] after the step
+    margin_error: jnp.ndarray  # [] after the step
+
+
+class Run(NamedTuple):
+    init: Callable[[jax.Array, AgentParams], Carry]
+    # one step from the step's key; steps past `config.steps` leave the carry as it is
+    step: Callable[[Carry, jax.Array, AgentParams], tuple[Carry, StepRecord]]
+    advance: Callable[[Carry, AgentParams, int], tuple[Carry, StepRecord]]
+    run: Callable[[jax.Array, AgentParams], tuple[jnp.ndarray, StepRecord]]
+    tables: Callable[[AgentState], Tables]
+
+
+def seed_keys(base_seed: int, seed_ids: int | Sequence[int] | np.ndarray) -> jax.Array:
+    """Seed i's key is fold_in(key(base_seed), i), whatever the batch it runs in.
+
+    Args:
+      base_seed: the config's `seed`.
+      seed_ids: a count n (seeds 0..n-1) or the seed indices themselves.
+    """
+    ids = jnp.arange(seed_ids) if isinstance(seed_ids, int) else jnp.asarray(seed_ids)
+    base = jax.random.key(base_seed)
+    return jax.vmap(lambda i: jax.random.fold_in(base, i))(ids)
+
+
+def split_seed_key(key: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(key of the true model, root of the per-step keys)."""
+    key_model, key_steps = jax.random.split(key)
+    return key_model, key_steps
+
+
+def step_key(key_steps: jax.Array, t: jnp.ndarray) -> jax.Array:
+    """The key of step t."""
+    return jax.random.fold_in(key_steps, t)
+
+
+def step_noise(
+    key_t: jax.Array, n_blocks: int, dtype: str, max_height: int | None = None
+) -> tuple[WorldNoise, jnp.ndarray]:
+    """All of one step's draws from its key: the world's (N blocks), and the agent's
+    selection noise [(H+1)*6], H = `max_height` (default N; SPEC §1).
+
+    One call to the generator per step: on CPU each call is a rolled threefry loop, so
+    fewer, larger calls are much faster than one per field.
+    """
+    n_heights = n_blocks if max_height is None else max_height
+    n_world = world.noise_size(n_blocks)
+    size = n_world + (n_heights + 1) * N_ACTIONS
+    uniform = jax.random.uniform(key_t, (size,), dtype)
+    return world.noise_from_uniform(uniform[:n_world], n_blocks), uniform[n_world:]
+
+
+def seed_draws(
+    key: jax.Array, n_blocks: int, steps: int, dtype: str, max_height: int | None = None
+) -> dict[str, jax.Array]:
+    """Every draw seed `key` makes in `steps` steps (the true model is [H, 7], H =
+    `max_height`, default N); pure, so it can be vmapped over seeds."""
+    n_heights = n_blocks if max_height is None else max_height
+    key_model, key_steps = split_seed_key(key)
+    noise, select_noise = jax.vmap(
+        lambda t: step_noise(step_key(key_steps, t), n_blocks, dtype, max_height)
+    )(jnp.arange(steps))
+    draws = {f"{name}_noise": value for name, value in noise._asdict().items()}
+    return draws | {
+        "select_noise": select_noise,
+        "true_model": world.sample_true_model(key_model, n_heights, dtype),
+    }
+
+
+def replay_draws(
+    key: jax.Array, n_blocks: int, steps: int, dtype: str, max_height: int | None = None
+) -> dict[str, np.ndarray]:
+    """`seed_draws` as host arrays, for `reference.run`."""
+    draws = seed_draws(key, n_blocks, steps, dtype, max_height)
+    return {name: np.asarray(value) for name, value in draws.items()}
+
+
+def evaluate(agent: AgentState, true_model: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """(distance, margin_error) of the current predictors."""
+    w = jax.vmap(rls.weights)(agent.predictors)
+    return metrics.distance(w, true_model), metrics.margin_error(w, true_model)
+
+
+def make_run(config: ExperimentConfig, method: str) -> Run:
+    """Builds the pure one-seed experiment for `method` (sizes and method are static)."""
+    n_blocks, max_height, dtype = config.world.n_blocks, config.world.max_height, config.dtype
+    n_heights = config.world.heights  # H: the agent's placement heights (SPEC §1)
+    agent = make_agent(n_heights, config.agent, method, dtype)
+
+    def agent_tables(state: AgentState) -> Tables:
+        return tables(state, agent.reward)
+
+    def init(key: jax.Array, params: AgentParams) -> Carry:
+        key_model, key_steps = split_seed_key(key)
+        true_model = world.sample_true_model(key_model, n_heights, dtype)
+        return Carry(
+            key=key_steps,
+            true_model=true_model,
+            world=world.init(n_blocks),
+            agent=agent.init(params, true_model),
+            t=jnp.zeros((), jnp.int32),
+            bad_reward=jnp.full((), -1, jnp.int32),
+        )
+
+    def step(carry: Carry, key_t: jax.Array, params: AgentParams) -> tuple[Carry, StepRecord]:
+        noise, select_noise = step_noise(key_t, n_blocks, dtype, max_height)
+        available = world.available_transitions(carry.world, max_height)
+        agent_state, decision = agent.act(select_noise, carry.agent, available, params)
+        s, a = decision.state, decision.action
+        world_state, outcome = world.step(noise, carry.world, s, a, carry.true_model)
+        agent_state = agent.observe(agent_state, s, a, outcome.stable, outcome.next_state, params)
+        distance, margin_error = evaluate(agent_state, carry.true_model)
+        record = StepRecord(
+            state=s,
+            action=a,
+            outcome=jnp.where(outcome.stable, 1, -1).astype(jnp.int8),
+            next_state=outcome.next_state,
+            distance=distance,
+            margin_error=margin_error,
+        )
+        # a signal's table that is not finite would plan on garbage: remember the first step
+        finite = jnp.all(jnp.isfinite(decision.reward))
+        bad = jnp.where((carry.bad_reward < 0) & ~finite, carry.t + 1, carry.bad_reward)
+        stepped = carry._replace(
+            world=world_state, agent=agent_state, t=carry.t + 1, bad_reward=bad
+        )
+        # steps past the run's end leave the carry as it is, so every chunk of a run can
+        # have one shape (one compilation)
+        active = carry.t < config.steps
+        return jax.tree.map(lambda new, old: jnp.where(active, new, old), stepped, carry), record
+
+    def advance(carry: Carry, params: AgentParams, n_steps: int) -> tuple[Carry, StepRecord]:
+        """`n_steps` more steps of one seed."""
+        # All the chunk's step keys at once: one generator call instead of one a step.
+        keys = chunk_keys(carry.key, carry.t, n_steps)
+        return jax.lax.scan(lambda c, key_t: step(c, key_t, params), carry, keys)
+
+    def run(key: jax.Array, params: AgentParams) -> tuple[jnp.ndarray, StepRecord]:
+        """The whole experiment for one seed: (step-0 metrics [2], records [steps]).
+
+        Vmapped, a seed's result does not depend on the batch. Called without vmap, XLA
+        may reorder the metrics' final sums: the trajectory is the same, the metrics may
+        differ in the last bit.
+        """
+        carry = init(key, params)
+        initial = jnp.stack(evaluate(carry.agent, carry.true_model))
+        return initial, advance(carry, params, config.steps)[1]
+
+    return Run(init=init, step=step, advance=advance, run=run, tables=agent_tables)
+
+
+def chunk_keys(key_steps: jax.Array, t: jnp.ndarray, n_steps: int) -> jax.Array:
+    """The keys of steps t..t+n_steps-1, [n_steps]."""
+    times = t + jnp.arange(n_steps, dtype=jnp.int32)
+    return jax.vmap(step_key, in_axes=(None, 0))(key_steps, times)
+
+
+class BatchResult(NamedTuple):
+    """Host arrays for one method: seeds x steps."""
+
+    initial: np.ndarray  # [seeds, 2], (distance, margin_error) at step 0
+    records: StepRecord  # each field [seeds, steps]
+    # the traced seeds' tables, each field [traced seeds, steps + 1, ...], from step 0
+    tables: Tables | None = None
+    traced: tuple[int, ...] = ()  # the traced seeds, in the order of `tables`
+
+
+def pad_seeds(
+    ids: np.ndarray, params: AgentParams, n_devices: int
+) -> tuple[np.ndarray, AgentParams]:
+    """Pads a batch of seeds to a whole number of shards with extra seeds, to drop at the end.
+
+    Args:
+      ids: the seed indices [seeds].
+      params: each field a scalar or one value per seed.
+      n_devices: the shard count.
+
+    Returns:
+      The ids followed by new ones past the largest, and params with one value per padded
+      seed (the padding repeats the last seed's).
+    """
+    n_pad = -len(ids) % n_devices
+    padded = np.concatenate([ids, ids.max() + 1 + np.arange(n_pad)])
+    params = jax.tree.map(
+        lambda p: jnp.pad(jnp.broadcast_to(p, ids.shape), (0, n_pad), mode="edge"), params
+    )
+    return padded, params
+
+
+def run_batch(
+    config: ExperimentConfig,
+    method: str,
+    progress: bool = True,
+    params: AgentParams | None = None,
+    seed_ids: Sequence[int] | None = None,
+    trace: bool | Sequence[int] = (),
+) -> BatchResult:
+    """Runs seeds of `method` vmapped, in jitted chunks of about `config.chunk` steps (one
+    compilation), with a progress bar.
+
+    Args:
+      config: the experiment.
+      method: one of config.methods.
+      progress: show a progress bar.
+      params: numeric hyperparameters, default from config.agent; each field a scalar or
+        one value per seed in `seed_ids` (a vectorized sweep runs grid points as seeds).
+      seed_ids: which seeds to run (default 0..config.seeds-1). A seed's results are the
+        same bit for bit whatever batch it is in, including a batch of one.
+      trace: the seeds (of `seed_ids`) whose learning-progress, prediction and reward
+        tables are recorded at every step, by the same program that runs the batch (about
+        100 numbers per traced seed-step); True: every seed.
+
+    Raises:
+      numerics.NumericsError: at the first chunk with a non-finite metric or an RLS inverse
+        that lost precision (`check_chunk`), before anything is returned.
+      ValueError: a traced seed that is not in the batch.
+    """
+    with jax.enable_x64(config.dtype == "float64"):
+        params = agent_params(config.agent, config.dtype) if params is None else params
+        experiment = make_run(config, method)
+        ids = np.arange(config.seeds) if seed_ids is None else np.asarray(seed_ids)
+        traced = tuple(int(i) for i in ids) if trace is True else tuple(trace or ())
+        position = {int(seed): k for k, seed in enumerate(ids)}
+        if missing := [seed for seed in traced if seed not in position]:
+            raise ValueError(f"traced seeds {missing} are not in the batch {ids.tolist()}")
+        n_chunks = -(-config.steps // config.chunk)
+        chunk = -(-config.steps // n_chunks)  # equal chunks; the last may overrun, masked
+        n_devices = len(seed_devices())
+        padded, params = pad_seeds(ids, params, n_devices)
+        rows = [position[seed] for seed in traced]
+        slots, where = trace_slots(rows, len(padded) // n_devices, n_devices)
+        init, advance = batched(experiment, chunk, slots.shape[1] if traced else 0)
+        carry, initial, first = init(seed_keys(config.seed, padded), params)
+        alpha = np.asarray(params.alpha)[: len(ids)]
+        initial = np.asarray(initial)[: len(ids)]
+        named = {name: initial[:, i : i + 1] for i, name in enumerate(CURVE_METRICS)}
+        numerics.check_finite(method, named, alpha, config.dtype, ids, first_step=0)
+        chunks = []
+        with tqdm(
+            total=config.steps, desc=method, unit="step", disable=not progress, leave=False
+        ) as bar:
+            for i in range(n_chunks):
+                carry, records = advance(carry, params, slots)
+                records = jax.device_get(records)
+                n_steps = min(chunk, config.steps - i * chunk)
+                step_records = records[0] if traced else records
+                check_chunk(
+                    method, config.dtype, carry, step_records, ids, alpha, i * chunk, n_steps
+                )
+                chunks.append(records)
+                bar.update(n_steps)
+        if not traced:
+            return BatchResult(initial=initial, records=join_chunks(chunks, len(ids), config))
+        records = join_chunks([c[0] for c in chunks], len(ids), config)
+        # each group's slots: [groups, steps, slots, ...] -> the traced seeds' [steps, ...]
+        step_tables = jax.tree.map(
+            lambda *parts: np.concatenate(parts, axis=1)[where[:, 0], : config.steps, where[:, 1]],
+            *[c[1] for c in chunks],
+        )
+        step_tables = jax.tree.map(
+            lambda start, rest: np.concatenate([np.asarray(start)[rows, None], rest], axis=1),
+            first,
+            step_tables,
+        )
+        return BatchResult(initial=initial, records=records, tables=step_tables, traced=traced)
+
+
+def join_chunks(chunks: list, n_seeds: int, config: ExperimentConfig) -> Any:
+    """The chunks' records [seeds, chunk] as one [seeds, steps], the padding dropped."""
+    return jax.tree.map(
+        lambda *parts: np.concatenate(parts, axis=1)[:n_seeds, : config.steps], *chunks
+    )
+
+
+def group_size(n_local: int) -> int:
+    """The seeds a device advances together: the largest divisor of its `n_local` seeds
+    that is at most SEED_GROUP."""
+    return max(d for d in range(1, min(n_local, SEED_GROUP) + 1) if n_local % d == 0)
+
+
+def trace_slots(rows: Sequence[int], n_local: int, n_devices: int) -> tuple[np.ndarray, np.ndarray]:
+    """Where the traced rows of a padded batch go: each of `n_devices` devices holds
+    `n_local` consecutive rows, in groups of `group_size(n_local)` consecutive rows.
+
+    Returns:
+      slots [groups, width] int32, each group's traced rows within the group (unused slots
+      0: their tables are computed and dropped), and where [rows, 2], the (group, slot) of
+      each traced row, in the order of `rows`.
+    """
+    group = group_size(n_local)
+    per_group: list[list[int]] = [[] for _ in range(n_devices * (n_local // group))]
+    where = []
+    for row in rows:
+        where.append((row // group, len(per_group[row // group])))
+        per_group[row // group].append(row % group)
+    width = max([len(g) for g in per_group] + [1])
+    slots = np.array([g + [0] * (width - len(g)) for g in per_group], np.int32)
+    return slots, np.array(where, np.int64).reshape(-1, 2)
+
+
+def check_chunk(
+    method: str,
+    dtype: str,
+    carry: Carry,
+    records: StepRecord,
+    seed_ids: np.ndarray,
+    alpha: np.ndarray,
+    steps_before: int,
+    n_steps: int,
+) -> None:
+    """The numerics checks at a chunk's end, on the host (`jaxcur.engine.numerics`): every reward
+    table planned on was finite, the chunk's metrics are finite and every RLS inverse is
+    still the inverse of A rebuilt from the counts.
+
+    Args:
+      carry: the batch's carry after the chunk (seeds past len(seed_ids) are padding).
+      records: the chunk's records, host or device arrays [seeds, chunk].
+      seed_ids: the batch's seeds, for the messages.
+      alpha: one per seed in seed_ids.
+      steps_before: steps done before the chunk.
+      n_steps: the chunk's steps that count (the rest are past the run's end).
+
+    Raises:
+      numerics.NumericsError.
+    """
+    n = len(seed_ids)
+    numerics.check_reward(method, np.asarray(carry.bad_reward)[:n], seed_ids)
+    named = {name: np.asarray(getattr(records, name)[:n, :n_steps]) for name in CURVE_METRICS}
+    numerics.check_finite(method, named, alpha, dtype, seed_ids, first_step=steps_before + 1)
+    a_inv, counts = jax.device_get((carry.agent.predictors.a_inv, carry.agent.model.counts))
+    step = steps_before + n_steps
+    numerics.check_precision(method, a_inv[:n], counts[:n], alpha, dtype, step, seed_ids)
+
+
+def batched(experiment: Run, chunk: int, n_slots: int = 0) -> tuple[Callable, Callable]:
+    """jit(vmap(...)) of `init` and of `advance` by `chunk` steps, over seeds with one
+    AgentParams each, split into one shard per device (`jaxcur.engine.devices`).
+
+    `init(keys, params)` -> (carry, step-0 metrics [seeds, 2], step-0 tables of every seed
+    or None). `advance(carry, params, slots)` -> (carry, records [seeds, chunk]), or with
+    `n_slots` traced seeds per group (carry, (records, tables [groups, chunk, n_slots, ...]))
+    where `slots` [groups, n_slots] (`trace_slots`) says which rows of each group are traced.
+    The traced tables come from the batch's own steps, so tracing adds no second program.
+    """
+
+    def init(keys: jax.Array, params: AgentParams) -> tuple[Carry, jnp.ndarray, Any]:
+        carry = jax.vmap(experiment.init)(keys, params)
+        initial = jax.vmap(lambda c: jnp.stack(evaluate(c.agent, c.true_model)))(carry)
+        first = jax.vmap(experiment.tables)(carry.agent) if n_slots else None
+        return carry, initial, first
+
+    def run_group(carry: Carry, params: AgentParams, slots: jnp.ndarray) -> tuple[Carry, Any]:
+        """`chunk` steps of one group of seeds: a scan over steps of the vmapped step."""
+        keys = jax.vmap(chunk_keys, in_axes=(0, 0, None))(carry.key, carry.t, chunk)
+        step = jax.vmap(experiment.step)
+
+        def body(carry: Carry, keys_t: jax.Array) -> tuple[Carry, Any]:
+            carry, record = step(carry, keys_t, params)
+            if not n_slots:
+                return carry, record
+            agents = jax.tree.map(lambda x: x[slots], carry.agent)
+            return carry, (record, jax.vmap(experiment.tables)(agents))
+
+        carry, out = jax.lax.scan(body, carry, jnp.swapaxes(keys, 0, 1))
+        records = out[0] if n_slots else out
+        records = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), records)  # [group, chunk]
+        return carry, (records, out[1]) if n_slots else records
+
+    def advance(carry: Carry, params: AgentParams, slots: jnp.ndarray) -> tuple[Carry, Any]:
+        # Run the device's seeds as consecutive groups of at most SEED_GROUP: a vmapped
+        # policy iteration loops until its slowest seed converges, and a small group's
+        # working set stays in cache.
+        n_seeds = carry.t.shape[0]
+        group = group_size(n_seeds)
+        grouped = jax.tree.map(
+            lambda x: x.reshape((n_seeds // group, group, *x.shape[1:])), (carry, params)
+        )
+        carry, out = jax.lax.map(lambda c_p_s: run_group(*c_p_s), (*grouped, slots))
+        records = out[0] if n_slots else out
+        flat = jax.tree.map(lambda x: x.reshape((n_seeds, *x.shape[2:])), (carry, records))
+        return (flat[0], (flat[1], out[1])) if n_slots else flat
+
+    devices = seed_devices()
+    if len(devices) == 1:
+        return jax.jit(init), jax.jit(advance)
+    mesh = Mesh(np.array(devices), ("seeds",))
+    spread = partial(jax.shard_map, mesh=mesh, check_vma=False)
+    return (
+        jax.jit(spread(init, in_specs=(P("seeds"), P("seeds")), out_specs=P("seeds"))),
+        jax.jit(
+            spread(advance, in_specs=(P("seeds"), P("seeds"), P("seeds")), out_specs=P("seeds"))
+        ),
+    )

@@ -1,0 +1,2 @@
+"""Results on disk: atomic files, the run store (markers, manifests, verification) and
+provenance (meta.json)."""

@@ -1,0 +1,420 @@
+"""The results store: one directory, one run, identified by everything that shapes it.
+
+A run directory moves through three states, each told by a marker file:
+
+- *empty*: nothing there (or nothing but empty folders).
+- *running*: `RUN.json` holds the run's kind, its identity and the manifest of every file
+  the run has started to write (a name enters the manifest before its file is renamed into
+  place). A killed run stays in this state.
+- *finished*: `DONE.json`, written last, holds the kind, the identity and the manifest with
+  each file's size and SHA-256. Readers trust a directory only in this state, and only after
+  `verify` agrees with its manifest.
+
+A run's *identity* is its whole resolved config minus the keys that only change how it is
+shown (progress bars, video on/off): `identity`. Starting a run (`begin`) where
+
+- a finished run of the same identity lies: nothing to do (the caller skips it);
+- a finished run of another identity lies: `RunRefusedError`, naming the differing keys;
+- an unfinished run lies: that run's files are removed first, by its manifest and by the
+  temporary-name pattern of `jaxcur.results.atomic_path`, never by guessing;
+- files lie that no run recorded: `RunRefusedError`, naming them.
+
+A refused run writes nothing. Every file is written atomically (temporary name, rename).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import re
+import time
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+from jaxcur.io.files import atomic_path, natural_key, write_atomic, write_json
+
+RUNNING = "RUN.json"  # marker of a run in progress, with its manifest so far
+DONE = "DONE.json"  # marker of a finished run, with its verified manifest; written last
+MARKERS = (RUNNING, DONE)
+TEMPORARY = re.compile(r"^\..+\.tmp(\.\w+)?$")  # `atomic_path` and VideoWriter names
+FORMAT = 1  # version of the marker files' layout
+
+
+class RunRefusedError(Exception):
+    """A run cannot start (or resume) in this directory; nothing was written."""
+
+
+class CorruptRunError(Exception):
+    """A finished run's files do not match its manifest (missing, resized or changed)."""
+
+
+# ----- identity ------------------------------------------------------------------------------
+
+
+def identity(kind: str, config: Mapping[str, Any], presentation: Iterable[str] = ()) -> dict:
+    """The identity of a run: its kind and resolved config without the presentation keys.
+
+    Args:
+      kind: what wrote the run ("fig5", "sweep", "play", "bench", "perception_eval").
+      config: the resolved config as plain nested mappings.
+      presentation: dotted keys that change only how the run is shown, e.g. "progress".
+
+    Returns:
+      {"kind": kind, "config": the config as JSON-normal data (tuples as lists)}.
+    """
+    plain = json.loads(json.dumps(config, default=_jsonable))
+    for key in presentation:
+        *parents, last = key.split(".")
+        node = plain
+        for part in parents:
+            node = node.get(part, {}) if isinstance(node, dict) else {}
+        if isinstance(node, dict):
+            node.pop(last, None)
+    return {"kind": kind, "config": plain}
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, (tuple, set, frozenset)):
+        return list(value)
+    if hasattr(value, "item"):  # NumPy scalars
+        return value.item()
+    raise TypeError(f"{value!r} ({type(value).__name__}) cannot be part of a run's identity")
+
+
+def differing_keys(a: Any, b: Any, prefix: str = "") -> list[str]:
+    """The dotted keys whose values differ between two nested mappings (both ways)."""
+    if not isinstance(a, dict) or not isinstance(b, dict):
+        return [] if a == b else [prefix or "(whole config)"]
+    keys: list[str] = []
+    for key in sorted(set(a) | set(b), key=str):
+        where = f"{prefix}.{key}" if prefix else str(key)
+        if key not in a or key not in b:
+            keys.append(where)
+        else:
+            keys += differing_keys(a[key], b[key], where)
+    return keys
+
+
+def describe_difference(saved: Mapping[str, Any], wanted: Mapping[str, Any]) -> str:
+    """'kind fig5 vs sweep' or 'agent.alpha: 1.0 here, 10.0 asked; seeds: ...' (at most 8)."""
+    if saved.get("kind") != wanted.get("kind"):
+        return f"it holds a {saved.get('kind')} run, this is a {wanted.get('kind')} run"
+    keys = differing_keys(saved.get("config"), wanted.get("config"))
+    parts = [
+        f"{key}: {_lookup(saved['config'], key)!r} there, {_lookup(wanted['config'], key)!r} now"
+        for key in keys[:8]
+    ]
+    more = f" (and {len(keys) - 8} more)" if len(keys) > 8 else ""
+    return "; ".join(parts) + more
+
+
+def _lookup(config: Any, dotted: str) -> Any:
+    node = config
+    for part in dotted.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return "<absent>"
+        node = node[part]
+    return node
+
+
+# ----- the state of a directory --------------------------------------------------------------
+
+
+def read_marker(run_dir: Path) -> tuple[str, dict | None]:
+    """("finished" | "running" | "empty" | "foreign", the marker's content or None).
+
+    "foreign": the directory holds files but no marker (not written by a jaxcur run).
+
+    Raises:
+      CorruptRunError: a marker is not readable JSON of this format.
+    """
+    run_dir = Path(run_dir)
+    for name, state in ((DONE, "finished"), (RUNNING, "running")):
+        path = run_dir / name
+        if path.exists():
+            try:
+                marker = json.loads(path.read_text())
+            except (OSError, ValueError) as error:
+                raise CorruptRunError(f"{path} is not readable: {error}") from error
+            if not isinstance(marker, dict) or not isinstance(marker.get("files"), (dict, list)):
+                raise CorruptRunError(f"{path} is not a run marker (no 'files' manifest)")
+            return state, marker
+    return ("foreign" if _entries(run_dir) else "empty"), None
+
+
+def _entries(run_dir: Path) -> list[str]:
+    """Every file under `run_dir`, relative, as POSIX paths (empty folders do not count)."""
+    if not run_dir.is_dir():
+        return []
+    found = []
+    for here, _, files in os.walk(run_dir):
+        for name in files:
+            found.append((Path(here) / name).relative_to(run_dir).as_posix())
+    return sorted(found)
+
+
+def _manifest_names(marker: Mapping[str, Any]) -> list[str]:
+    return list(marker["files"])  # a list while running, a mapping to records when finished
+
+
+# ----- a run being written -------------------------------------------------------------------
+
+
+class Run:
+    """A run in progress in its directory: every output goes through `path` or `write`."""
+
+    def __init__(self, run_dir: Path, ident: dict, files: Iterable[str] = ()) -> None:
+        self.dir = Path(run_dir)
+        self.identity = ident
+        self.files: list[str] = list(dict.fromkeys(files))
+        self.started = time.time()
+        self._save()
+
+    def _save(self) -> None:
+        write_json(
+            self.dir / RUNNING,
+            {"format": FORMAT, **self.identity, "started": self.started, "files": self.files},
+        )
+
+    def path(self, name: str) -> Path:
+        """The final path of output `name` (relative to the run directory), entered in the
+        manifest first, so a crash while writing it still leaves it findable."""
+        name = output_name(name)
+        if name not in self.files:
+            self.files.append(name)
+            self._save()
+        target = self.dir / name
+        target.parent.mkdir(parents=True, exist_ok=True)
+        return target
+
+    def write(self, name: str, write: Callable[[Path], Any]) -> Path:
+        """Writes output `name` atomically through `write(tmp_path)`."""
+        target = self.path(name)
+        write_atomic(target, write)
+        return target
+
+    def write_text(self, name: str, text: str) -> Path:
+        return self.write(name, lambda tmp: tmp.write_text(text))
+
+    def write_json(self, name: str, data: Any) -> Path:
+        target = self.path(name)
+        write_json(target, data)
+        return target
+
+    @contextlib.contextmanager
+    def atomic(self, name: str) -> Iterator[Path]:
+        """A temporary path for output `name`, renamed onto it when the block succeeds."""
+        with atomic_path(self.path(name)) as tmp:
+            yield tmp
+
+    def finish(self, **info: Any) -> dict:
+        """Checks every output of the manifest is in place, then writes DONE.json with each
+        file's size and SHA-256, and removes RUN.json. Call it after every other output.
+
+        Raises:
+          CorruptRunError: an output in the manifest is missing (its write failed unnoticed).
+        """
+        missing = [name for name in self.files if not (self.dir / name).is_file()]
+        if missing:
+            raise CorruptRunError(f"{self.dir}: outputs never written: {', '.join(missing)}")
+        files = {name: file_record(self.dir / name) for name in self.files}
+        done = {
+            "format": FORMAT,
+            **self.identity,
+            "started": self.started,
+            "finished": time.time(),
+            **info,
+            "files": files,
+        }
+        write_json(self.dir / DONE, done)
+        (self.dir / RUNNING).unlink(missing_ok=True)
+        return done
+
+
+def output_name(name: str) -> str:
+    """`name` as a manifest entry (POSIX, relative); raises ValueError for a marker's name or
+    a path outside the run directory."""
+    name = Path(name).as_posix()
+    if name in MARKERS or name.startswith("../") or Path(name).is_absolute():
+        raise ValueError(f"{name!r} cannot be a run's output")
+    return name
+
+
+def file_record(path: Path) -> dict:
+    """{'size': bytes, 'sha256': hex digest} of a file."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return {"size": path.stat().st_size, "sha256": digest.hexdigest()}
+
+
+def begin(run_dir: Path, ident: dict) -> Run | None:
+    """Starts a run of `ident` in `run_dir` (see the module docstring for each state).
+
+    Returns:
+      The Run to write through, or None if `run_dir` already holds this finished run (and
+      its files match their manifest).
+
+    Raises:
+      RunRefusedError: it holds a finished run of another identity, or files no run recorded.
+      CorruptRunError: it holds this finished run, but a file does not match the manifest.
+    """
+    run_dir = Path(run_dir)
+    state, marker = read_marker(run_dir)
+    if state == "finished":
+        assert marker is not None  # a finished run has its marker
+        if same_identity(marker, ident):
+            verify(run_dir)
+            return None
+        raise RunRefusedError(
+            f"{run_dir} holds a finished run of another config "
+            f"({describe_difference(marker, ident)}); choose another output directory "
+            "(hydra.run.dir=... or hydra.sweep.dir=...) to keep both"
+        )
+    if state == "foreign":
+        raise RunRefusedError(_foreign_message(run_dir))
+    if state == "running":
+        assert marker is not None  # a running run has its marker
+        remove_run_files(run_dir, marker)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    return Run(run_dir, ident)
+
+
+def _foreign_message(run_dir: Path) -> str:
+    names = _entries(run_dir)
+    shown = ", ".join(names[:5]) + (f" (and {len(names) - 5} more)" if len(names) > 5 else "")
+    return (
+        f"{run_dir} holds files that no jaxcur run recorded ({shown}); "
+        "choose another output directory, or move them away"
+    )
+
+
+def same_identity(marker: Mapping[str, Any], ident: Mapping[str, Any]) -> bool:
+    return marker.get("kind") == ident["kind"] and marker.get("config") == ident["config"]
+
+
+def remove_run_files(run_dir: Path, marker: Mapping[str, Any]) -> list[str]:
+    """Removes an unfinished run's outputs (its manifest), any temporary file of the
+    `atomic_path` pattern, the folders they leave empty, and its marker. Returns the names.
+    """
+    run_dir = Path(run_dir)
+    removed = []
+    for name in _manifest_names(marker):
+        path = run_dir / name
+        if path.is_file():
+            path.unlink()
+            removed.append(name)
+    for name in _entries(run_dir):
+        if TEMPORARY.match(Path(name).name):
+            (run_dir / name).unlink()
+            removed.append(name)
+    for here, _, _ in sorted(os.walk(run_dir), key=lambda entry: -len(entry[0])):
+        if Path(here) != run_dir and not any(Path(here).iterdir()):
+            Path(here).rmdir()
+    (run_dir / RUNNING).unlink(missing_ok=True)
+    return removed
+
+
+def reopen(run_dir: Path, marker: Mapping[str, Any], ident: dict) -> Run:
+    """Continues a run (running or finished) under `ident`, keeping its outputs: the
+    finished marker, if any, is replaced by a running one with the same manifest."""
+    run = Run(run_dir, ident, _manifest_names(marker))
+    (Path(run_dir) / DONE).unlink(missing_ok=True)
+    return run
+
+
+# ----- readers -------------------------------------------------------------------------------
+
+
+def verify(run_dir: Path) -> dict:
+    """The finished run's DONE.json, after checking every file in its manifest.
+
+    Raises:
+      CorruptRunError: no DONE.json, or a file is missing, of another size or another checksum,
+        naming the file.
+    """
+    run_dir = Path(run_dir)
+    state, marker = read_marker(run_dir)
+    if state != "finished":
+        raise CorruptRunError(f"{run_dir} holds no finished run (no {DONE})")
+    assert marker is not None  # a finished run has its marker
+    files = marker["files"]
+    if not isinstance(files, dict):
+        raise CorruptRunError(f"{run_dir / DONE} has no file checksums")
+    for name, expected in files.items():
+        path = run_dir / name
+        if not path.is_file():
+            raise CorruptRunError(f"{path} is missing (listed in {run_dir / DONE})")
+        actual = file_record(path)
+        if actual["size"] != expected.get("size") or actual["sha256"] != expected.get("sha256"):
+            what = "size" if actual["size"] != expected.get("size") else "checksum"
+            raise CorruptRunError(f"{path} does not match its {what} in {run_dir / DONE}")
+    return marker
+
+
+def add_outputs(run_dir: Path, outputs: Mapping[str, Callable[[Path], Any]], by: str) -> None:
+    """Writes derived outputs (figures drawn from a finished run) into the run directory and
+    enters them into its manifest, so they are verified and never left behind as strays.
+
+    Args:
+      outputs: name -> write(tmp_path).
+      by: what drew them, recorded with each file.
+    """
+    run_dir = Path(run_dir)
+    marker = verify(run_dir)
+    for name, write in outputs.items():
+        name = output_name(name)
+        write_atomic(run_dir / name, write)
+        marker["files"][name] = file_record(run_dir / name) | {"by": by}
+    write_json(run_dir / DONE, marker)
+
+
+def finished_runs(root: Path) -> tuple[list[Path], list[Path]]:
+    """The run directories under `root` (any depth, `root` itself included).
+
+    Returns:
+      (finished, unfinished): directories holding DONE.json, and those holding RUN.json
+      only; each sorted naturally (2 before 10). Hidden folders are not searched.
+    """
+    finished, unfinished = [], []
+    for here, dirs, files in os.walk(Path(root)):
+        dirs[:] = [name for name in dirs if not name.startswith(".")]
+        if DONE in files:
+            finished.append(Path(here))
+        elif RUNNING in files:
+            unfinished.append(Path(here))
+    return sorted(finished, key=natural_key), sorted(unfinished, key=natural_key)
+
+
+def check_write(ok: bool, path: Path) -> None:
+    """Raises OSError naming `path` if a writer that reports failure by its return value
+    (OpenCV's `imwrite`, `VideoWriter.isOpened`) failed."""
+    if not ok:
+        raise OSError(f"could not write {path} (disk full, or no such folder?)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m jaxcur.io.store DIR [DIR ...]`: verifies run directories (exit 2 on the first
+    that is unfinished or damaged, naming the file)."""
+    import sys
+
+    dirs = sys.argv[1:] if argv is None else argv
+    if not dirs:
+        print("usage: python -m jaxcur.io.store RUN_DIR [RUN_DIR ...]", file=sys.stderr)
+        return 2
+    for run_dir in dirs:
+        try:
+            done = verify(Path(run_dir))
+        except CorruptRunError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
+        print(f"{run_dir}: a finished {done['kind']} run, {len(done['files'])} files verified")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
