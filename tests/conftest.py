@@ -1,17 +1,23 @@
 """Shared fixtures: every check that takes `maybe_jit` runs jitted and not jitted (STYLE).
 
-The session's entry points (run in subprocesses) share one compile cache of their own, in a
-temporary directory, so the tests neither read nor fill the user's ~/.cache/jaxcur/xla.
+The session compiles each program once: `run_batch` keeps its jitted programs per process
+(`jaxcur.engine.experiment.programs`), and JAX's persistent compile cache is on, in a
+directory of the tests' own (JAXCUR_COMPILE_CACHE, default `.pytest_cache/xla` in the
+checkout), shared by this process, the xdist workers and the entry points the tests start
+as processes; the tests neither read nor fill the user's ~/.cache/jaxcur/xla.
 """
 
 import os
-import tempfile
+from pathlib import Path
 
 import jax
 import pytest
 
-if "JAXCUR_COMPILE_CACHE" not in os.environ:
-    os.environ["JAXCUR_COMPILE_CACHE"] = tempfile.mkdtemp(prefix="jaxcur-test-cache-")
+from jaxcur.engine import compile_cache
+
+ROOT = Path(__file__).resolve().parents[1]
+os.environ.setdefault(compile_cache.ENV, str(ROOT / ".pytest_cache" / "xla"))
+compile_cache.enable()
 
 
 def _identity(fn):

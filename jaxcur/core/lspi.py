@@ -42,7 +42,7 @@ def solve_dominant(m: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
     entries it must not touch masked: every entry sees the same operations in the same
     order as entry-by-entry elimination (`a_ij - (a_ik / a_kk) a_kj`, then back-substitution
     `(b_i - sum_(j>i) a_ij x_j) / a_ii` in increasing j), so the bits are those of the
-    unrolled form (tests/test_lspi.py), while XLA compiles a handful of kernels instead of
+    unrolled form (tests/core/test_lspi.py), while XLA compiles a handful of kernels instead of
     one per entry (docs/performance.md).
 
     Args:

@@ -16,7 +16,7 @@ FLAG = "--xla_force_host_platform_device_count"
 # Single-threaded Eigen kernels (matmuls, convolutions) inside XLA:CPU. XLA has no flag for
 # the size of its intra-op thread pool; the CPU device count bounds how many device programs
 # run at once. An unknown flag in XLA_FLAGS aborts the process, so any flag added here must
-# be checked against the installed jaxlib (tests/test_sweeps.py runs it).
+# be checked against the installed jaxlib (tests/apps/test_sweeps.py runs it).
 THREAD_FLAGS = ("--xla_cpu_multi_thread_eigen=false",)
 
 

@@ -8,6 +8,7 @@ batch size never change a seed's result.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from functools import partial
 from typing import Any, NamedTuple
@@ -20,7 +21,7 @@ from jax.sharding import PartitionSpec as P
 from tqdm.auto import tqdm
 
 from jaxcur.config import ExperimentConfig
-from jaxcur.core import metrics, rls, world
+from jaxcur.core import metrics, rls, signals, world
 from jaxcur.core.agent import AgentState, Tables, make_agent, tables
 from jaxcur.core.constants import CURVE_METRICS, N_ACTIONS
 from jaxcur.core.params import AgentParams, agent_params
@@ -29,9 +30,9 @@ from jaxcur.engine import lowering, numerics
 from jaxcur.engine.devices import seed_devices
 
 SEED_GROUP = 128  # seeds a device advances together (see `batched`)
+MAX_PROGRAMS = 32  # batched programs `programs` keeps per process
 
-# The engine's draws compile unrolled on CPU: the same bits; `init` compiles in half the time.
-lowering.unroll_threefry()
+_PROGRAMS: OrderedDict[tuple, tuple[Callable, Callable]] = OrderedDict()
 
 
 class Carry(NamedTuple):
@@ -136,7 +137,12 @@ def evaluate(agent: AgentState, true_model: jnp.ndarray) -> tuple[jnp.ndarray, j
 
 
 def make_run(config: ExperimentConfig, method: str) -> Run:
-    """Builds the pure one-seed experiment for `method` (sizes and method are static)."""
+    """Builds the pure one-seed experiment for `method` (sizes and method are static).
+
+    Its draws compile with Threefry unrolled on CPU (`lowering.unroll_threefry`, set up here,
+    before anything is traced): the same bits; `init` compiles in half the time.
+    """
+    lowering.unroll_threefry()
     n_blocks, max_height, dtype = config.world.n_blocks, config.world.max_height, config.dtype
     n_heights = config.world.heights  # H: the agent's placement heights (SPEC §1)
     agent = make_agent(n_heights, config.agent, method, dtype)
@@ -271,7 +277,6 @@ def run_batch(
     """
     with jax.enable_x64(config.dtype == "float64"):
         params = agent_params(config.agent, config.dtype) if params is None else params
-        experiment = make_run(config, method)
         ids = np.arange(config.seeds) if seed_ids is None else np.asarray(seed_ids)
         traced = tuple(int(i) for i in ids) if trace is True else tuple(trace or ())
         position = {int(seed): k for k, seed in enumerate(ids)}
@@ -283,7 +288,7 @@ def run_batch(
         padded, params = pad_seeds(ids, params, n_devices)
         rows = [position[seed] for seed in traced]
         slots, where = trace_slots(rows, len(padded) // n_devices, n_devices)
-        init, advance = batched(experiment, chunk, slots.shape[1] if traced else 0)
+        init, advance = programs(config, method, chunk, slots.shape[1] if traced else 0)
         carry, initial, first = init(seed_keys(config.seed, padded), params)
         alpha = np.asarray(params.alpha)[: len(ids)]
         initial = np.asarray(initial)[: len(ids)]
@@ -317,6 +322,36 @@ def run_batch(
             step_tables,
         )
         return BatchResult(initial=initial, records=records, tables=step_tables, traced=traced)
+
+
+def programs(
+    config: ExperimentConfig, method: str, chunk: int, n_slots: int = 0
+) -> tuple[Callable, Callable]:
+    """`batched(make_run(config, method), chunk, n_slots)`, built once per process for each
+    program: a later batch of the same program (any seeds, base seed or traced seeds) reuses
+    the jitted functions, and with them every shape they have compiled.
+
+    The key is everything the program is built from: the world, the agent's static config,
+    the dtype, the steps (steps past them are masked), the method's registered signal, the
+    chunk, the traced slots per group and the devices.
+    """
+    key = (
+        config.world,
+        config.agent,
+        config.dtype,
+        config.steps,
+        signals.get(method),
+        chunk,
+        n_slots,
+        tuple(seed_devices()),
+    )
+    if key in _PROGRAMS:
+        _PROGRAMS.move_to_end(key)
+    else:
+        _PROGRAMS[key] = batched(make_run(config, method), chunk, n_slots)
+        while len(_PROGRAMS) > MAX_PROGRAMS:
+            _PROGRAMS.popitem(last=False)  # the least recently used, with its executables
+    return _PROGRAMS[key]
 
 
 def join_chunks(chunks: list, n_seeds: int, config: ExperimentConfig) -> Any:

@@ -6,7 +6,7 @@ calls per program (the seed keys, the true models, every step's noise), and on X
 rolled loop is a `while` with its own kernels: measured on this 2-core machine, the `init`
 program of one method compiled in 2.8-4.0 s rolled and 1.3-1.8 s unrolled, with the
 program's run time unchanged (docs/performance.md). The hash is integer arithmetic, so the
-draws are the same bits either way (tests/test_lowering.py checks them against a NumPy
+draws are the same bits either way (tests/engine/test_lowering.py checks them against a NumPy
 Threefry and against a process that keeps JAX's default).
 
 `unroll_threefry()` registers JAX's own unrolled lowering for the CPU platform. It uses JAX

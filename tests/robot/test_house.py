@@ -51,7 +51,7 @@ KATANA_WITHOUT_MUJOCO = textwrap.dedent(
     from jaxcur.robot.reporting.video import VideoWriter
     from jaxcur.robot.simtools.rigs import katana_rig, recorded
     from jaxcur.robot.backends.kni import DirectKNI
-    from tests.robot.test_katana import FakeKNI
+    from tests.robot.backends.test_katana import FakeKNI
 
     root, tmp = sys.argv[1], sys.argv[2]
     scale = (0.001, 0.0009375)  # metres per pixel on the table and at 75 mm

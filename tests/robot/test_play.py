@@ -363,7 +363,7 @@ def test_the_katana_dry_run_connects_checks_and_parks(tmp_path, mode):
 
     from jaxcur.config import from_mapping
     from jaxcur.robot.backends.katana import KatanaConfig
-    from tests.robot import kni_stub
+    from tests.robot.backends import kni_stub
 
     stub = kni_stub.build(tmp_path)
     run = [
@@ -400,7 +400,7 @@ def test_a_katana_that_cannot_connect_stops_play_before_it_starts(tmp_path):
     loop: the entry point stops with exit code 2 and KNI's reason, having played nothing."""
     from jaxcur.robot.pipeline.calibration import Calibration
     from jaxcur.robot.reporting.video import VideoWriter
-    from tests.robot import kni_stub
+    from tests.robot.backends import kni_stub
 
     scale = (0.001, 0.0009375)  # metres per pixel on the table and at 75 mm
     homographies = [[[s, 0, -320 * s], [0, -s, 240 * s], [0, 0, 1]] for s in scale]

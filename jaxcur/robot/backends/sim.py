@@ -8,7 +8,7 @@ Solver settings (`SimConfig`): a 1 ms step, the implicit-fast integrator, ellipt
 cones with `impratio` 10 and stiff contacts (`solref` 4 ms, `solimp` 0.95–0.99). Under
 them a cube released 1 mm above another, centred, comes to rest on it, and one released
 15 mm off-centre (its centre of mass 2.5 mm beyond the edge) tips over and falls, every
-time (`tests/robot/test_sim.py`). Each block carries a visual-only plate on its top face,
+time (`tests/robot/backends/test_sim.py`). Each block carries a visual-only plate on its top face,
 so a segmentation render gives the visible top-face pixels of every block: ground truth
 for tests. The play loop never reads the truth; it sees only `SimCamera.snapshot`.
 """

@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from tests.test_trust import script
+from tests.apps.test_trust import script
 
 TINY = ("seeds=3", "steps=12", "world.n_blocks=3", "chunk=6")
 

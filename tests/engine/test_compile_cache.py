@@ -13,14 +13,14 @@ import pytest
 from jaxcur.core.checks import ConfigError
 from jaxcur.engine import compile_cache
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 # A small traced run in a fresh process with the cache in argv[1]; prints the cache events
 # and a digest of the results.
 PROBE = """
 import hashlib, json, sys
 import jax, numpy as np
-from jaxcur import compile_cache
+from jaxcur.engine import compile_cache
 from jaxcur.config import ExperimentConfig
 from jaxcur.engine.experiment import run_batch
 events = []

@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from jaxcur.analysis import compare
-from tests.test_fig5 import fig5
+from tests.apps.test_fig5 import fig5
 
 
 @pytest.mark.slow

@@ -66,7 +66,7 @@ DRAWS = """
 import json, sys
 import jax, numpy as np
 {setup}
-from jaxcur import experiment
+from jaxcur.engine import experiment
 keys = experiment.seed_keys(3, 5)
 draws = jax.jit(jax.vmap(lambda k: experiment.seed_draws(k, 8, 7, "float32")))(keys)
 out = {{name: np.asarray(v).tobytes().hex() for name, v in draws.items()}}

@@ -20,7 +20,7 @@ import pytest
 from jaxcur.config import ExperimentConfig, from_mapping
 from jaxcur.io import store
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 ENV = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"} | {"MUJOCO_GL": "egl"}
 TINY = ("seeds=3", "steps=20", "world.n_blocks=3", "chunk=10", "progress=false")
 GRID_A = ("grid.alpha=[0.3,1]", "grid.gamma=[0.9]", "grid.transition_lr=[null]")

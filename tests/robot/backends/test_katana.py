@@ -1,5 +1,5 @@
 """The Katana adapter: frames, primitives and safe stops against a fake KNI, and real
-ctypes marshalling through a stub library (tests/robot/kni_stub.py)."""
+ctypes marshalling through a stub library (tests/robot/backends/kni_stub.py)."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ from jaxcur.robot.backends.katana import (
     table_to_arm,
 )
 from jaxcur.robot.seams import Arm, ArmError, Workspace, WorkspaceError
-from tests.robot import kni_stub
+from tests.robot.backends import kni_stub
 
 OPEN, CLOSED = 30770, 12240
 

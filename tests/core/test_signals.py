@@ -20,7 +20,7 @@ from jaxcur.core.params import AgentConfig, WorldConfig, agent_params
 from jaxcur.engine.experiment import run_batch
 from jaxcur.reference import replay
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 N = 4
 EXPECTED = {
     "curiosity-expected": ("curiosity", AgentConfig(reward="expected")),
@@ -111,7 +111,7 @@ def test_spec_closed_forms_at_the_prior() -> None:
 def test_seed_alone_equals_seed_in_batch(method: str) -> None:
     """Float32, as the engine runs: a seed's bits do not depend on its batch. (Fixed seeds
     reproducing exactly, and every signal's trajectory, are checked by the replays in
-    tests/test_experiment.py.)"""
+    tests/engine/test_experiment.py.)"""
     config = ExperimentConfig(methods=(method,), seeds=24, steps=80, chunk=80)
     batch = run_batch(config, method, progress=False)
     alone = run_batch(config, method, progress=False, seed_ids=[17])
@@ -134,7 +134,9 @@ def test_unknown_method_lists_the_registered_signals() -> None:
 def test_registration_rules() -> None:
     with pytest.raises(ValueError, match="kind='sometimes'"):
         signals.register("odd", lambda config: None, kind="sometimes")
-    with pytest.raises(ValueError, match=r"'kl' is already registered by jaxcur\.core\.signals\.kl"):
+    with pytest.raises(
+        ValueError, match=r"'kl' is already registered by jaxcur\.core\.signals\.kl"
+    ):
         signals.register("kl", lambda config: None, kind="observed")
     assert signals.BUILTIN == (
         "random",

@@ -15,7 +15,7 @@ import pytest
 from jaxcur.analysis import plots
 from jaxcur.io import store
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 METRIC_COLUMNS = [
     "method",
     "seed",

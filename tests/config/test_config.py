@@ -28,7 +28,7 @@ from jaxcur.config.hydra import schema
 from jaxcur.core.checks import ConfigError, fail
 from jaxcur.core.params import AgentConfig, WorldConfig, agent_params
 
-CONFIGS = Path(__file__).resolve().parents[1] / "jaxcur" / "configs"
+CONFIGS = Path(__file__).resolve().parents[2] / "jaxcur" / "configs"
 
 BAD = [
     ({"world": {"n_blocks": 1}}, "world.n_blocks=1"),

@@ -12,10 +12,10 @@ import pytest
 
 from jaxcur.analysis import compare, stats
 from jaxcur.io import store
+from tests.apps.test_trust import GRID_A, SWEEP, TINY, script
 from tests.robot.test_play import play
-from tests.test_trust import GRID_A, SWEEP, TINY, script
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -235,10 +235,10 @@ def test_a_play_seed_counts_once(root: Path, tmp_path: Path) -> None:
 def test_the_cli_offers_the_metrics_that_have_curves() -> None:
     """jaxcur-compare lists --metric's choices before importing pandas (usage errors stay
     instant): they are the results' curve metrics."""
-    from jaxcur import config
     from jaxcur.apps import compare as app
+    from jaxcur.core import constants
 
-    assert app.parse_args(["d"]).metric in config.CURVE_METRICS
+    assert app.parse_args(["d"]).metric in constants.CURVE_METRICS
     with pytest.raises(SystemExit):
         app.parse_args(["d", "--metric", "reward"])
     assert app.parse_args(["d", "--metric", "margin_error"]).metric == "margin_error"

@@ -15,7 +15,7 @@ import yaml
 from jaxcur.analysis import plots, stats
 from jaxcur.io import store
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 N = 4
 SEEDS = 4
 STEPS = 30

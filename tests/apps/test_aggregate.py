@@ -17,7 +17,7 @@ from jaxcur.analysis import plots, stats, sweep_tables
 from jaxcur.core import constants
 from jaxcur.io import store
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 ALPHAS = (0.1, 1)
 GAMMAS = (0.5, 0.9)
 METHODS = ("random", "curiosity")

@@ -1,5 +1,5 @@
 """KNI in a watched worker process (issue case 1 and the others, end to end): the stub
-library of tests/robot/kni_stub.py reproduces the real library's failure modes, and the
+library of tests/robot/backends/kni_stub.py reproduces the real library's failure modes, and the
 adapter drives it through `KNIProcess` as it drives a real Katana."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import pytest
 
 from jaxcur.robot.backends.katana import KatanaArm, KatanaConfig, KNIProcess, KNITimeouts
 from jaxcur.robot.seams import ArmError
-from tests.robot import kni_stub
+from tests.robot.backends import kni_stub
 
 FAST = KNITimeouts(connect=4.0, calibrate=4.0, move=4.0, read=3.0, command=4.0)  # CI: loaded
 

@@ -1,4 +1,4 @@
-"""What a Katana 6M180 can reach, through a port of KNI's own IK (tests/robot/katana6m.py).
+"""What a Katana 6M180 can reach, through a port of KNI's own IK (tests/robot/backends/katana6m.py).
 
 Checks the port on hand-computed and random poses, then the Katana section of
 jaxcur/configs/robot/katana.yaml: its workspace box and park pose must be reachable with its
@@ -21,8 +21,8 @@ import yaml
 from jaxcur.config import from_mapping
 from jaxcur.robot.backends.katana import BasePose, KatanaConfig, arm_to_table, table_to_arm
 from jaxcur.robot.pipeline.motor import MotorConfig
-from tests.robot import katana6m
-from tests.robot.katana6m import (
+from tests.robot.backends import katana6m
+from tests.robot.backends.katana6m import (
     KATANA_6M180,
     LENGTHS,
     LIMITS,
@@ -35,7 +35,7 @@ from tests.robot.katana6m import (
     solve_table,
 )
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 PLAY_X, PLAY_Y = 0.14, 0.10  # the play area: |x| <= 0.14, |y| <= 0.10 (table metres)
 GRASP_Z, TRAVEL_Z = 0.0125, 0.15  # a 25 mm cube's centre on the floor; travel height and above
 YAWS = (-math.pi / 4, -math.pi / 8, 0.0, math.pi / 8, math.pi / 4)
