@@ -17,6 +17,7 @@ from jaxcur.engine import compile_cache
 
 ROOT = Path(__file__).resolve().parents[1]
 os.environ.setdefault(compile_cache.ENV, str(ROOT / ".pytest_cache" / "xla"))
+os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco (robot tests)
 compile_cache.enable()
 
 

@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +11,7 @@ import pytest
 
 from jaxcur.analysis import plots
 from jaxcur.io import store
+from tests import entry
 
 ROOT = Path(__file__).resolve().parents[2]
 METRIC_COLUMNS = [
@@ -29,15 +27,9 @@ METRIC_COLUMNS = [
 ]
 
 
-def fig5(*overrides: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, str(ROOT / "experiments" / "fig5.py"), "progress=false", *overrides],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        env=os.environ | {"HYDRA_FULL_ERROR": "1"},
-        timeout=300,
-    )
+def fig5(*overrides: str) -> entry.Done:
+    """jaxcur-fig5 in this process (`tests.entry`)."""
+    return entry.run("fig5", "progress=false", *overrides, env={"HYDRA_FULL_ERROR": "1"})
 
 
 @pytest.fixture(scope="module")

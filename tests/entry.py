@@ -1,0 +1,87 @@
+"""The console scripts run in this process, as their processes would run them.
+
+`run("fig5", "seeds=3", ...)` is `jaxcur-fig5 seeds=3 ...`: the same `main`, the same
+argv, Hydra's composition, launcher and callbacks included, with its exit code, stdout and
+stderr (`Done`, shaped as `subprocess.CompletedProcess`). The process's imports and every
+compiled program are shared with the rest of the session, so a run costs its work, not a
+Python start, imports and compilation (tests keep real processes only where a process is
+what is tested: exit by signal, kills and resumes, the console scripts themselves).
+
+The environment, argv, working directory and the JAX compile-cache settings a run may
+change are put back afterwards.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import importlib
+import io
+import os
+import sys
+import traceback
+from collections.abc import Mapping
+from pathlib import Path
+
+import jax
+
+# argparse mains take argv; the others are Hydra mains, which read sys.argv
+ARGV_MAINS = ("aggregate", "compare", "figures")
+CACHE_SETTINGS = ("jax_enable_compilation_cache", "jax_compilation_cache_dir")
+
+
+@dataclasses.dataclass(frozen=True)
+class Done:
+    """What a run left: as `subprocess.CompletedProcess`."""
+
+    args: tuple[str, ...]
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+def _code(value: object) -> int:
+    """A SystemExit's code as a process's exit status."""
+    if value is None:
+        return 0
+    return value if isinstance(value, int) else 1
+
+
+def run(
+    name: str,
+    *args: str | os.PathLike,
+    env: Mapping[str, str] | None = None,
+    cwd: str | os.PathLike | None = None,
+) -> Done:
+    """Runs `jaxcur-<name> args...` in this process; an exception that escapes the app is
+    exit status 1 with its traceback on stderr, as Python's own."""
+    argv = [str(arg) for arg in args]
+    module = importlib.import_module(f"jaxcur.apps.{name}")
+    saved_env, saved_argv, saved_cwd = dict(os.environ), sys.argv, os.getcwd()
+    saved_cache = {key: getattr(jax.config, key) for key in CACHE_SETTINGS}
+    out, err = io.StringIO(), io.StringIO()
+    os.environ.update(env or {})
+    sys.argv = [f"jaxcur-{name}", *argv]
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                result = module.main(argv) if name in ARGV_MAINS else module.main()
+                code = result if isinstance(result, int) else 0
+            except SystemExit as stop:
+                code = _code(stop.code)
+            except Exception:  # noqa: BLE001 (an uncaught error: the process would exit 1)
+                traceback.print_exc(file=err)
+                code = 1
+    finally:
+        os.chdir(saved_cwd)
+        sys.argv = saved_argv
+        os.environ.clear()
+        os.environ.update(saved_env)
+        for key, value in saved_cache.items():
+            jax.config.update(key, value)
+    return Done(tuple(argv), code, out.getvalue(), err.getvalue())
+
+
+ROOT = Path(__file__).resolve().parents[1]
