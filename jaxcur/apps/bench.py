@@ -20,10 +20,9 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
 from jaxcur.analysis import benchmark
-from jaxcur.apps import launch
+from jaxcur.apps import cli, launch
 from jaxcur.config import BenchConfig, from_mapping
 from jaxcur.config.hydra import schema
-from jaxcur.core import signals
 from jaxcur.core.checks import ConfigError
 from jaxcur.io import store
 
@@ -45,13 +44,15 @@ def parse(cfg: DictConfig) -> dict:
 
 
 @hydra.main(version_base="1.3", config_path="../configs", config_name="bench")
-def main(cfg: DictConfig) -> None:
+def hydra_main(cfg: DictConfig) -> None:
     logging.getLogger("jax._src.xla_bridge").setLevel(logging.WARNING)
     with launch.job():
         try:
             settings = parse(cfg)
         except ConfigError as error:
             launch.stop(f"bad config: {error}")
+        from jaxcur.core import signals
+
         ident = store.identity("bench", signals.with_sources(settings, settings["methods"]))
         out_dir, writer = launch.begin(ident)
         if writer is None:
@@ -65,6 +66,12 @@ def main(cfg: DictConfig) -> None:
         if measured["job"] is not None:
             print(benchmark.job_table(measured["job"]))
         print(json.dumps(benchmark.summary(measured)))
+
+
+def main() -> None:
+    """The console script: `--help` answered at once (`cli.answer_help`), else Hydra's main."""
+    cli.answer_help("bench", "bench")
+    return hydra_main()
 
 
 if __name__ == "__main__":

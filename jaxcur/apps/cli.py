@@ -31,3 +31,35 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"{text!r} is not allowed: expected an integer >= 1")
     return value
+
+
+HELP_FLAGS = ("--help", "-h")
+
+
+def answer_help(config_name: str, app_name: str) -> None:
+    """Prints the help of the Hydra app `app_name` and exits 0 if argv asks for it (--help
+    or -h); returns otherwise.
+
+    For the apps whose help template shows only their config (configs/hydra/help/engine.yaml:
+    fig5, sweep, bench, perception_eval): the same text as Hydra's `--help`, composed with
+    Hydra's compose API (the other arguments are overrides, as there). Hydra's own `--help`
+    first lists every config group of every installed plugin, which takes seconds, for a
+    template that shows none of them.
+    """
+    args = sys.argv[1:]
+    if not any(arg in HELP_FLAGS for arg in args):
+        return
+    import string
+
+    from hydra import compose, initialize_config_module
+    from omegaconf import OmegaConf, open_dict
+
+    overrides = [arg for arg in args if arg not in HELP_FLAGS]
+    with initialize_config_module(version_base="1.3", config_module="jaxcur.configs"):
+        cfg = compose(config_name, overrides=overrides, return_hydra_config=True)
+    with open_dict(cfg):
+        cfg.hydra.job.name = app_name
+    template = cfg.hydra.help.template
+    job = OmegaConf.masked_copy(cfg, [key for key in cfg if key != "hydra"])
+    print(string.Template(template).substitute(CONFIG=OmegaConf.to_yaml(job, resolve=False)))
+    sys.exit(0)

@@ -30,26 +30,26 @@ import dataclasses
 import logging
 import time
 from pathlib import Path
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import hydra
-import jax
-import pandas as pd
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from jaxcur.analysis import frames, plots, stats
-from jaxcur.apps import launch
+from jaxcur.apps import cli, launch
 from jaxcur.config import ExperimentConfig, Fig5Config, from_mapping
 from jaxcur.config.hydra import schema
-from jaxcur.core import signals
 from jaxcur.core.checks import ConfigError
 from jaxcur.engine import compile_cache
-from jaxcur.engine.devices import use_host_cores
-from jaxcur.engine.experiment import run_batch
 from jaxcur.engine.numerics import NumericsError
-from jaxcur.io import provenance, store
+from jaxcur.io import store
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+# JAX, pandas and matplotlib are imported where the job uses them, so that `--help` and a
+# refused config answer without loading them.
 
 log = logging.getLogger("fig5")
 
@@ -71,6 +71,8 @@ class Objective:
     def of(cls, config: Fig5Config) -> Objective:
         """`config.objective`, its method resolved: None is the run's only method or, of
         several, the one its figures show (`plots.default_method`)."""
+        from jaxcur.analysis import plots
+
         method = config.objective.method
         if method is None:
             method = plots.default_method(list(config.methods))
@@ -79,6 +81,8 @@ class Objective:
     def value(self, curves: pd.DataFrame) -> float:
         """From the run's curves (mean over seeds per step): the final mean, or the area
         under the mean curve over steps 1..T (= the mean of the seeds' areas)."""
+        from jaxcur.analysis import stats
+
         rows = curves[(curves["method"].astype(str) == self.method) & (curves["step"] >= 1)]
         rows = rows.sort_values("step")
         if self.metric == "final_distance":
@@ -95,9 +99,13 @@ def use_cores(cores: int | None) -> None:
     """Limits this process to `cores` CPU devices and single-threaded XLA kernels (None: one
     device per core, XLA's default threading). Call it before any JAX computation; once JAX
     has started (a later job of a sweep run in the same process) it has no effect."""
+    from jaxcur.engine.devices import use_host_cores
+
     use_host_cores(cores, single_thread=cores is not None)
     if cores is None:
         return
+    import jax
+
     if len(jax.devices()) != cores:
         log.warning(
             "cores=%d asked, but this process has %d CPU devices (set by XLA_FLAGS or an "
@@ -110,6 +118,8 @@ def use_cores(cores: int | None) -> None:
 def identity(config: ExperimentConfig) -> dict:
     """The run's identity: its whole typed config (progress and cores only show or place it),
     and the source hash of every signal registered outside jaxcur (`signals.sources`)."""
+    from jaxcur.core import signals
+
     return store.identity("fig5", signals.with_sources(dataclasses.asdict(config), config.methods))
 
 
@@ -126,6 +136,12 @@ def run(
       store.CorruptRunError: it holds this run, but its files do not match their manifest.
       NumericsError: a number went wrong (nothing is marked finished).
     """
+    import pandas as pd
+
+    from jaxcur.analysis import frames, plots
+    from jaxcur.engine.experiment import run_batch
+    from jaxcur.io import provenance
+
     started = time.perf_counter()
     writer = store.begin(out_dir, identity(config))
     if writer is None:
@@ -165,7 +181,7 @@ def run(
 
 
 @hydra.main(version_base="1.3", config_path="../configs", config_name="fig5")
-def main(cfg: DictConfig) -> float | None:
+def hydra_main(cfg: DictConfig) -> float | None:
     """Runs the job; returns its objective (`Objective`: what an Optuna search minimises),
     or None for a multirun job that failed (the search records the trial as failed)."""
     logging.getLogger("jax._src.xla_bridge").setLevel(logging.WARNING)  # no TPU-probe noise
@@ -187,6 +203,12 @@ def main(cfg: DictConfig) -> float | None:
         log.info("objective: %s of %s = %.6g", objective.metric, objective.method, value)
         return value
     return None
+
+
+def main() -> float | None:
+    """The console script: `--help` answered at once (`cli.answer_help`), else Hydra's main."""
+    cli.answer_help("fig5", "fig5")
+    return hydra_main()
 
 
 if __name__ == "__main__":

@@ -36,7 +36,7 @@ import pandas as pd
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
-from jaxcur.apps import launch
+from jaxcur.apps import cli, launch
 from jaxcur.config import from_mapping
 from jaxcur.config.hydra import schema
 from jaxcur.core.checks import ConfigError, check_bool, check_int, fail
@@ -188,7 +188,7 @@ def run(config: EvalConfig) -> tuple[pd.DataFrame, dict[str, Any]]:
 
 
 @hydra.main(version_base="1.3", config_path="../configs", config_name="perception_eval")
-def main(cfg: DictConfig) -> None:
+def hydra_main(cfg: DictConfig) -> None:
     with launch.job():
         try:
             config = parse(cfg)
@@ -207,6 +207,12 @@ def main(cfg: DictConfig) -> None:
             writer.finish()
         print(table.to_string(index=False), flush=True)
         print(json.dumps(summary), flush=True)
+
+
+def main() -> None:
+    """The console script: `--help` answered at once (`cli.answer_help`), else Hydra's main."""
+    cli.answer_help("perception_eval", "perception_eval")
+    return hydra_main()
 
 
 if __name__ == "__main__":

@@ -19,21 +19,20 @@ import time
 from typing import Any, cast
 
 import hydra
-import pandas as pd
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from jaxcur.analysis import sweep_tables
-from jaxcur.apps import launch
+from jaxcur.apps import cli, launch
 from jaxcur.config import SWEPT, ExperimentConfig, SweepConfig, from_mapping, grid_points
 from jaxcur.config.hydra import schema
-from jaxcur.core import signals
 from jaxcur.core.checks import ConfigError
-from jaxcur.engine import compile_cache, sweep
-from jaxcur.engine.devices import use_host_cores
+from jaxcur.engine import compile_cache
 from jaxcur.engine.numerics import NumericsError
-from jaxcur.io import provenance, store
+from jaxcur.io import store
+
+# JAX and pandas are imported where the job uses them: `--help` and a refused config answer
+# without them.
 
 log = logging.getLogger("sweep")
 
@@ -49,7 +48,7 @@ def parse(cfg: DictConfig) -> tuple[SweepConfig, list[dict]]:
 
 
 @hydra.main(version_base="1.3", config_path="../configs", config_name="sweep")
-def main(cfg: DictConfig) -> None:
+def hydra_main(cfg: DictConfig) -> None:
     logging.getLogger("jax._src.xla_bridge").setLevel(logging.WARNING)
     with launch.job():
         try:
@@ -57,6 +56,9 @@ def main(cfg: DictConfig) -> None:
             compile_cache.enable(job.compile_cache)
         except ConfigError as error:
             launch.stop(f"bad config: {error}")
+        from jaxcur.core import signals
+        from jaxcur.engine.devices import use_host_cores
+
         use_host_cores()
         config, progress = job.experiment, job.progress
         grid = {key: list(values) for key, values in job.grid.items().items()}
@@ -82,6 +84,12 @@ def run(
     overrides: list[str],
 ) -> None:
     """Runs every grid point of every method and writes sweep.parquet through `writer`."""
+    import pandas as pd
+
+    from jaxcur.analysis import sweep_tables
+    from jaxcur.engine import sweep
+    from jaxcur.io import provenance
+
     started = time.perf_counter()
     log.info("%d grid points x %d seeds x %d steps", len(points), config.seeds, config.steps)
     table = pd.concat(
@@ -98,6 +106,12 @@ def run(
     summary = table.groupby(["method", *SWEPT], dropna=False)["final_distance"].mean()
     log.info("mean final distance:\n%s", summary.to_string())
     log.info("wrote %s", writer.dir)
+
+
+def main() -> None:
+    """The console script: `--help` answered at once (`cli.answer_help`), else Hydra's main."""
+    cli.answer_help("sweep", "sweep")
+    return hydra_main()
 
 
 if __name__ == "__main__":

@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from jaxcur.core import signals
 from jaxcur.core.checks import check_int, fail
 from jaxcur.core.constants import DTYPES, METHODS
 from jaxcur.core.params import AgentConfig, WorldConfig, check_alpha
@@ -27,7 +26,6 @@ class ExperimentConfig:
     plugins: tuple[str, ...] = ()  # modules imported first: they register signals of their own
 
     def __post_init__(self) -> None:
-        check_methods(self.methods, self.plugins)
         check_int("seeds", self.seeds, 1)
         check_int("steps", self.steps, 1)
         check_int("seed", self.seed, 0)
@@ -40,6 +38,8 @@ class ExperimentConfig:
         if self.dtype not in DTYPES:
             fail("dtype", self.dtype, f"expected one of {list(DTYPES)}")
         check_alpha(self.agent.alpha, self.dtype)
+        # last: the signal registry imports JAX, so a bad number is refused without it
+        check_methods(self.methods, self.plugins)
 
     @property
     def experiment(self) -> ExperimentConfig:
@@ -56,6 +56,8 @@ def check_methods(methods: Any, plugins: Any = (), key: str = "methods") -> None
     Raises:
       ConfigError: naming the bad value and the registered signals.
     """
+    from jaxcur.core import signals  # on first use: the signals import JAX (slow to load)
+
     signals.load(plugins)
     if isinstance(methods, str) or not isinstance(methods, (list, tuple)) or not methods:
         fail(key, methods, f"expected a non-empty list drawn from {list(signals.names())}")

@@ -12,9 +12,10 @@ import os
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import pandas as pd
+if TYPE_CHECKING:  # pandas loads slowly: imported where a table is read
+    import pandas as pd
 
 
 @contextlib.contextmanager
@@ -48,6 +49,8 @@ def read_parquet(path: str | os.PathLike, columns: list[str] | None = None) -> p
     between gives it the old size with the new bytes ("Page was smaller than expected").
     Reading the bytes through one open file keeps them one version.
     """
+    import pandas as pd
+
     with open(path, "rb") as handle:
         return pd.read_parquet(io.BytesIO(handle.read()), columns=columns)
 

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -16,6 +14,7 @@ import yaml
 from jaxcur.analysis import plots, stats, sweep_tables
 from jaxcur.core import constants
 from jaxcur.io import store
+from tests import entry
 
 ROOT = Path(__file__).resolve().parents[2]
 ALPHAS = (0.1, 1)
@@ -332,14 +331,9 @@ def test_best_worst_curves(sweep: Path) -> None:
         plots.best_worst_curves(curves, best, "nope", "curiosity")
 
 
-def aggregate(*args: str | Path) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, str(ROOT / "experiments" / "aggregate.py"), *map(str, args)],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+def aggregate(*args: str | Path) -> entry.Done:
+    """jaxcur-aggregate in this process (`tests.entry`)."""
+    return entry.run("aggregate", *args, cwd=ROOT)
 
 
 def test_cli_writes_the_table_and_plots(sweep: Path) -> None:

@@ -4,23 +4,19 @@ setting stops it before any work, naming the key, the value and what is allowed.
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from tests import entry
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def bench(*overrides: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, str(ROOT / "experiments" / "bench.py"), *overrides],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+def bench(*overrides: str) -> entry.Done:
+    """jaxcur-bench in this process (`tests.entry`); its cases and its job still run in
+    processes of their own, as `jaxcur.analysis.benchmark` starts them."""
+    return entry.run("bench", *overrides, cwd=ROOT)
 
 
 def test_quick_bench_prints_a_json_summary(tmp_path: Path) -> None:

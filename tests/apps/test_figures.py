@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -14,6 +12,7 @@ import yaml
 
 from jaxcur.analysis import plots, stats
 from jaxcur.io import store
+from tests import entry
 
 ROOT = Path(__file__).resolve().parents[2]
 N = 4
@@ -239,14 +238,9 @@ def test_fig7_unknown_run(trace: pd.DataFrame) -> None:
         plots.fig7(trace, "curiosity", TRACED_SEED, heights=(N + 1,))
 
 
-def figures(*args: str | Path) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, str(ROOT / "experiments" / "figures.py"), *map(str, args)],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+def figures(*args: str | Path) -> entry.Done:
+    """jaxcur-figures in this process (`tests.entry`)."""
+    return entry.run("figures", *args, cwd=ROOT)
 
 
 def test_cli_writes_both_figures(run_dir: Path) -> None:

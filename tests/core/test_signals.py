@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
 import sys
 from pathlib import Path
 
@@ -19,6 +17,7 @@ from jaxcur.core.checks import ConfigError
 from jaxcur.core.params import AgentConfig, WorldConfig, agent_params
 from jaxcur.engine.experiment import run_batch
 from jaxcur.reference import replay
+from tests import entry
 
 ROOT = Path(__file__).resolve().parents[2]
 N = 4
@@ -182,30 +181,42 @@ def test_plugin_signal_runs_and_its_source_is_part_of_the_identity(tmp_path: Pat
         sys.path.remove(str(tmp_path))
 
 
-def _fig5(tmp_path: Path, *args: str) -> subprocess.CompletedProcess:
-    env = os.environ | {"PYTHONPATH": str(ROOT / "tests" / "plugins")}
-    command = [sys.executable, str(ROOT / "experiments" / "fig5.py"), *args]
-    command += [f"hydra.run.dir={tmp_path}", "progress=false"]
-    return subprocess.run(command, capture_output=True, text=True, env=env, cwd=ROOT)
+def _fig5(tmp_path: Path, *args: str) -> entry.Done:
+    """jaxcur-fig5 in this process (`tests.entry`), writing into `tmp_path`."""
+    return entry.run("fig5", *args, f"hydra.run.dir={tmp_path}", "progress=false", cwd=ROOT)
 
 
-def test_fig5_runs_a_signal_from_outside_the_package(tmp_path: Path) -> None:
+@pytest.fixture
+def outside_plugin(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> str:
+    """tests/plugins/surprise.py as a module of its own outside the package, importable
+    from sys.path as PYTHONPATH would make it (`outside_plugin`, registering
+    "outside_surprise": this process may hold tests.plugins.surprise's "surprise" already)."""
+    folder = tmp_path / "plugins"
+    folder.mkdir()
+    text = (ROOT / "tests" / "plugins" / "surprise.py").read_text()
+    (folder / "outside_plugin.py").write_text(text.replace('"surprise"', '"outside_surprise"'))
+    monkeypatch.syspath_prepend(str(folder))
+    yield "outside_plugin"
+    sys.modules.pop("outside_plugin", None)
+
+
+def test_fig5_runs_a_signal_from_outside_the_package(tmp_path: Path, outside_plugin: str) -> None:
     import pandas as pd
 
     done = _fig5(
         tmp_path / "run",
-        "plugins=[surprise]",
-        "methods=[surprise,curiosity]",
+        f"plugins=[{outside_plugin}]",
+        "methods=[outside_surprise,curiosity]",
         "seeds=4",
         "steps=30",
         "world.n_blocks=4",
     )
     assert done.returncode == 0, done.stderr
     curves = pd.read_csv(tmp_path / "run" / "curves.csv")
-    assert list(pd.unique(curves["method"])) == ["surprise", "curiosity"]
-    assert "surprise: tests" not in done.stderr
+    assert list(pd.unique(curves["method"])) == ["outside_surprise", "curiosity"]
+    assert "outside_surprise: tests" not in done.stdout + done.stderr
     config = (tmp_path / "run" / "config.yaml").read_text()
-    assert "signal_sources" in config and "surprise sha256:" in config
+    assert "signal_sources" in config and "outside_surprise: outside_plugin sha256:" in config
 
 
 def test_fig5_refuses_an_unknown_signal_naming_the_registered_ones(tmp_path: Path) -> None:
