@@ -2,22 +2,33 @@
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
+ENGINE_STAMP := $(VENV)/.engine-stamp
 STAMP := $(VENV)/.installed-stamp
 ARGS ?=
 # MuJoCo renders headless through Mesa's software EGL.
 export MUJOCO_GL ?= egl
 
-.PHONY: install run signals search bench bench-robot test test-slow lint check-install format clean
+.PHONY: install install-engine run signals search bench bench-robot test test-slow lint check-install format clean
 
-$(STAMP): pyproject.toml
+# The engine alone (what `make run` needs): jax, numpy, pandas, matplotlib, hydra, ...
+$(ENGINE_STAMP): pyproject.toml
+	@echo "==> installing the engine into $(VENV) (jax, numpy, pandas, matplotlib, hydra; once)"
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e .
+	touch $(ENGINE_STAMP)
+
+# Everything: the robot side (MuJoCo, OpenCV), the launchers, the search, the test tools
+$(STAMP): $(ENGINE_STAMP)
+	@echo "==> installing the dev extra into $(VENV) (MuJoCo, OpenCV, Optuna, pytest, ruff, mypy; once)"
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+install-engine: $(ENGINE_STAMP)
+
 install: $(STAMP)
 
-run: install  ## the default Fig. 5 job: 3 methods x 500 seeds x 2000 steps
+run: install-engine  ## the default Fig. 5 job: 3 methods x 500 seeds x 2000 steps
 	$(BIN)/jaxcur-fig5 $(ARGS)
 
 signals: install  ## every signal of SPEC §5 side by side: 8 methods x 500 seeds x 2000 steps
@@ -33,15 +44,19 @@ bench-robot: install  ## host compute per frame and per interaction, and the sim
 	$(BIN)/jaxcur-perception-eval
 	$(BIN)/jaxcur-play interactions=50 video=false progress=false
 
+# pytest-xdist: one worker per core, each test file on one worker (its module fixtures run once)
+XDIST ?= -n auto --dist loadfile
+
 test: install  ## the fast suite (heavy cases are marked slow)
-	$(BIN)/python -m pytest -q $(ARGS)
+	$(BIN)/python -m pytest -q $(XDIST) $(ARGS)
 
 test-slow: install  ## only the heavy cases
-	$(BIN)/python -m pytest -q -m slow $(ARGS)
+	$(BIN)/python -m pytest -q $(XDIST) -m slow $(ARGS)
 
-lint: install  ## ruff (lint + format) and mypy (jaxcur/, settings in pyproject.toml)
+lint: install  ## ruff (lint + format), the layers' import contract, mypy (settings in pyproject.toml)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(BIN)/lint-imports
 	$(BIN)/mypy
 
 # `pip install .` (the engine alone: no robot extra) into a fresh venv, then the main job

@@ -60,6 +60,6 @@ def answer_help(config_name: str, app_name: str) -> None:
     with open_dict(cfg):
         cfg.hydra.job.name = app_name
     template = cfg.hydra.help.template
-    job = OmegaConf.masked_copy(cfg, [key for key in cfg if key != "hydra"])
+    job = OmegaConf.masked_copy(cfg, [str(key) for key in cfg if key != "hydra"])
     print(string.Template(template).substitute(CONFIG=OmegaConf.to_yaml(job, resolve=False)))
     sys.exit(0)

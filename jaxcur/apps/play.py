@@ -230,7 +230,7 @@ def play(cfg: DictConfig, job: PlayJob, run_dir: Path) -> None:
     try:
         player.run(progress)
         if job.power_off:
-            player.rig.arm.shutdown()  # type: ignore[attr-defined]  # a KatanaArm (parse)
+            player.rig.arm.shutdown()  # robot=katana only (parse)
         video.close()
         frame = read_log(run_dir)
         summary = write_report(
@@ -253,9 +253,7 @@ def play(cfg: DictConfig, job: PlayJob, run_dir: Path) -> None:
         video.close()
         launch.stop(f"{error}; the run stopped unfinished (resume with resume=true)")
     finally:
-        close = getattr(player.rig.arm, "close", None)
-        if close is not None:
-            close()  # a Katana's motors stay on: it holds where it is
+        player.rig.arm.close()  # a Katana's motors stay on: it holds where it is
     figures = {
         "interactions": len(frame),
         "host_ms_median": summary["host_ms_median"],

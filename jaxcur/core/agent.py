@@ -57,6 +57,30 @@ def tables(agent: AgentState, reward: Callable[[AgentState], jnp.ndarray]) -> Ta
     )
 
 
+def check_table(method: str, table: Any, n_states: int) -> None:
+    """Refuses a signal's reward table that is not [N+1, 6] floats, naming the signal, when it
+    is traced (shapes are static): a plug-in's wrong table would otherwise fail deep inside
+    selection with a broadcasting error.
+
+    Raises:
+      ValueError: naming the method, the table's shape and dtype, and what is expected.
+    """
+    shape, dtype = jnp.shape(table), jnp.result_type(table)
+    if shape == (n_states, N_ACTIONS) and jnp.issubdtype(dtype, jnp.floating):
+        return
+    hint = ""
+    if shape == (n_states - 1, N_ACTIONS):
+        hint = (
+            f"; a table of the {n_states - 1} placement heights lacks the absorbing row: "
+            "return signals.with_absorbing_row(table)"
+        )
+    raise ValueError(
+        f"signal {method!r}: its reward table is {list(shape)} {dtype}, expected "
+        f"[{n_states}, {N_ACTIONS}] floats (one row per state 0..{n_states - 1}, the last, "
+        f"absorbing, all 0){hint}"
+    )
+
+
 class Decision(NamedTuple):
     """The transition chosen at one step."""
 
@@ -119,7 +143,9 @@ def make_agent(n_blocks: int, config: AgentConfig, method: str, dtype: str = "fl
         )
 
     def reward_table(state: AgentState) -> jnp.ndarray:
-        return signal.table(signals.Learner(state.predictors, state.model), state.signal)
+        table = signal.table(signals.Learner(state.predictors, state.model), state.signal)
+        check_table(method, table, n_states)
+        return table
 
     def act(
         noise: jnp.ndarray, state: AgentState, available: jnp.ndarray, params: AgentParams

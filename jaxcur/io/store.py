@@ -16,7 +16,7 @@ shown (progress bars, video on/off): `identity`. Starting a run (`begin`) where
 - a finished run of the same identity lies: nothing to do (the caller skips it);
 - a finished run of another identity lies: `RunRefusedError`, naming the differing keys;
 - an unfinished run lies: that run's files are removed first, by its manifest and by the
-  temporary-name pattern of `jaxcur.results.atomic_path`, never by guessing;
+  temporary-name pattern of `jaxcur.io.files.atomic_path`, never by guessing;
 - files lie that no run recorded: `RunRefusedError`, naming them.
 
 A refused run writes nothing. Every file is written atomically (temporary name, rename).

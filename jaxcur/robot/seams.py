@@ -72,7 +72,9 @@ class Camera(Protocol):
 
 @runtime_checkable
 class Arm(Protocol):
-    """The motor primitives of paper §III-B step 7, in table coordinates (metres).
+    """The motor primitives of paper §III-B step 7, in table coordinates (metres), and the
+    arm's lifecycle: `connect` before the first primitive, `close` at the end of any run,
+    `shutdown` only when the operator asks for the motors off.
 
     Each primitive checks the workspace before moving and raises `WorkspaceError`
     (nothing moved) or `ArmError` (the move failed). A backend never powers the arm down
@@ -80,6 +82,21 @@ class Arm(Protocol):
     """
 
     workspace: Workspace
+
+    def connect(self) -> None:
+        """Opens the connection and checks the arm before the first move; raises `ArmError`
+        for an arm that is not fit to play."""
+        ...
+
+    def close(self) -> None:
+        """Ends the connection with the motors on: the arm holds where it is. Idempotent."""
+        ...
+
+    def shutdown(self) -> tuple[float, float, float, float] | None:
+        """Parks the arm (`move_out_of_view`), then switches its motors off and closes;
+        returns the park pose (x, y, z, yaw) read back, or None where the backend has no
+        pose to read. If parking fails the motors stay on and the `ArmError` propagates."""
+        ...
 
     def reach(self, x: float, y: float, z: float, yaw: float) -> None:
         """Moves the open gripper to hover at (x, y, z) with the given yaw."""

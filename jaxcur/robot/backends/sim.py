@@ -384,6 +384,16 @@ class SimArm:
         self.rng = np.random.default_rng(seed)
         self.slip_next = False  # set by the fault injector: the next grasp slips
 
+    def connect(self) -> None:
+        """Nothing to open: the stand-in is ready when built."""
+
+    def close(self) -> None:
+        """Nothing to close: the simulation outlives the arm."""
+
+    def shutdown(self) -> None:
+        """Parks the gripper; the stand-in has no motors to switch off nor a pose to read."""
+        self.move_out_of_view()
+
     def reach(self, x: float, y: float, z: float, yaw: float) -> None:
         self.workspace.check(x, y, z)
         if self.sim.held is not None and self.sim.config.placement_noise > 0:

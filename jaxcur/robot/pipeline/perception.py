@@ -183,7 +183,7 @@ def _fill_holes(mask: np.ndarray, max_hole_area: int) -> np.ndarray:
         return mask
     small = stats[:, cv2.CC_STAT_AREA] <= max_hole_area
     small[labels[0, 0]] = False  # the outside (touches the padding)
-    holes = small[labels[1:-1, 1:-1]]
+    holes = small[labels[1:-1, 1:-1].astype(np.intp)]
     return mask | holes
 
 
