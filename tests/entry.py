@@ -7,8 +7,9 @@ compiled program are shared with the rest of the session, so a run costs its wor
 Python start, imports and compilation (tests keep real processes only where a process is
 what is tested: exit by signal, kills and resumes, the console scripts themselves).
 
-The environment, argv, working directory and the JAX compile-cache settings a run may
-change are put back afterwards.
+The environment, argv, working directory, the root logger's handlers (Hydra sets its own,
+writing into the run's captured stdout) and the JAX compile-cache settings a run may change
+are put back afterwards.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import contextlib
 import dataclasses
 import importlib
 import io
+import logging
 import os
 import sys
 import traceback
@@ -50,17 +52,24 @@ def _code(value: object) -> int:
 def run(
     name: str,
     *args: str | os.PathLike,
-    env: Mapping[str, str] | None = None,
+    env: Mapping[str, str | None] | None = None,
     cwd: str | os.PathLike | None = None,
 ) -> Done:
-    """Runs `jaxcur-<name> args...` in this process; an exception that escapes the app is
-    exit status 1 with its traceback on stderr, as Python's own."""
+    """Runs `jaxcur-<name> args...` in this process, with `env`'s variables set (None: unset);
+    an exception that escapes the app is exit status 1 with its traceback on stderr, as
+    Python's own."""
     argv = [str(arg) for arg in args]
     module = importlib.import_module(f"jaxcur.apps.{name}")
     saved_env, saved_argv, saved_cwd = dict(os.environ), sys.argv, os.getcwd()
     saved_cache = {key: getattr(jax.config, key) for key in CACHE_SETTINGS}
+    root = logging.getLogger()
+    saved_logging = (list(root.handlers), root.level)
     out, err = io.StringIO(), io.StringIO()
-    os.environ.update(env or {})
+    for key, value in (env or {}).items():
+        if value is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = value
     sys.argv = [f"jaxcur-{name}", *argv]
     try:
         if cwd is not None:
@@ -71,7 +80,7 @@ def run(
                 code = result if isinstance(result, int) else 0
             except SystemExit as stop:
                 code = _code(stop.code)
-            except Exception:  # noqa: BLE001 (an uncaught error: the process would exit 1)
+            except Exception:  # an uncaught error: the process would exit 1
                 traceback.print_exc(file=err)
                 code = 1
     finally:
@@ -81,6 +90,7 @@ def run(
         os.environ.update(saved_env)
         for key, value in saved_cache.items():
             jax.config.update(key, value)
+        root.handlers[:], root.level = saved_logging  # Hydra's handlers wrote to `out`
     return Done(tuple(argv), code, out.getvalue(), err.getvalue())
 
 

@@ -1,5 +1,5 @@
-"""`experiments/bench.py quick=true` runs and its last line is the JSON summary; a bad
-setting stops it before any work, naming the key, the value and what is allowed."""
+"""`jaxcur-bench quick=true` runs and its last line is the JSON summary; a bad setting
+stops it before any work, naming the key, the value and what is allowed."""
 
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ def bench(*overrides: str) -> entry.Done:
     return entry.run("bench", *overrides, cwd=ROOT)
 
 
+@pytest.mark.slow  # about 100 s: its cases and its job run in fresh processes by design
 def test_quick_bench_prints_a_json_summary(tmp_path: Path) -> None:
     done = bench("quick=true", f"hydra.run.dir={tmp_path}")
     assert done.returncode == 0, done.stderr
@@ -85,6 +86,7 @@ def test_wrong_type_or_unknown_key_is_rejected_at_compose(
     assert not (tmp_path / "bench.json").exists()
 
 
+@pytest.mark.slow  # about 40 s: each case is measured in a fresh process by design
 def test_bench_measures_any_signal_against_curiosity() -> None:
     """A plug-in signal is benchmarked like a built-in (no NumPy reference: shown as —), and
     each case's throughput is given relative to curiosity's at the same seed count."""

@@ -1,9 +1,12 @@
-"""experiments/compare.py and jaxcur.analysis.compare: every run kind read, pairing, the tables."""
+"""jaxcur-compare and jaxcur.analysis.compare: every run kind read, pairing, the tables.
+
+The entry points run in this process (`tests.entry`, and `test_trust.script` for the runs
+the checks read): none of these checks needs a process.
+"""
 
 from __future__ import annotations
 
-import subprocess
-import sys
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -12,10 +15,16 @@ import pytest
 
 from jaxcur.analysis import compare, stats
 from jaxcur.io import store
+from tests import entry
 from tests.apps.test_trust import GRID_A, SWEEP, TINY, script
 from tests.robot.test_play import play
 
 ROOT = Path(__file__).resolve().parents[2]
+
+
+def copy(source: Path, target: Path) -> None:
+    """`cp -r source target`: the files and their modes, not their times."""
+    shutil.copytree(source, target, copy_function=shutil.copy)
 
 
 @pytest.fixture(scope="module")
@@ -122,6 +131,9 @@ def test_statistics_are_the_direct_computations(root: Path) -> None:
         steps = stats.steps_to_reach(group.curves, group.steps, 15.0)
         assert reach.loc[group.label, "value"] == pytest.approx(np.median(steps))
     improvement = table[table["table"] == "improvement"]
+    assert improvement["point"].tolist() == ["step 10", "final", "AUC"]  # not vacuously true
+    assert (improvement["group"] == "curiosity").all()
+    assert (improvement["baseline"] == "random").all()
     assert improvement["value"].between(0, 1).all()
 
 
@@ -141,14 +153,9 @@ def test_crossover_names_the_overtaking_step() -> None:
     )
 
 
-def run_compare(*args: str | Path) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, str(ROOT / "experiments" / "compare.py"), *map(str, args)],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=600,
-    )
+def run_compare(*args: str | Path) -> entry.Done:
+    """jaxcur-compare in this process (`tests.entry`; argparse: the arguments in order)."""
+    return entry.run("compare", *args, cwd=ROOT)
 
 
 def test_cli_writes_a_verified_comparison(root: Path, tmp_path: Path) -> None:
@@ -201,12 +208,12 @@ def test_cli_refuses_bad_input_before_any_work(root: Path, tmp_path: Path) -> No
 
 
 def test_cli_names_a_changed_file(root: Path, tmp_path: Path) -> None:
-    copy = tmp_path / "copy"
-    subprocess.run(["cp", "-r", str(root / "fig5"), str(copy)], check=True)
-    (copy / "curves.csv").write_text("step\n0\n")
-    done = run_compare(copy, "--out", tmp_path / "x")
+    changed = tmp_path / "copy"
+    copy(root / "fig5", changed)
+    (changed / "curves.csv").write_text("step\n0\n")
+    done = run_compare(changed, "--out", tmp_path / "x")
     assert done.returncode == 2
-    assert f"{copy / 'curves.csv'} does not match its size" in done.stderr
+    assert f"{changed / 'curves.csv'} does not match its size" in done.stderr
     assert "jaxcur-compare reads finished runs only" in done.stderr
 
 
@@ -224,9 +231,9 @@ def test_against_compares_each_method_with_one(root: Path) -> None:
 
 
 def test_a_play_seed_counts_once(root: Path, tmp_path: Path) -> None:
-    copy = tmp_path / "again"
-    subprocess.run(["cp", "-r", str(root / "play" / "s1"), str(copy)], check=True)
-    groups, notes = compare.read_groups([root / "play", copy])
+    again = tmp_path / "again"
+    copy(root / "play" / "s1", again)
+    groups, notes = compare.read_groups([root / "play", again])
     (robot,) = groups
     assert robot.seeds.tolist() == [1, 2] and robot.states.shape == (2, 4)
     assert any("have one config and seed 1; only" in note for note in notes)

@@ -1,4 +1,10 @@
-"""Hydra multiruns of the Fig. 5 entry point: launchers, per-job core limits, kill and resume."""
+"""Hydra multiruns of the Fig. 5 entry point: launchers, per-job core limits, kill and resume.
+
+The entry points run in this process (`tests.entry`), launchers included: the basic
+launcher runs the jobs here, joblib and submitit_local start worker processes of their own.
+Real processes of our own are kept where a process is what is tested: the thread flags in a
+fresh JAX, and the sweep killed mid-run.
+"""
 
 from __future__ import annotations
 
@@ -13,9 +19,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from tests import entry
+
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "experiments" / "fig5.py"
-AGGREGATE = ROOT / "experiments" / "aggregate.py"
 TINY = (
     "seeds=2",
     "steps=10",
@@ -24,20 +31,28 @@ TINY = (
     "trace_seeds=[]",
     "progress=false",
 )
-# The parent's XLA_FLAGS (a test session's device count) must not decide the jobs' cores.
+# The parent's XLA_FLAGS (a test session's device count) must not decide the jobs' cores:
+# the processes below start without it, and the in-process runs (whose launchers' workers
+# inherit this environment) with it empty, which `use_host_cores` reads as unset.
 ENV = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"} | {"HYDRA_FULL_ERROR": "1"}
+RUN_ENV = {"XLA_FLAGS": "", "HYDRA_FULL_ERROR": "1"}
 TIMEOUT = 300
 
 
+def split(*overrides: str) -> list[str]:
+    """TINY and `overrides`, Hydra's flags first (they go before the overrides)."""
+    flags = [o for o in overrides if o.startswith("-")]
+    return [*flags, *TINY, *(o for o in overrides if o not in flags)]
+
+
 def command(*overrides: str) -> list[str]:
-    flags = [o for o in overrides if o.startswith("-")]  # Hydra's flags go before overrides
-    return [sys.executable, str(SCRIPT), *flags, *TINY, *(o for o in overrides if o not in flags)]
+    """experiments/fig5.py with TINY and `overrides`, as a process's argv."""
+    return [sys.executable, str(SCRIPT), *split(*overrides)]
 
 
-def fig5(*overrides: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        command(*overrides), cwd=ROOT, capture_output=True, text=True, env=ENV, timeout=TIMEOUT
-    )
+def fig5(*overrides: str) -> entry.Done:
+    """jaxcur-fig5 with TINY and `overrides`, in this process (`tests.entry`)."""
+    return entry.run("fig5", *split(*overrides), env=RUN_ENV, cwd=ROOT)
 
 
 def run_dirs(sweep_dir: Path) -> list[Path]:
@@ -55,14 +70,7 @@ def assert_finished(sweep_dir: Path, jobs: int) -> None:
 
 
 def aggregate(sweep_dir: Path) -> pd.DataFrame:
-    done = subprocess.run(
-        [sys.executable, str(AGGREGATE), str(sweep_dir)],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        env=ENV,
-        timeout=TIMEOUT,
-    )
+    done = entry.run("aggregate", sweep_dir, env=RUN_ENV, cwd=ROOT)
     assert done.returncode == 0, done.stdout + done.stderr
     return pd.read_parquet(sweep_dir / "aggregate" / "sweep.parquet")
 
@@ -80,7 +88,8 @@ def comparable(table: pd.DataFrame, sweep_dir: Path) -> pd.DataFrame:
 
 
 def test_thread_flags_are_accepted_by_this_jaxlib() -> None:
-    # XLA aborts the process on an unknown XLA_FLAGS entry, so run them for real.
+    # XLA aborts the process on an unknown XLA_FLAGS entry, and reads XLA_FLAGS once, when
+    # JAX starts its backend: only a fresh process runs them for real.
     code = (
         "from jaxcur.apps import fig5; fig5.use_cores(1); "
         "import os, jax, jax.numpy as jnp; "
@@ -113,21 +122,15 @@ def test_bad_cores_is_rejected(tmp_path: Path, value: str, named: str, code: int
 
 
 def test_slurm_launcher_config_composes() -> None:
-    done = subprocess.run(
-        [
-            sys.executable,
-            str(SCRIPT),
-            "hydra/launcher=slurm",
-            "--cfg",
-            "hydra",
-            "-p",
-            "hydra.launcher",
-        ],
+    done = entry.run(
+        "fig5",
+        "hydra/launcher=slurm",
+        "--cfg",
+        "hydra",
+        "-p",
+        "hydra.launcher",
+        env=RUN_ENV,
         cwd=ROOT,
-        capture_output=True,
-        text=True,
-        env=ENV,
-        timeout=TIMEOUT,
     )
     assert done.returncode == 0, done.stderr
     assert "SlurmLauncher" in done.stdout
@@ -137,6 +140,7 @@ def test_slurm_launcher_config_composes() -> None:
         assert f"\n{key}:" in done.stdout, key
 
 
+@pytest.mark.slow  # its two workers are fresh processes: imports and compiles, ~35 s
 def test_submitit_local_sweep(tmp_path: Path) -> None:
     done = fig5(
         "-m",
@@ -148,21 +152,28 @@ def test_submitit_local_sweep(tmp_path: Path) -> None:
     )
     assert done.returncode == 0, done.stdout + done.stderr
     assert_finished(tmp_path, 2)
-    if AGGREGATE.exists():
-        table = aggregate(tmp_path)
-        assert sorted(table["agent.alpha"].astype(float).unique()) == [0.5, 2.0]
-        assert len(table) == 2 * 2 * 2  # runs x methods x seeds
+    table = aggregate(tmp_path)
+    assert sorted(table["agent.alpha"].astype(float).unique()) == [0.5, 2.0]
+    assert len(table) == 2 * 2 * 2  # runs x methods x seeds
 
 
+@pytest.mark.slow  # as submitit_local: two worker processes, ~35 s
 def test_joblib_sweep(tmp_path: Path) -> None:
-    done = fig5(
-        "-m",
-        "hydra/launcher=joblib",
-        "hydra.launcher.n_jobs=2",
-        "cores=1",
-        "agent.alpha=0.1,1",
-        f"hydra.sweep.dir={tmp_path}",
-    )
+    from joblib.externals.loky import get_reusable_executor
+
+    try:
+        done = fig5(
+            "-m",
+            "hydra/launcher=joblib",
+            "hydra.launcher.n_jobs=2",
+            "cores=1",
+            "agent.alpha=0.1,1",
+            f"hydra.sweep.dir={tmp_path}",
+        )
+    finally:
+        # joblib keeps its workers (JAX started with cores=1) for the next Parallel of this
+        # process: end them, so no later multirun of the session inherits them
+        get_reusable_executor(reuse=True).shutdown(wait=True)
     assert done.returncode == 0, done.stdout + done.stderr
     assert_finished(tmp_path, 2)
 
@@ -179,6 +190,7 @@ def wait_for(path: Path, process: subprocess.Popen, timeout: float) -> None:
 def test_killed_sweep_resumes_without_redoing_finished_runs(tmp_path: Path) -> None:
     killed, fresh = tmp_path / "killed", tmp_path / "fresh"
     sweep = ("-m", "cores=1", "agent.alpha=0.5,1,2")
+    # a real process, killed by SIGKILL inside its second job; the resume runs in-process
     process = subprocess.Popen(
         command(*sweep, f"hydra.sweep.dir={killed}"),
         cwd=ROOT,
@@ -212,7 +224,6 @@ def test_killed_sweep_resumes_without_redoing_finished_runs(tmp_path: Path) -> N
             pd.read_parquet(resumed / "metrics.parquet"),
             pd.read_parquet(uninterrupted / "metrics.parquet"),
         )
-    if AGGREGATE.exists():
-        pd.testing.assert_frame_equal(
-            comparable(aggregate(killed), killed), comparable(aggregate(fresh), fresh)
-        )
+    pd.testing.assert_frame_equal(
+        comparable(aggregate(killed), killed), comparable(aggregate(fresh), fresh)
+    )

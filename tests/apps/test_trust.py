@@ -4,10 +4,12 @@ point, and numbers that cannot be right stop the run."""
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib.util
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -19,8 +21,10 @@ import pytest
 
 from jaxcur.config import ExperimentConfig, from_mapping
 from jaxcur.io import store
+from tests import entry
 
 ROOT = Path(__file__).resolve().parents[2]
+# the environment of the entry points started as processes (`process`)
 ENV = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"} | {"MUJOCO_GL": "egl"}
 TINY = ("seeds=3", "steps=20", "world.n_blocks=3", "chunk=10", "progress=false")
 GRID_A = ("grid.alpha=[0.3,1]", "grid.gamma=[0.9]", "grid.transition_lr=[null]")
@@ -47,16 +51,27 @@ def outputs(run_dir: Path) -> tuple[list[str], dict[str, str]]:
     return names, {name: digest for name, digest in files.items() if name not in VOLATILE}
 
 
-def script(name: str, *args: str, timeout: int = 600) -> subprocess.CompletedProcess:
+def script(name: str, *args: str, timeout: int = 600) -> entry.Done:
+    """`jaxcur-<name> args...` in this process (`tests.entry`), from the checkout: its
+    exit code, stdout and stderr. Flags (`-m`, `--help`, `--config-name=...`) go first, as
+    Hydra reads them. `timeout` is accepted for the callers that pass it; a run in this
+    process is not cut short."""
+    del timeout
     flags = [a for a in args if a.startswith("-")]
     rest = [a for a in args if not a.startswith("-")]
-    return subprocess.run(
-        [sys.executable, str(ROOT / "experiments" / f"{name}.py"), *flags, *rest],
+    return entry.run(name, *flags, *rest, cwd=ROOT)
+
+
+def process(name: str, *args: str) -> subprocess.Popen:
+    """`experiments/<name>.py args...` started as a process of its own, in a process group
+    of its own (for the tests of what a process is: killed mid-run), its output discarded."""
+    return subprocess.Popen(
+        [sys.executable, str(ROOT / "experiments" / f"{name}.py"), *args],
         cwd=ROOT,
-        capture_output=True,
-        text=True,
         env=ENV,
-        timeout=timeout,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
     )
 
 
@@ -69,19 +84,30 @@ def snapshot(run_dir: Path) -> dict[str, str]:
     }
 
 
-def test_a_sweep_with_another_grid_is_refused_and_keeps_its_table(tmp_path: Path) -> None:
-    first = script("sweep", *GRID_A, *SWEEP, f"hydra.run.dir={tmp_path}")
-    assert first.returncode == 0, first.stderr
-    before = snapshot(tmp_path)
-    other = script("sweep", *GRID_B, *SWEEP, f"hydra.run.dir={tmp_path}")
+@pytest.fixture(scope="module")
+def sweep_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A finished vectorized sweep of GRID_A (run once; the tests read copies of it)."""
+    out = tmp_path_factory.mktemp("sweep") / "run"
+    done = script("sweep", *GRID_A, *SWEEP, f"hydra.run.dir={out}")
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+def test_a_sweep_with_another_grid_is_refused_and_keeps_its_table(
+    sweep_run: Path, tmp_path: Path
+) -> None:
+    run_dir = tmp_path / "sweep"
+    shutil.copytree(sweep_run, run_dir)
+    before = snapshot(run_dir)
+    other = script("sweep", *GRID_B, *SWEEP, f"hydra.run.dir={run_dir}")
     assert other.returncode == 2
     assert "grid.alpha: [0.3, 1.0] there, [10.0, 100.0] now" in other.stderr
-    assert snapshot(tmp_path) == before
-    table = pd.read_parquet(tmp_path / "sweep.parquet")
+    assert snapshot(run_dir) == before
+    table = pd.read_parquet(run_dir / "sweep.parquet")
     assert sorted(table["alpha"].unique()) == [0.3, 1.0]
-    again = script("sweep", *GRID_A, *SWEEP, f"hydra.run.dir={tmp_path}")
+    again = script("sweep", *GRID_A, *SWEEP, f"hydra.run.dir={run_dir}")
     assert again.returncode == 0 and "already holds this finished sweep" in again.stdout
-    assert snapshot(tmp_path) == before
+    assert snapshot(run_dir) == before
 
 
 def test_a_refused_fig5_run_changes_no_byte(tmp_path: Path) -> None:
@@ -114,7 +140,7 @@ def test_a_multirun_survives_a_bad_point_and_lists_it(tmp_path: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def mixed_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def mixed_root(tmp_path_factory: pytest.TempPathFactory, sweep_run: Path) -> Path:
     """A root holding a fig5 multirun, a vectorized sweep and a (finished) play run."""
     root = tmp_path_factory.mktemp("mixed")
     multirun = script(
@@ -126,8 +152,7 @@ def mixed_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
         f"hydra.sweep.dir={root / 'multi'}",
     )
     assert multirun.returncode == 0, multirun.stderr
-    sweep = script("sweep", *GRID_A, *SWEEP, f"hydra.run.dir={root / 'vector'}")
-    assert sweep.returncode == 0, sweep.stderr
+    shutil.copytree(sweep_run, root / "vector")
     writer = store.begin(root / "play", store.identity("play", {"interactions": 1}))
     writer.write_text("config.yaml", "interactions: 1\n")
     writer.finish()
@@ -156,7 +181,7 @@ def test_aggregate_reads_vectorized_sweeps_and_skips_play_runs(mixed_root: Path)
 
 def test_aggregate_names_a_changed_file(mixed_root: Path, tmp_path: Path) -> None:
     copy = tmp_path / "copy"
-    subprocess.run(["cp", "-r", str(mixed_root / "multi"), str(copy)], check=True)
+    shutil.copytree(mixed_root / "multi", copy)
     (copy / "1" / "curves.csv").write_text("step\n0\n")
     done = script("aggregate", str(copy))
     assert done.returncode == 2
@@ -203,13 +228,16 @@ def test_float32_precision_loss_stops_the_run_naming_the_setting(tmp_path: Path)
     assert not (tmp_path / "metrics.parquet").exists()
 
 
-def test_help_lists_only_what_each_entry_point_accepts() -> None:
-    for name in ("fig5", "sweep", "bench", "perception_eval"):
-        done = script(name, "--help")
-        assert done.returncode == 0, done.stderr
+@pytest.mark.parametrize("name", ["fig5", "sweep", "bench", "perception_eval", "play"])
+def test_help_lists_only_what_each_entry_point_accepts(name: str) -> None:
+    done = script(name, "--help")
+    assert done.returncode == 0, done.stderr
+    if name == "play":
+        assert "robot: katana, sim" in done.stdout
+    else:
         assert "robot" not in done.stdout, name
-    play = script("play", "--help")
-    assert play.returncode == 0 and "robot: katana, sim" in play.stdout
+        # the app's own help (configs/hydra/help/engine.yaml), its config shown
+        assert f"{name} is powered by Hydra" in done.stdout and "== Config ==" in done.stdout
 
 
 # ----- "run A, kill it at a random point, run B in the same directory" == B alone -----------
@@ -275,19 +303,20 @@ def test_a_crash_at_any_output_then_another_run_gives_that_run_alone(tmp_path, m
         store.verify(tmp_path / str(k))
 
 
-def kill_at_random(command: list[str], run_dir: Path, rng: random.Random) -> None:
-    """Starts `command`, waits until its run has begun (RUN.json), then kills it with
-    SIGKILL after a random delay (or lets it finish, if it is faster)."""
-    process = subprocess.Popen(
-        command, cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
+def kill_at_random(name: str, args: list[str], run_dir: Path, rng: random.Random) -> None:
+    """Starts `experiments/<name>.py args...` as a process, waits until its run has begun
+    (RUN.json), then kills it with SIGKILL after a random delay (or lets it finish, if it is
+    faster). The kill takes its whole process group, as a killed job's: jaxcur-bench's
+    measuring children die with it instead of running on past the test."""
+    running = process(name, *args)
     deadline = time.time() + 300
-    while not (run_dir / store.RUNNING).exists() and process.poll() is None:
+    while not (run_dir / store.RUNNING).exists() and running.poll() is None:
         assert time.time() < deadline
         time.sleep(0.02)
     time.sleep(rng.uniform(0.0, 6.0))
-    process.send_signal(signal.SIGKILL)
-    process.wait()
+    with contextlib.suppress(ProcessLookupError):  # none left: it finished first
+        os.killpg(running.pid, signal.SIGKILL)
+    running.wait()
 
 
 ENTRY_POINTS = {
@@ -325,7 +354,7 @@ ENTRY_POINTS = {
             "reference_steps=50",
             "job=false",
         ),
-        ("quick=true",),
+        ("quick=true", "job=false"),  # not the job's two fig5 processes: they write nothing here
     ),
     "perception_eval": (("scenes=8",), ("scenes=2", "seed=3")),
 }
@@ -344,8 +373,7 @@ def test_a_killed_run_then_another_config_gives_that_run_alone(name: str, tmp_pa
     rng = random.Random(name)
     for trial in range(2):
         where = tmp_path / f"trial{trial}"
-        command = [sys.executable, str(ROOT / "experiments" / f"{name}.py"), *args_a]
-        kill_at_random([*command, f"hydra.run.dir={where}"], where, rng)
+        kill_at_random(name, [*args_a, f"hydra.run.dir={where}"], where, rng)
         state = store.read_marker(where)[0]
         logged = (where / "interactions.parquet").exists()
         before = snapshot(where)

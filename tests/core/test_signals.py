@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import jax
@@ -187,7 +188,7 @@ def _fig5(tmp_path: Path, *args: str) -> entry.Done:
 
 
 @pytest.fixture
-def outside_plugin(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> str:
+def outside_plugin(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
     """tests/plugins/surprise.py as a module of its own outside the package, importable
     from sys.path as PYTHONPATH would make it (`outside_plugin`, registering
     "outside_surprise": this process may hold tests.plugins.surprise's "surprise" already)."""

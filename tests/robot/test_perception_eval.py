@@ -1,16 +1,14 @@
-"""The perception evaluation's entry point, end to end (experiments/perception_eval.py)."""
+"""The perception evaluation's entry point, end to end (jaxcur-perception-eval)."""
 
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from jaxcur.io import store
+from tests import entry
 
 ROOT = Path(__file__).resolve().parents[2]
 KEYS = {
@@ -24,15 +22,9 @@ KEYS = {
 }
 
 
-def perception_eval(*overrides: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, str(ROOT / "experiments" / "perception_eval.py"), *overrides],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        env=os.environ | {"HYDRA_FULL_ERROR": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")},
-        timeout=300,
-    )
+def perception_eval(*overrides: str) -> entry.Done:
+    """jaxcur-perception-eval in this process (`tests.entry`)."""
+    return entry.run("perception_eval", *overrides, env={"HYDRA_FULL_ERROR": "1"}, cwd=ROOT)
 
 
 @pytest.mark.parametrize("noise", ["false", "true"])

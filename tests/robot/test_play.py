@@ -20,10 +20,26 @@ from jaxcur.robot.play import Notes, PlayConfig
 from jaxcur.robot.rundir import open_player
 from jaxcur.robot.simtools.faults import FaultConfig
 from jaxcur.robot.simtools.rigs import sim_rig
+from tests import entry
 
 ROOT = Path(__file__).resolve().parents[2]
 SIM = {"kind": "sim"}
 VOLATILE = ["wall_s", "host_ms"]  # timings differ run to run; everything else must not
+
+
+def jaxcur_play(*args, env=None):
+    """jaxcur-play in this process (`tests.entry`); a Katana's KNI worker is still a process
+    of its own, started by the backend, and inherits `env` with the rest of os.environ."""
+    return entry.run("play", *args, env=env, cwd=ROOT)
+
+
+def play_process(*args, wait=True, **kwargs):
+    """jaxcur-play in a fresh process (`experiments/play.py`), for what needs a process: a
+    run killed mid-interaction, and its resume in a process that starts anew. `wait`: run it
+    to its end (subprocess.run), else start it and return the Popen."""
+    start = subprocess.run if wait else subprocess.Popen
+    command = [sys.executable, "experiments/play.py", *args]
+    return start(command, cwd=ROOT, env={**os.environ, "MUJOCO_GL": "egl"}, **kwargs)
 
 
 def started(config, run_dir, resume=False):
@@ -141,26 +157,18 @@ def test_bad_play_config_names_the_key(key, value):
 
 
 def test_entry_point_writes_the_run_directory(tmp_path):
-    env = {**os.environ, "MUJOCO_GL": "egl"}
-    run = [
-        sys.executable,
-        "experiments/play.py",
-        "interactions=3",
-        "frames=[0,2]",
-        f"hydra.run.dir={tmp_path}",
-        "progress=false",
-    ]
-    done = subprocess.run(run, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    done = jaxcur_play(
+        "interactions=3", "frames=[0,2]", f"hydra.run.dir={tmp_path}", "progress=false"
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     figures = json.loads(done.stdout.strip().splitlines()[-1])
     assert figures["interactions"] == 3 and figures["host_ms_median"] > 0
     for name in ("fig6.png", "fig7.png", "play.mp4", "summary.json", LOG_NAME, "calibration.json"):
         assert (tmp_path / name).exists(), name
     assert len(list((tmp_path / "frames").glob("*.png"))) == 4  # plan + outcome, 2 steps
-    bad = subprocess.run(
-        [*run[:2], "faults.rate=2"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300
-    )
+    bad = jaxcur_play("faults.rate=2", f"hydra.run.dir={tmp_path / 'bad'}")
     assert bad.returncode == 2 and "faults.rate" in bad.stderr
+    assert not (tmp_path / "bad" / LOG_NAME).exists()
 
 
 def test_the_teacher_lays_leaning_and_thrown_blocks_flat(tmp_path):
@@ -186,15 +194,13 @@ def test_the_teacher_lays_leaning_and_thrown_blocks_flat(tmp_path):
 
 @pytest.mark.slow
 def test_a_killed_run_resumes_to_the_uninterrupted_log(tmp_path):
+    """The run killed (SIGKILL) mid-interaction is a process, and so is its resume (a fresh
+    process, as after a crash); the uninterrupted run it is compared with runs in this one."""
     import signal
     import time
 
-    env = {**os.environ, "MUJOCO_GL": "egl"}
-
-    def command(where, *extra):
+    def args(where, *extra):
         return [
-            sys.executable,
-            "experiments/play.py",
             "interactions=8",
             "video=false",
             "frames=[]",
@@ -203,14 +209,11 @@ def test_a_killed_run_resumes_to_the_uninterrupted_log(tmp_path):
             *extra,
         ]
 
-    whole = subprocess.run(
-        command(tmp_path / "whole"), cwd=ROOT, env=env, capture_output=True, timeout=600
-    )
+    whole = jaxcur_play(*args(tmp_path / "whole"))
     assert whole.returncode == 0, whole.stderr[-2000:]
-    run = subprocess.Popen(
-        command(tmp_path / "killed"),
-        cwd=ROOT,
-        env=env,
+    run = play_process(
+        *args(tmp_path / "killed"),
+        wait=False,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
@@ -223,12 +226,8 @@ def test_a_killed_run_resumes_to_the_uninterrupted_log(tmp_path):
     run.send_signal(signal.SIGKILL)  # mid-interaction, most likely
     run.wait()
     assert len(pd.read_parquet(log)) < 8
-    resumed = subprocess.run(
-        command(tmp_path / "killed", "resume=true"),
-        cwd=ROOT,
-        env=env,
-        capture_output=True,
-        timeout=600,
+    resumed = play_process(
+        *args(tmp_path / "killed", "resume=true"), capture_output=True, timeout=600
     )
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     a = pd.read_parquet(tmp_path / "whole" / LOG_NAME).drop(columns=VOLATILE)
@@ -244,8 +243,7 @@ def test_a_killed_run_resumes_to_the_uninterrupted_log(tmp_path):
 
 
 def test_katana_without_a_calibration_is_a_config_error(tmp_path):
-    run = [sys.executable, "experiments/play.py", "robot=katana", f"hydra.run.dir={tmp_path}"]
-    done = subprocess.run(run, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    done = jaxcur_play("robot=katana", f"hydra.run.dir={tmp_path}")
     assert done.returncode == 2 and "robot.calibration" in done.stderr
 
 
@@ -367,8 +365,6 @@ def test_the_katana_dry_run_connects_checks_and_parks(tmp_path, mode):
 
     stub = kni_stub.build(tmp_path)
     run = [
-        sys.executable,
-        "experiments/play.py",
         "robot=katana",
         "dry_run=true",
         f"+robot.katana.library={stub}",
@@ -376,8 +372,7 @@ def test_the_katana_dry_run_connects_checks_and_parks(tmp_path, mode):
     ]
     if mode == "power_off":
         run.append("power_off=true")
-    env = {**os.environ, "KNI_STUB_MODE": "" if mode == "power_off" else mode}
-    done = subprocess.run(run, cwd=ROOT, capture_output=True, text=True, timeout=300, env=env)
+    done = jaxcur_play(*run, env={"KNI_STUB_MODE": "" if mode == "power_off" else mode})
     if mode in ("", "power_off"):
         assert done.returncode == 0, done.stderr[-2000:]
         seen = json.loads(done.stdout.strip().splitlines()[-1])
@@ -407,18 +402,15 @@ def test_a_katana_that_cannot_connect_stops_play_before_it_starts(tmp_path):
     Calibration((0.0, 0.075), np.array(homographies)).to_json(tmp_path / "calibration.json")
     with VideoWriter(tmp_path / "camera.avi") as video:
         video.append(np.full((480, 640, 3), 120, np.uint8))
-    run = [
-        sys.executable,
-        "experiments/play.py",
+    done = jaxcur_play(
         "robot=katana",
         f"robot.calibration={tmp_path}/calibration.json",
         f"+robot.camera.source={tmp_path}/camera.avi",
         "+robot.camera.warmup=0",
         f"robot.katana.library={kni_stub.build(tmp_path)}",
         f"hydra.run.dir={tmp_path}/run",
-    ]
-    env = {**os.environ, "KNI_STUB_MODE": "refuse"}
-    done = subprocess.run(run, cwd=ROOT, capture_output=True, text=True, timeout=300, env=env)
+        env={"KNI_STUB_MODE": "refuse"},
+    )
     assert done.returncode == 2, done.stderr[-2000:]
     assert "the arm failed: the KNI worker exited with code 1 during initKatana" in done.stderr
     assert not (tmp_path / "run" / LOG_NAME).exists()

@@ -4,8 +4,6 @@ refused when the config is built, naming the dotted key, the value and what is a
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -14,6 +12,7 @@ from jaxcur.core.checks import ConfigError
 from jaxcur.robot.pipeline.motor import MotorConfig
 from jaxcur.robot.pipeline.safety import SafetyConfig
 from jaxcur.robot.simtools.faults import FAULT_KINDS, FaultConfig
+from tests import entry
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -86,9 +85,9 @@ def test_good_values_are_kept() -> None:
     assert FaultConfig().kinds == FAULT_KINDS
 
 
-def _play(*args: str) -> subprocess.CompletedProcess:
-    command = [sys.executable, str(ROOT / "experiments" / "play.py"), *args]
-    return subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=300)
+def _play(*args: str) -> entry.Done:
+    """jaxcur-play in this process (`tests.entry`)."""
+    return entry.run("play", *args, cwd=ROOT)
 
 
 def test_play_names_a_bad_safety_value_before_any_work(tmp_path: Path) -> None:
