@@ -8,6 +8,7 @@ batch size never change a seed's result.
 
 from __future__ import annotations
 
+import dataclasses
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from functools import partial
@@ -24,7 +25,7 @@ from jaxcur.config import ExperimentConfig
 from jaxcur.core import metrics, rls, signals, world
 from jaxcur.core.agent import AgentState, Tables, make_agent, tables
 from jaxcur.core.constants import CURVE_METRICS, N_ACTIONS
-from jaxcur.core.params import AgentParams, agent_params
+from jaxcur.core.params import AgentConfig, AgentParams, agent_params
 from jaxcur.core.world import WorldNoise, WorldState
 from jaxcur.engine import lowering, numerics
 from jaxcur.engine.devices import seed_devices
@@ -33,6 +34,8 @@ SEED_GROUP = 128  # seeds a device advances together (see `batched`)
 MAX_PROGRAMS = 32  # batched programs `programs` keeps per process
 
 _PROGRAMS: OrderedDict[tuple, tuple[Callable, Callable]] = OrderedDict()
+# the AgentConfig fields that are data (AgentParams), not part of a program: their defaults
+NUMERIC_DEFAULTS = {name: getattr(AgentConfig(), name) for name in AgentParams._fields}
 
 
 class Carry(NamedTuple):
@@ -328,16 +331,19 @@ def programs(
     config: ExperimentConfig, method: str, chunk: int, n_slots: int = 0
 ) -> tuple[Callable, Callable]:
     """`batched(make_run(config, method), chunk, n_slots)`, built once per process for each
-    program: a later batch of the same program (any seeds, base seed or traced seeds) reuses
-    the jitted functions, and with them every shape they have compiled.
+    program: a later batch of the same program (any seeds, base seed, traced seeds or numeric
+    hyperparameters) reuses the jitted functions, and with them every shape they compiled.
 
-    The key is everything the program is built from: the world, the agent's static config,
-    the dtype, the steps (steps past them are masked), the method's registered signal, the
-    chunk, the traced slots per group and the devices.
+    The key is everything the program is built from: the world, the agent's static fields
+    (its numeric ones, alpha, gamma and transition_lr, reach the program as `AgentParams` at
+    call time, as in the vectorized sweep), the dtype, the steps (steps past them are
+    masked), the method's registered signal, the chunk, the traced slots per group and the
+    devices.
     """
+    static = dataclasses.replace(config.agent, **NUMERIC_DEFAULTS)
     key = (
         config.world,
-        config.agent,
+        static,
         config.dtype,
         config.steps,
         signals.get(method),
@@ -348,7 +354,8 @@ def programs(
     if key in _PROGRAMS:
         _PROGRAMS.move_to_end(key)
     else:
-        _PROGRAMS[key] = batched(make_run(config, method), chunk, n_slots)
+        built = make_run(dataclasses.replace(config, agent=static), method)
+        _PROGRAMS[key] = batched(built, chunk, n_slots)
         while len(_PROGRAMS) > MAX_PROGRAMS:
             _PROGRAMS.popitem(last=False)  # the least recently used, with its executables
     return _PROGRAMS[key]

@@ -71,13 +71,17 @@ def test_jax_run_replays_reference(variant: str) -> None:
     assert falls > 0, "the replay should exercise the falling rule"
 
 
+# The float32 checks share one shape where they can, so the session compiles it once: 8 seeds
+# x 150 steps in chunks of 38 (4 chunks, the last overrunning the run by 2 masked steps).
+SHARED = {"methods": ("curiosity",), "seeds": 8, "steps": 150, "chunk": 40}
+
+
 def _float32_config(**overrides) -> ExperimentConfig:
-    fields = {"methods": ("curiosity",), "seeds": 256, "steps": 200, "chunk": 64} | overrides
-    return ExperimentConfig(**fields)
+    return ExperimentConfig(**(SHARED | overrides))
 
 
 def test_max_height_none_equals_max_height_n_blocks() -> None:
-    config = _float32_config(seeds=8, steps=120, chunk=50, world=WorldConfig(n_blocks=5))
+    config = _float32_config(world=WorldConfig(n_blocks=5))
     capped = dataclasses.replace(config, world=WorldConfig(n_blocks=5, max_height=5))
     for method in ("curiosity", "random"):
         plain = run_batch(config, method, progress=False, trace=True)
@@ -92,9 +96,7 @@ def test_max_height_none_equals_max_height_n_blocks() -> None:
 
 
 def test_max_height_below_n_blocks_shrinks_the_agent() -> None:
-    config = _float32_config(
-        seeds=4, steps=150, chunk=50, world=WorldConfig(n_blocks=5, max_height=3)
-    )
+    config = _float32_config(world=WorldConfig(n_blocks=5, max_height=3))
     result = run_batch(config, "curiosity", progress=False, seed_ids=[0], trace=True)
     assert result.records.state.max() < 3 and result.records.next_state.max() <= 3
     assert result.tables.learning_progress.shape == (1, 151, 4, 6)
@@ -106,7 +108,7 @@ def test_max_height_below_n_blocks_shrinks_the_agent() -> None:
 
 
 def test_same_seed_same_result() -> None:
-    config = _float32_config(seeds=8, steps=150, seed=11)
+    config = _float32_config(seed=11)
     first = run_batch(config, "curiosity", progress=False)
     second = run_batch(config, "curiosity", progress=False)
     for a, b in zip(first.records, second.records, strict=True):
@@ -116,7 +118,7 @@ def test_same_seed_same_result() -> None:
 
 
 def test_seed_alone_equals_seed_in_batch_of_256() -> None:
-    config = _float32_config()
+    config = _float32_config(seeds=256)  # two groups of 128 seeds
     batch = run_batch(config, "curiosity", progress=False)
     for i in (0, 101, 255):
         alone = run_batch(config, "curiosity", progress=False, seed_ids=[i])
@@ -126,7 +128,7 @@ def test_seed_alone_equals_seed_in_batch_of_256() -> None:
 
 
 def test_unbatched_run_follows_the_same_trajectory() -> None:
-    config = _float32_config(seeds=4)
+    config = _float32_config()
     batch = run_batch(config, "curiosity", progress=False)
     run = jax.jit(make_run(config, "curiosity").run)
     initial, records = run(seed_keys(config.seed, [2])[0], agent_params(config.agent))
@@ -141,9 +143,9 @@ def test_unbatched_run_follows_the_same_trajectory() -> None:
 
 
 def test_chunking_does_not_change_results() -> None:
-    config = _float32_config(seeds=4, steps=130, chunk=130)
-    whole = run_batch(config, "curiosity", progress=False)
-    chunked = run_batch(dataclasses.replace(config, chunk=40), "curiosity", progress=False)
+    config = _float32_config()  # chunks of 38, the last masked past the run's end
+    whole = run_batch(dataclasses.replace(config, chunk=150), "curiosity", progress=False)
+    chunked = run_batch(config, "curiosity", progress=False)
     for a, b in zip(whole.records, chunked.records, strict=True):
         np.testing.assert_array_equal(a, b)
 
@@ -179,8 +181,25 @@ def test_each_chunk_shape_compiles_once(caplog: pytest.LogCaptureFixture) -> Non
     assert result.records.state.shape == (3, 50)
 
 
+def test_a_batch_of_a_program_already_built_compiles_nothing(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """run_batch keeps its programs per process: another base seed, other traced seeds of
+    the same count per group, or other numeric hyperparameters (data: AgentParams) reuse it."""
+    config = _float32_config()
+    first = run_batch(config, "curiosity", progress=False, trace=[1])
+    other = dataclasses.replace(config, seed=5, agent=AgentConfig(alpha=0.5, gamma=0.8))
+    with jax.log_compiles(), caplog.at_level(logging.WARNING):
+        again = run_batch(other, "curiosity", progress=False, trace=[6])
+    programs = [r.getMessage() for r in caplog.records if r.getMessage().startswith("Compiling")]
+    assert not [m for m in programs if "advance" in m or "init" in m], programs
+    assert not np.array_equal(first.records.action, again.records.action)
+    alone = run_batch(other, "curiosity", progress=False, seed_ids=[6], trace=True)
+    np.testing.assert_array_equal(alone.tables.reward[0], again.tables.reward[0])
+
+
 def test_record_fields_have_their_ranges() -> None:
-    config = _float32_config(seeds=16, steps=300, methods=("random",))
+    config = _float32_config(methods=("random",))
     records: StepRecord = run_batch(config, "random", progress=False).records
     n = config.world.n_blocks
     assert records.state.min() >= 0 and records.state.max() < n
@@ -196,14 +215,14 @@ def test_record_fields_have_their_ranges() -> None:
 
 
 def test_traced_seed_keeps_its_run_and_records_its_tables() -> None:
-    config = _float32_config(seeds=6, steps=80, chunk=30)
+    config = _float32_config()
     batch = run_batch(config, "curiosity", progress=False)
     traced = run_batch(config, "curiosity", progress=False, seed_ids=[4], trace=True)
     for name, field in traced.records._asdict().items():
         np.testing.assert_array_equal(field[0], getattr(batch.records, name)[4])
     progress, p_stable = traced.tables.learning_progress[0], traced.tables.p_stable[0]
     n = config.world.n_blocks
-    assert progress.shape == (81, n + 1, 6) and p_stable.shape == (81, n, 6)
+    assert progress.shape == (151, n + 1, 6) and p_stable.shape == (151, n, 6)
     v0 = 2.0 / config.agent.alpha  # x^T A^-1 x before any data
     np.testing.assert_allclose(progress[0, :n], np.sqrt(v0) - np.sqrt(v0 / (1 + v0)), rtol=1e-6)
     np.testing.assert_array_equal(progress[:, n], 0.0)
@@ -218,7 +237,7 @@ def test_traced_seed_keeps_its_run_and_records_its_tables() -> None:
     reward = traced.tables.reward[0]
     np.testing.assert_allclose(reward[0, :n], progress[0, :n], rtol=1e-6)
     drops = 0
-    for t in range(80):
+    for t in range(config.steps):
         s, a = batch.records.state[4, t], batch.records.action[4, t]
         changed = np.argwhere(reward[t + 1] != reward[t])
         assert all((h, b) == (s, a) for h, b in changed), t
@@ -227,12 +246,13 @@ def test_traced_seed_keeps_its_run_and_records_its_tables() -> None:
 
 
 def test_traced_tables_are_the_same_in_any_batch() -> None:
-    """Seeds traced inside a batch spread over groups and devices record the tables they
-    record traced alone, and tracing leaves every seed's records as they are."""
-    config = _float32_config(seeds=40, steps=60, chunk=25)
+    """Seeds traced inside a batch record the tables they record traced alone, in the order
+    asked, and tracing leaves every seed's records as they are (several groups and devices:
+    tests/engine/test_devices.py)."""
+    config = _float32_config()
     plain = run_batch(config, "curiosity", progress=False)
-    traced = run_batch(config, "curiosity", progress=False, trace=[39, 0, 17, 18])
-    assert traced.traced == (39, 0, 17, 18)
+    traced = run_batch(config, "curiosity", progress=False, trace=[7, 0, 3, 4])
+    assert traced.traced == (7, 0, 3, 4)
     for a, b in zip(plain.records, traced.records, strict=True):
         np.testing.assert_array_equal(a, b)
     for k, seed in enumerate(traced.traced):
