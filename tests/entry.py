@@ -64,6 +64,11 @@ def run(
     saved_cache = {key: getattr(jax.config, key) for key in CACHE_SETTINGS}
     root = logging.getLogger()
     saved_logging = (list(root.handlers), root.level)
+    # Hydra configures logging with logging.config.dictConfig, which closes every handler the
+    # process has made (logging._handlerList): pytest's capture handlers too. Hide them from
+    # it for the run; the run's own handlers are closed by the next run's dictConfig.
+    saved_handler_list = logging._handlerList[:]  # type: ignore[attr-defined]
+    del logging._handlerList[:]  # type: ignore[attr-defined]
     out, err = io.StringIO(), io.StringIO()
     for key, value in (env or {}).items():
         if value is None:
@@ -91,6 +96,7 @@ def run(
         for key, value in saved_cache.items():
             jax.config.update(key, value)
         root.handlers[:], root.level = saved_logging  # Hydra's handlers wrote to `out`
+        logging._handlerList[:0] = saved_handler_list  # type: ignore[attr-defined]
     return Done(tuple(argv), code, out.getvalue(), err.getvalue())
 
 

@@ -50,9 +50,9 @@ from jaxcur.robot.log import Record, read_log
 from jaxcur.robot.play import PlayConfig, PlayStoppedError, Rig
 from jaxcur.robot.reporting.report import injected_counts, write_report
 from jaxcur.robot.reporting.video import VideoWriter, read_video
+from jaxcur.robot.rigs import kind_of, make_rig, recorded
 from jaxcur.robot.rundir import open_player
 from jaxcur.robot.seams import ArmError
-from jaxcur.robot.simtools.rigs import katana_dry_run, kind_of, make_rig, recorded
 
 log = logging.getLogger("play")
 SEGMENT = 10  # interactions per video segment: a crash loses at most this much video
@@ -165,8 +165,10 @@ def main(cfg: DictConfig) -> None:
 
 
 def dry_run(job: PlayJob) -> None:
-    """`dry_run=true`: `rigs.katana_dry_run`, its result printed as one JSON line."""
+    """`dry_run=true`: `katana_rig.katana_dry_run`, its result printed as one JSON line."""
     try:
+        from jaxcur.robot.backends.katana_rig import katana_dry_run
+
         seen = katana_dry_run(job.robot, job.power_off)
     except ConfigError as error:
         launch.stop(f"config error: {error}")

@@ -48,7 +48,7 @@ def open_player(
     the interactions it has gives None.
 
     Args:
-      robot: the robot section as the run's identity records it (`simtools.rigs.recorded`).
+      robot: the robot section as the run's identity records it (`rigs.recorded`).
       make_rig: builds the rig given the path of its calibration file (read if it exists,
         else made and written there).
 

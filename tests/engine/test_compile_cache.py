@@ -12,8 +12,7 @@ import pytest
 
 from jaxcur.core.checks import ConfigError
 from jaxcur.engine import compile_cache
-
-ROOT = Path(__file__).resolve().parents[2]
+from tests import entry
 
 # A small traced run in a fresh process with the cache in argv[1]; prints the cache events
 # and a digest of the results.
@@ -26,7 +25,10 @@ from jaxcur.engine.experiment import run_batch
 events = []
 jax.monitoring.register_event_listener(lambda name, **kw: events.append(name))
 compile_cache.enable(sys.argv[1])
-config = ExperimentConfig(methods=("curiosity",), seeds=6, steps=40, chunk=20)
+from jaxcur.core.params import WorldConfig
+config = ExperimentConfig(
+    methods=("curiosity",), seeds=6, steps=40, chunk=20, world=WorldConfig(n_blocks=4)
+)
 result = run_batch(config, "curiosity", progress=False, trace=[0, 5])
 digest = hashlib.sha256()
 for leaf in jax.tree.leaves((result.initial, result.records, result.tables)):
@@ -85,16 +87,8 @@ def test_a_bad_setting_is_named(bad: object, monkeypatch: pytest.MonkeyPatch) ->
 def test_a_cache_that_cannot_be_made_stops_the_job_first(tmp_path: Path) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
-    done = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "experiments" / "fig5.py"),
-            f"compile_cache={blocker / 'cache'}",
-            f"hydra.run.dir={tmp_path / 'run'}",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
+    done = entry.run(
+        "fig5", f"compile_cache={blocker / 'cache'}", f"hydra.run.dir={tmp_path / 'run'}"
     )
     assert done.returncode == 2, done.stderr
     assert f"compile_cache: cannot create '{blocker / 'cache'}'" in done.stdout + done.stderr

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxcur.config import ExperimentConfig
+from jaxcur.core.params import WorldConfig
 from jaxcur.engine.experiment import run_batch
 
 SCRIPT = """
@@ -19,9 +20,13 @@ from jaxcur.engine.devices import use_host_cores
 use_host_cores(2)
 import jax
 from jaxcur.config import ExperimentConfig
+from jaxcur.core.params import WorldConfig
 from jaxcur.engine.experiment import run_batch
 assert len(jax.devices()) == 2, jax.devices()
-config = ExperimentConfig(methods=("curiosity",), seeds=5, steps=120, chunk=50)
+from jaxcur.core.params import WorldConfig
+config = ExperimentConfig(
+    methods=("curiosity",), seeds=5, steps=120, chunk=50, world=WorldConfig(n_blocks=4)
+)
 result = run_batch(config, "curiosity", progress=False)
 np.savez(sys.argv[1], initial=result.initial, **result.records._asdict())
 """
@@ -35,7 +40,9 @@ def test_two_devices_match_one(tmp_path: Path) -> None:
     )
     assert done.returncode == 0, done.stderr
     two = np.load(out)
-    config = ExperimentConfig(methods=("curiosity",), seeds=5, steps=120, chunk=50)
+    config = ExperimentConfig(
+        methods=("curiosity",), seeds=5, steps=120, chunk=50, world=WorldConfig(n_blocks=4)
+    )
     one = run_batch(config, "curiosity", progress=False)
     np.testing.assert_array_equal(two["initial"], one.initial)
     for name, field in one.records._asdict().items():

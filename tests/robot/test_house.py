@@ -49,7 +49,8 @@ KATANA_WITHOUT_MUJOCO = textwrap.dedent(
     from jaxcur.robot.pipeline.calibration import Calibration
     from jaxcur.robot.play import Player
     from jaxcur.robot.reporting.video import VideoWriter
-    from jaxcur.robot.simtools.rigs import katana_rig, recorded
+    from jaxcur.robot.backends.katana_rig import katana_rig
+    from jaxcur.robot.rigs import recorded
     from jaxcur.robot.backends.kni import DirectKNI
     from tests.robot.backends.test_katana import FakeKNI
 

@@ -13,13 +13,13 @@ import pytest
 
 from jaxcur.core.checks import ConfigError
 from jaxcur.io.store import RunRefusedError
+from jaxcur.robot.backends.sim_rig import sim_rig
 from jaxcur.robot.checkpoint import CHECKPOINT_NAME
 from jaxcur.robot.log import LOG_NAME, read_log
 from jaxcur.robot.pipeline.choice import choose, rank_pairs
 from jaxcur.robot.play import Notes, PlayConfig
 from jaxcur.robot.rundir import open_player
 from jaxcur.robot.simtools.faults import FaultConfig
-from jaxcur.robot.simtools.rigs import sim_rig
 from tests import entry
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -173,8 +173,8 @@ def test_entry_point_writes_the_run_directory(tmp_path):
 
 def test_the_teacher_lays_leaning_and_thrown_blocks_flat(tmp_path):
     from jaxcur.robot.backends.sim import Sim
+    from jaxcur.robot.backends.sim_rig import tidy
     from jaxcur.robot.geometry import BLOCK_SIZE
-    from jaxcur.robot.simtools.rigs import tidy
 
     sim = Sim()
     try:

@@ -203,7 +203,7 @@ def test_a_robot_key_the_yaml_leaves_at_its_default_is_set_without_a_plus(
 ) -> None:
     """The robot section is the backend's: any of its keys composes as `robot.<key>=...`,
     nested ones too, and a key the backend lacks is refused by name before the rig starts."""
-    from jaxcur.robot.simtools.rigs import sim_rig
+    from jaxcur.robot.backends.sim_rig import sim_rig
 
     entry = load_entry_point()
     with initialize_config_dir(str(ROOT / "configs"), version_base=None):

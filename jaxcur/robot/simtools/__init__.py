@@ -1,1 +1,1 @@
-"""Tools for the stand-in only: fault injection, random scenes and their truth, rigs."""
+"""Tools for the stand-in only: fault injection, random scenes and their truth."""

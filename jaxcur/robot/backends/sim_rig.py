@@ -1,0 +1,92 @@
+"""The stand-in's rig: the MuJoCo world, its camera and arm, calibrated from rendered board
+views, with the stand-in's teacher hand (it reads the physics, on the world's side).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from jaxcur.config import from_mapping
+from jaxcur.robot.backends.sim import Sim, SimArm, SimCamera, SimConfig, calibrate_sim
+from jaxcur.robot.geometry import BLOCK_SIZE, spaced
+from jaxcur.robot.pipeline.calibration import Calibration
+from jaxcur.robot.play import PlayConfig, Rig
+from jaxcur.robot.simtools.faults import FaultInjector
+
+
+def sim_rig(robot: Mapping[str, Any], config: PlayConfig, calibration: str | Path) -> Rig:
+    """The stand-in at the paper's start (§IV-B: blocks equally spaced, all on the floor),
+    calibrated from rendered board views (saved to, and on resume read from, the file
+    `calibration`, a run's `calibration.json`)."""
+    knobs = {k: v for k, v in robot.items() if k != "kind"}
+    sim = Sim(from_mapping(SimConfig, knobs, "robot"))
+    camera, arm = SimCamera(sim, seed=config.seed), SimArm(sim, seed=config.seed)
+    path = Path(calibration)
+    if path.exists():
+        calib = Calibration.from_json(path)
+    else:
+        calib = calibrate_sim(sim)
+        calib.to_json(path)
+    injector = (
+        FaultInjector(config.faults, sim, camera, arm, play_area=config.play_area)
+        if config.faults.rate > 0
+        else None
+    )
+
+    def teacher(colour: str, x: float, y: float) -> None:
+        sim.set_block(colour, x, y, BLOCK_SIZE / 2)
+        sim.settle()
+
+    return Rig(
+        camera,
+        arm,
+        calib,
+        sim.colours,
+        sim=sim,
+        injector=injector,
+        teacher=teacher,
+        tidy=lambda: tidy(sim, config.play_area),
+    )
+
+
+def tidy(sim: Sim, play_area: tuple[float, float], margin: float = 0.05) -> list[dict]:
+    """The stand-in's teacher, on the world's side (the pipeline never calls into the truth):
+    a block left leaning on an edge, or thrown out of the play area, is laid flat on free
+    floor nearby, as the paper's human teacher would. Returns the interventions."""
+    ax, ay = play_area
+    events = []
+    for colour in sim.colours:
+        pose = sim.block_pose(colour)
+        x, y, _ = pose.position
+        out = abs(x) > ax + margin or abs(y) > ay + margin
+        if pose.upright and not out:
+            continue
+        fx, fy = _free_spot(sim, colour, float(np.clip(x, -ax, ax)), float(np.clip(y, -ay, ay)))
+        sim.set_block(colour, fx, fy, BLOCK_SIZE / 2)
+        why = "out of the play area" if out else "not lying flat"
+        events.append(
+            {
+                "kind": "teacher_tidy",
+                "block": colour,
+                "why": why,
+                "to": [round(fx, 4), round(fy, 4)],
+            }
+        )
+    if events:
+        sim.settle()
+    return events
+
+
+def _free_spot(sim: Sim, colour: str, x: float, y: float) -> tuple[float, float]:
+    """The point nearest (x, y), on a spiral, at least 1.6 blocks from every other block."""
+    others = [sim.block_pose(c).position[:2] for c in sim.colours if c != colour]
+    for i in range(400):
+        r, angle = 0.002 * i, 0.5 * i
+        px, py = x + r * np.cos(angle), y + r * np.sin(angle)
+        if spaced(px, py, others, 1.6):
+            return float(px), float(py)
+    return x, y

@@ -1,0 +1,63 @@
+"""Building the rig the play loop drives from the config's `robot` section: its `kind`
+picks the backend, whose own module builds the rig (`backends.sim_rig`, `backends.katana_rig`).
+
+The section (configs/robot/sim.yaml or katana.yaml) is a free mapping; the rest is built into
+that backend's typed configs with `jaxcur.config.from_mapping`. The Katana's rig never imports
+MuJoCo: the sim backend is imported only for `kind: sim`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from jaxcur.core.checks import fail
+from jaxcur.robot.backends.katana import KatanaConfig
+from jaxcur.robot.backends.opencv_camera import CameraConfig
+from jaxcur.robot.play import PlayConfig, Rig
+
+KINDS = ("sim", "katana")
+# The keys a run's identity always records of each backend, at their defaults when not
+# given: those the robot config files listed when play runs were first recorded, so that
+# those runs still resume now that the files list only what differs from the defaults.
+RECORDED_SIM = ("placement_noise", "image_noise", "light_jitter", "settle_time")
+RECORDED_KATANA = ("library", "config_file", "ip_address")
+
+
+def kind_of(robot: Mapping[str, Any]) -> str:
+    """The backend the robot section names; ConfigError unless it is one of `KINDS`."""
+    kind = robot.get("kind")
+    if kind not in KINDS:
+        fail("robot.kind", kind, f"expected one of {list(KINDS)}")
+    return kind
+
+
+def recorded(robot: Mapping[str, Any]) -> dict[str, Any]:
+    """The robot section as a run's identity records it: the given keys over the defaults
+    of the recorded keys (`RECORDED_SIM`, the camera and `RECORDED_KATANA`)."""
+    robot = dict(robot)
+    if kind_of(robot) == "sim":
+        from jaxcur.robot.backends.sim import SimConfig
+
+        defaults = SimConfig()
+        return {"kind": "sim", **{k: getattr(defaults, k) for k in RECORDED_SIM}, **robot}
+    katana = KatanaConfig()
+    return {
+        **robot,
+        "camera": dataclasses.asdict(CameraConfig()) | dict(robot.get("camera") or {}),
+        "katana": {k: getattr(katana, k) for k in RECORDED_KATANA}
+        | dict(robot.get("katana") or {}),
+    }
+
+
+def make_rig(robot: Mapping[str, Any], config: PlayConfig, calibration: str | Path) -> Rig:
+    """The rig the robot section names (`backends.sim_rig` or `backends.katana_rig`)."""
+    if kind_of(robot) == "sim":
+        from jaxcur.robot.backends.sim_rig import sim_rig
+
+        return sim_rig(robot, config, calibration)
+    from jaxcur.robot.backends.katana_rig import katana_rig
+
+    return katana_rig(robot)
