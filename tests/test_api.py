@@ -26,4 +26,4 @@ def test_the_api_example_runs() -> None:
     assert re.fullmatch(r"curiosity: final distance \d+\.\d{3} over 8 seeds", lines[0])
     assert re.fullmatch(r"random: final distance \d+\.\d{3} over 8 seeds", lines[1])
     assert lines[2] == "agent.gamma=1.0 is not allowed: expected a number in [0, 1)"
-    assert lines[3] == "['count', 'curiosity', 'error_reduction']"
+    assert lines[3] == "('random', 'optimistic', 'curiosity')"
