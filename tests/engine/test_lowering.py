@@ -79,6 +79,7 @@ print(json.dumps(out))
 def test_engine_draws_equal_jax_default() -> None:
     """Every draw of the engine (seed keys, true models, step noise) compiled with the
     unrolled lowering equals the same draws in a process that keeps JAX's rolled one."""
+    lowering.unroll_threefry()  # as make_run does (an import sets up nothing)
     keep_default = "import jaxcur.engine.lowering as l; l._state['done'] = True"
     out = subprocess.run(
         [sys.executable, "-c", DRAWS.format(setup=keep_default)],
