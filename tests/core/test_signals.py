@@ -111,8 +111,10 @@ def test_spec_closed_forms_at_the_prior() -> None:
 def test_seed_alone_equals_seed_in_batch(method: str) -> None:
     """Float32, as the engine runs: a seed's bits do not depend on its batch. (Fixed seeds
     reproducing exactly, and every signal's trajectory, are checked by the replays in
-    tests/engine/test_experiment.py.)"""
-    config = ExperimentConfig(methods=(method,), seeds=24, steps=80, chunk=80)
+    tests/engine/test_replay.py.)"""
+    config = ExperimentConfig(
+        world=WorldConfig(n_blocks=5), methods=(method,), seeds=24, steps=80, chunk=80
+    )
     batch = run_batch(config, method, progress=False)
     alone = run_batch(config, method, progress=False, seed_ids=[17])
     for name, field in alone.records._asdict().items():
