@@ -338,6 +338,7 @@ def expected_output(block: Block) -> list[tuple[str, list[str]]]:
     return pairs
 
 
+@pytest.mark.slow  # real processes in a scratch copy: ~1 min; CI runs it (make test-slow)
 @pytest.mark.parametrize("block", RUN_BLOCKS, ids=lambda b: b.where)
 def test_run_block(block: Block, scratch: tuple[Path, dict[str, str]]) -> None:
     repo, env = scratch

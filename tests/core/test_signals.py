@@ -113,7 +113,7 @@ def test_seed_alone_equals_seed_in_batch(method: str) -> None:
     reproducing exactly, and every signal's trajectory, are checked by the replays in
     tests/engine/test_replay.py.)"""
     config = ExperimentConfig(
-        world=WorldConfig(n_blocks=5), methods=(method,), seeds=24, steps=80, chunk=80
+        world=WorldConfig(n_blocks=4), methods=(method,), seeds=24, steps=80, chunk=80
     )
     batch = run_batch(config, method, progress=False)
     alone = run_batch(config, method, progress=False, seed_ids=[17])

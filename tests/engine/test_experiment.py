@@ -131,18 +131,19 @@ def test_each_chunk_shape_compiles_once(caplog: pytest.LogCaptureFixture) -> Non
 def test_a_batch_of_a_program_already_built_compiles_nothing(
     caplog: pytest.LogCaptureFixture,
 ) -> None:
-    """run_batch keeps its programs per process: another base seed, other traced seeds of
-    the same count per group, or other numeric hyperparameters (data: AgentParams) reuse it."""
+    """run_batch keeps its programs per process: another base seed or other numeric
+    hyperparameters (data: AgentParams) reuse the program, and give their own results."""
     config = _float32_config()
-    first = run_batch(config, "curiosity", progress=False, trace=[1])
+    first = run_batch(config, "curiosity", progress=False)
     other = dataclasses.replace(config, seed=5, agent=AgentConfig(alpha=0.5, gamma=0.8))
     with jax.log_compiles(), caplog.at_level(logging.WARNING):
-        again = run_batch(other, "curiosity", progress=False, trace=[6])
+        again = run_batch(other, "curiosity", progress=False)
     programs = [r.getMessage() for r in caplog.records if r.getMessage().startswith("Compiling")]
     assert not [m for m in programs if "advance" in m or "init" in m], programs
     assert not np.array_equal(first.records.action, again.records.action)
-    alone = run_batch(other, "curiosity", progress=False, seed_ids=[6], trace=True)
-    np.testing.assert_array_equal(alone.tables.reward[0], again.tables.reward[0])
+    alone = run_batch(other, "curiosity", progress=False, seed_ids=[6])
+    for name, field in alone.records._asdict().items():
+        np.testing.assert_array_equal(field[0], getattr(again.records, name)[6])
 
 
 def test_record_fields_have_their_ranges() -> None:

@@ -10,10 +10,18 @@ import pytest
 from jaxcur.analysis import sweep_tables
 from jaxcur.config import ExperimentConfig, grid_points
 from jaxcur.core.checks import ConfigError
+from jaxcur.core.params import WorldConfig
 from jaxcur.engine import sweep
 from jaxcur.engine.experiment import run_batch
 
-CONFIG = ExperimentConfig(methods=("curiosity",), seeds=3, steps=40, chunk=20, trace_seeds=())
+CONFIG = ExperimentConfig(
+    world=WorldConfig(n_blocks=5),
+    methods=("curiosity",),
+    seeds=3,
+    steps=40,
+    chunk=20,
+    trace_seeds=(),
+)
 GRID = {"alpha": [0.5, 2.0], "gamma": [0.5, 0.9], "transition_lr": [None, 0.2]}
 
 
