@@ -36,7 +36,7 @@ def fig5(*overrides: str) -> entry.Done:
 def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("fig5")
     done = fig5(
-        "seeds=3", "steps=20", "world.n_blocks=4", "agent.gamma=0.8", f"hydra.run.dir={out}"
+        "seeds=3", "steps=20", "world.n_blocks=3", "agent.gamma=0.8", f"hydra.run.dir={out}"
     )
     assert done.returncode == 0, done.stderr
     return out
@@ -85,12 +85,12 @@ def test_curves_summarise_the_metrics(run_dir: Path) -> None:
 
 def test_metadata_records_provenance(run_dir: Path) -> None:
     meta = json.loads((run_dir / "meta.json").read_text())
-    assert meta["config"]["world"]["n_blocks"] == 4
+    assert meta["config"]["world"]["n_blocks"] == 3
     assert meta["config"]["agent"]["gamma"] == 0.8
     assert meta["packages"]["jax"] and meta["jax_backend"] == "cpu"
     assert meta["wall_time_s"] > 0
     assert "git_commit" in meta
-    assert meta["overrides"][-4:] == ["seeds=3", "steps=20", "world.n_blocks=4", "agent.gamma=0.8"]
+    assert meta["overrides"][-4:] == ["seeds=3", "steps=20", "world.n_blocks=3", "agent.gamma=0.8"]
     assert not (run_dir / ".hydra").exists()  # Hydra's records stay out of the run directory
 
 

@@ -12,7 +12,7 @@ import yaml
 
 from tests.apps.test_trust import script
 
-TINY = ("seeds=3", "steps=12", "world.n_blocks=3", "chunk=6")
+TINY = ("seeds=3", "steps=20", "world.n_blocks=3", "chunk=10")  # test_trust's: shared programs
 
 
 @pytest.fixture(scope="module")
@@ -50,10 +50,10 @@ def test_the_study_is_stored_with_its_best_parameters(study_dir: Path) -> None:
     # each complete trial's value is its run's objective: the mean final distance over seeds
     for trial in complete:
         curves = pd.read_csv(study_dir / str(trial.number) / "curves.csv")
-        final = curves[curves["step"] == 12]["distance_mean"].iloc[0]
+        final = curves[curves["step"] == 20]["distance_mean"].iloc[0]
         assert trial.value == pytest.approx(final)
         metrics = pd.read_parquet(study_dir / str(trial.number) / "metrics.parquet")
-        seeds = metrics[metrics["step"] == 12]["distance"].to_numpy(np.float64)
+        seeds = metrics[metrics["step"] == 20]["distance"].to_numpy(np.float64)
         assert trial.value == pytest.approx(seeds.mean(), rel=1e-6)
 
 
@@ -83,12 +83,12 @@ def test_the_area_objective_is_the_mean_of_the_seeds_areas(tmp_path: Path) -> No
     metrics = pd.read_parquet(tmp_path / "metrics.parquet")
     rows = metrics[metrics["method"] == "random"].sort_values(["seed", "step"])
     by_seed = rows.pivot(index="seed", columns="step", values="distance").to_numpy(np.float64)
-    area = np.trapezoid(by_seed, np.arange(1, 13), axis=1).mean()
+    area = np.trapezoid(by_seed, np.arange(1, 21), axis=1).mean()
     auc = ObjectiveConfig(metric="distance_auc", method="random")
     objective = Objective.of(Fig5Config(methods=("random", "curiosity"), objective=auc))
     assert objective == Objective("distance_auc", "random")
     assert objective.value(curves) == pytest.approx(area, rel=1e-5)
-    final = curves[(curves["method"] == "curiosity") & (curves["step"] == 12)]["distance_mean"]
+    final = curves[(curves["method"] == "curiosity") & (curves["step"] == 20)]["distance_mean"]
     # objective.method null, several methods: the one the figures show (curiosity if run)
     default = Objective.of(Fig5Config(methods=("random", "curiosity")))
     assert default == Objective("final_distance", "curiosity")

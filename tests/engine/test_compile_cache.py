@@ -49,6 +49,7 @@ def probe(cache: str) -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow  # three fresh processes, each compiling or loading: ~20 s
 def test_a_second_run_compiles_nothing_and_gives_the_same_results(tmp_path: Path) -> None:
     cache = tmp_path / "cache"
     cold = probe(str(cache))
