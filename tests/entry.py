@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import hashlib
 import importlib
 import io
 import logging
@@ -101,3 +102,13 @@ def run(
 
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def snapshot(run_dir: Path) -> dict[str, str]:
+    """Every file under `run_dir` (hidden ones too) with its SHA-256: equal snapshots,
+    unchanged bytes."""
+    return {
+        path.relative_to(run_dir).as_posix(): hashlib.sha256(path.read_bytes()).hexdigest()
+        for path in sorted(run_dir.rglob("*"))
+        if path.is_file()
+    }

@@ -5,7 +5,6 @@ point, and numbers that cannot be right stop the run."""
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import importlib.util
 import os
 import random
@@ -22,6 +21,7 @@ import pytest
 from jaxcur.config import ExperimentConfig, from_mapping
 from jaxcur.io import store
 from tests import entry
+from tests.entry import snapshot
 
 ROOT = Path(__file__).resolve().parents[2]
 # the environment of the entry points started as processes (`process`)
@@ -73,15 +73,6 @@ def process(name: str, *args: str) -> subprocess.Popen:
         stderr=subprocess.DEVNULL,
         start_new_session=True,
     )
-
-
-def snapshot(run_dir: Path) -> dict[str, str]:
-    """Every file under `run_dir` (hidden ones too) with its SHA-256."""
-    return {
-        path.relative_to(run_dir).as_posix(): hashlib.sha256(path.read_bytes()).hexdigest()
-        for path in sorted(run_dir.rglob("*"))
-        if path.is_file()
-    }
 
 
 @pytest.fixture(scope="module")

@@ -1,6 +1,5 @@
 """A play run's directory: the log is never lost or mixed, and refusals write nothing."""
 
-import hashlib
 import importlib.util
 import os
 import re
@@ -17,17 +16,9 @@ from jaxcur.io import store
 from jaxcur.robot.checkpoint import CHECKPOINT_NAME
 from jaxcur.robot.log import LOG_NAME, read_log
 from jaxcur.robot.play import PlayConfig
+from tests.entry import snapshot
 
 from .test_play import ROOT, play, started
-
-
-def snapshot(run_dir: Path) -> dict[str, str]:
-    """Every file under `run_dir` with its SHA-256: equal snapshots, unchanged bytes."""
-    return {
-        path.relative_to(run_dir).as_posix(): hashlib.sha256(path.read_bytes()).hexdigest()
-        for path in sorted(run_dir.rglob("*"))
-        if path.is_file()
-    }
 
 
 @pytest.fixture(scope="module")
