@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from jaxcur.config import from_mapping
 from jaxcur.core.checks import ConfigError, fail
@@ -17,9 +17,6 @@ from jaxcur.robot.geometry import COLOURS
 from jaxcur.robot.pipeline.calibration import Calibration
 from jaxcur.robot.play import Rig
 from jaxcur.robot.rigs import kind_of
-
-if TYPE_CHECKING:
-    pass
 
 
 def katana_rig(robot: Mapping[str, Any], connect: bool = True, kni: KNI | None = None) -> Rig:
