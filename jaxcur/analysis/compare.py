@@ -148,10 +148,13 @@ def _fig5_groups(run_dir: Path, marker: dict, metric: str) -> list[Group]:
     config = marker["config"]
     columns = [*frames.ROW_KEYS, metric, "state"]
     metrics = files.read_parquet(run_dir / "metrics.parquet", columns=columns)
-    metrics["method"] = metrics["method"].astype(str)
     groups = []
-    for method in config.get("methods") or pd.unique(metrics["method"]):
-        rows = metrics[metrics["method"] == method].sort_values(["seed", "step"], kind="stable")
+    # the method column is categorical: compared as it is (as strings it takes a second)
+    for method in config.get("methods") or [str(m) for m in pd.unique(metrics["method"])]:
+        rows = metrics[metrics["method"] == method]
+        order = rows["seed"].to_numpy().astype(np.int64) * (1 << 32) + rows["step"].to_numpy()
+        if np.any(np.diff(order) < 0):  # runs write seed-major rows: sorted already
+            rows = rows.sort_values(["seed", "step"], kind="stable")
         if rows.empty:
             raise ValueError(f"{run_dir / 'metrics.parquet'} has no rows of method {method!r}")
         seeds, steps = np.unique(rows["seed"]), np.unique(rows["step"])

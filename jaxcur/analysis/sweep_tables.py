@@ -7,7 +7,7 @@ from __future__ import annotations
 import functools
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
@@ -16,9 +16,10 @@ from jaxcur.analysis import stats
 from jaxcur.analysis.frames import ROW_KEYS, SWEEP_FIXED, SWEEP_VALUES
 from jaxcur.config import SWEPT, ExperimentConfig
 from jaxcur.core.constants import CURVE_METRICS
-from jaxcur.engine.experiment import BatchResult
-from jaxcur.engine.sweep import grid_agents
 from jaxcur.io.files import read_parquet
+
+if TYPE_CHECKING:  # the readers (compare, aggregate) load no JAX; `grid_frame` does
+    from jaxcur.engine.experiment import BatchResult
 
 # --- Sweeps: many run directories under one root (Hydra multirun) -----------------------------
 
@@ -178,6 +179,8 @@ def grid_frame(
     """A vectorized sweep's rows (`jaxcur.engine.sweep.run_grid`'s `result`): one per grid
     point and seed, with the swept values, method, seed, the final distance and margin error,
     and the area under each per-seed curve (trapezoid over steps 1..T)."""
+    from jaxcur.engine.sweep import grid_agents
+
     agents = grid_agents(config, points)
     records = result.records
     frame = pd.DataFrame(

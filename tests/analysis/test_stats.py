@@ -172,14 +172,167 @@ def test_stage_bands_and_stage_shares_agree() -> None:
     assert picked[0].point.shape == (2,)
 
 
-def test_the_main_job_does_not_import_scipy_stats() -> None:
-    """scipy.stats takes seconds to import; the main job's normal intervals need none of it,
-    so only the bootstrap and its kin load it (`stats._scipy_stats`)."""
+def test_the_statistics_need_no_scipy() -> None:
+    """scipy takes seconds to import and is a test dependency only: every statistic of a
+    comparison is NumPy's (a process of its own shows what it loads)."""
     import subprocess
     import sys
 
-    code = "import sys, jaxcur.apps.fig5; print('scipy.stats' in sys.modules)"
+    code = (
+        "import sys, numpy as np; from jaxcur.analysis import stats;"
+        "x = np.arange(10.0)[:, None]; stats.bootstrap([x], stats.iqm, resamples=50);"
+        "stats.difference(x, x[::-1], 'iqm', paired=True, resamples=50);"
+        "stats.probability_of_improvement(x, x + 1, paired=False, resamples=50);"
+        "stats.bootstrap([x], np.median, resamples=50);"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('scipy', 'jax')))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
-    interval = stats.bootstrap([np.arange(10.0)], stats.iqm, resamples=50)
-    assert interval.lo <= interval.point <= interval.hi
+    assert out.stdout.strip() == "[]"
+
+
+SCIPY_CASES = {
+    "mean": ([DATA], stats.mean, False),
+    "iqm": ([DATA], stats.iqm, False),
+    "median": ([DATA], np.median, False),
+    "difference-paired": (list(correlated()), "mean", True),
+    "difference-unpaired": (list(correlated()), "mean", False),
+    "improvement-paired": (list(correlated()), "P", True),
+}
+
+
+@pytest.mark.parametrize("case", list(SCIPY_CASES))
+def test_the_vectorized_bootstrap_is_scipys_percentile_bootstrap(case: str) -> None:
+    """Ours draws the resamples scipy.stats.bootstrap draws from the same seed (all at
+    once) and takes the same percentiles: the same interval, to rounding. From another
+    seed, the bounds agree to Monte Carlo error, a small share of the interval."""
+    from scipy.stats import bootstrap as scipy_bootstrap
+
+    samples, what, paired = SCIPY_CASES[case]
+    if what == "mean" and len(samples) == 2:
+
+        def ours(seed):
+            return stats.difference(*samples, paired=paired, resamples=20000, seed=seed)
+
+        def function(x, y, axis=-1):
+            return np.mean(x, axis=axis) - np.mean(y, axis=axis)
+    elif what == "P":
+
+        def ours(seed):
+            return stats.probability_of_improvement(
+                *samples, paired=paired, resamples=20000, seed=seed
+            )
+
+        function = stats._p_lower
+    else:
+
+        def ours(seed):
+            return stats.bootstrap(samples, what, resamples=20000, seed=seed)
+
+        function = what
+
+    def theirs(seed):
+        return scipy_bootstrap(
+            samples,
+            function,
+            n_resamples=20000,
+            paired=paired,
+            vectorized=True,
+            axis=0,
+            method="percentile",
+            random_state=np.random.default_rng(seed),
+        ).confidence_interval
+
+    same, other = ours(5), theirs(5)
+    np.testing.assert_allclose(same.lo, other.low, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(same.hi, other.high, rtol=1e-9, atol=1e-12)
+    assert (same.lo <= same.point).all() and (same.point <= same.hi).all()
+    another = theirs(6)
+    spread = np.asarray(another.high) - np.asarray(another.low)
+    np.testing.assert_allclose(same.lo, another.low, atol=0.05 * spread.max())
+    np.testing.assert_allclose(same.hi, another.high, atol=0.05 * spread.max())
+
+
+def plain_mean(x, axis=-1):
+    return np.mean(x, axis=axis)
+
+
+def plain_iqm(x, axis=-1):
+    return stats.iqm(x, axis=axis)
+
+
+def plain_p_lower(x, y, axis=-1):
+    return stats._p_lower(x, y, axis=axis)
+
+
+@pytest.mark.parametrize("paired", [True, False], ids=["paired", "unpaired"])
+def test_the_counts_forms_equal_the_gathered_resamples(paired: bool) -> None:
+    """The counts forms (mean, IQM, P(lower), differences) and the gathered path (any
+    statistic: the same function under another name) see the same resamples and give the
+    same interval; ties, odd seed counts and a window cut inside a run of equal values
+    included."""
+    x, y = correlated(n=41)
+    x[:6] = x[6]  # ties, across the IQM window's edge once sorted
+    y[:4] = x[6]  # and between the samples (P(lower) counts them half)
+    kw = {"paired": paired, "resamples": 3000, "seed": 2}
+    cases = [
+        (stats.bootstrap([x], stats.mean, **kw), stats.bootstrap([x], plain_mean, **kw)),
+        (stats.bootstrap([x], stats.iqm, **kw), stats.bootstrap([x], plain_iqm, **kw)),
+        (
+            stats.probability_of_improvement(x, y, **kw),
+            stats.bootstrap([x, y], plain_p_lower, **kw),
+        ),
+    ]
+    for name, plain in (("mean", plain_mean), ("iqm", plain_iqm)):
+
+        def plain_difference(a, b, axis=-1, plain=plain):
+            return plain(a, axis=axis) - plain(b, axis=axis)
+
+        fast = stats.difference(x, y, name, **kw)
+        cases.append((fast, stats.bootstrap([x, y], plain_difference, **kw)))
+    for fast, slow in cases:
+        np.testing.assert_allclose(fast, slow, rtol=1e-10, atol=1e-12)
+
+
+def test_resample_counts_count_the_seeds_numpy_draws() -> None:
+    counts = stats.resample_counts([5, 3], paired=False, resamples=4, seed=0)
+    rng = np.random.default_rng(0)
+    for count, n in zip(counts, [5, 3], strict=True):
+        drawn = rng.integers(0, n, (4, n))
+        assert count.shape == (4, n)
+        np.testing.assert_array_equal(count, [np.bincount(row, minlength=n) for row in drawn])
+        np.testing.assert_array_equal(stats._indices(count), np.sort(drawn, axis=1))
+    paired = stats.resample_counts([5, 5], paired=True, resamples=4, seed=0)
+    np.testing.assert_array_equal(paired[0], paired[1])
+    with pytest.raises(ValueError, match="read-only"):
+        paired[0][0, 0] = 7  # the cached draws cannot be changed by a caller
+
+
+def test_iqm_and_p_lower_are_scipys() -> None:
+    """`iqm` computes scipy's trim_mean as it does; `_p_lower` counted pair by pair is the
+    Mann-Whitney U statistic over n m (scipy's, ties counting half)."""
+    from scipy import stats as scipy_stats
+
+    values = np.round(DATA, 1)  # ties
+    np.testing.assert_array_equal(stats.iqm(values.T), scipy_stats.trim_mean(values, 0.25))
+    x, y = values[:25, 0], values[25:, 0]
+    u = scipy_stats.mannwhitneyu(y, x, alternative="two-sided").statistic
+    assert stats._p_lower(x, y) == pytest.approx(u / (25 * 35), rel=1e-12)
+
+
+def test_a_large_bootstrap_holds_a_bounded_block_at_once(monkeypatch) -> None:
+    """Blocks of columns (the weights path) and of resamples (the gathered path) give the
+    interval of one pass."""
+    whole = stats.bootstrap([DATA], stats.mean, resamples=500, seed=1)
+    whole_iqm = stats.bootstrap([DATA], stats.iqm, resamples=500, seed=1)
+    monkeypatch.setattr(stats, "BATCH_ELEMENTS", 700)
+    np.testing.assert_allclose(stats.bootstrap([DATA], stats.mean, resamples=500, seed=1), whole)
+    np.testing.assert_allclose(stats.bootstrap([DATA], stats.iqm, resamples=500, seed=1), whole_iqm)
+
+
+@pytest.mark.parametrize("resamples", [1, 2, 7, 2000])
+def test_the_percentile_bounds_are_numpys_to_the_bit(resamples: int) -> None:
+    boot = np.random.default_rng(resamples).gamma(2.0, 1.0, (resamples, 5, 3))
+    lo, hi = stats._percentiles(boot)
+    expected = np.percentile(boot, stats.PERCENTS, axis=0)
+    np.testing.assert_array_equal(lo, expected[0])
+    np.testing.assert_array_equal(hi, expected[1])
