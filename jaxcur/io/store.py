@@ -400,12 +400,15 @@ def check_write(ok: bool, path: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     """`python -m jaxcur.io.store DIR [DIR ...]`: verifies run directories (exit 2 on the first
     that is unfinished or damaged, naming the file)."""
+    import argparse
     import sys
 
-    dirs = sys.argv[1:] if argv is None else argv
-    if not dirs:
-        print("usage: python -m jaxcur.io.store RUN_DIR [RUN_DIR ...]", file=sys.stderr)
-        return 2
+    parser = argparse.ArgumentParser(
+        prog="python -m jaxcur.io.store",
+        description="Verifies run directories against their manifests (jaxcur-runs lists them).",
+    )
+    parser.add_argument("dirs", nargs="+", help="run directories (each holding DONE.json)")
+    dirs = parser.parse_args(sys.argv[1:] if argv is None else argv).dirs
     for run_dir in dirs:
         try:
             done = verify(Path(run_dir))

@@ -174,4 +174,8 @@ def test_the_command_line_check(tmp_path: Path, capsys) -> None:
     (run_dir / "a.txt").write_text("ALPHA\n")
     assert store.main([str(run_dir)]) == 2
     assert str(run_dir / "a.txt") in capsys.readouterr().err
-    assert store.main([]) == 2
+    for args, code in (([], 2), (["--help"], 0)):  # --help is not a directory
+        with pytest.raises(SystemExit) as exit_:
+            store.main(args)
+        assert exit_.value.code == code
+    assert "usage: python -m jaxcur.io.store" in capsys.readouterr().out
