@@ -25,6 +25,10 @@ SWEEP_VALUES = (
     *(f"{name}_auc" for name in CURVE_METRICS),
 )
 SWEEP_FIXED = ("run", "method", "seed", *SWEEP_VALUES)  # the sweep_table columns besides overrides
+# The config keys that shape a run's metric: runs that differ in one are never pooled.
+COMPARABLE = ("world.n_blocks", "world.max_height", "steps", "seeds", "dtype")
+# Config keys that change no method's rows (how a run is chunked, traced, which methods it has).
+UNSWEPT = ("chunk", "trace_seeds", "methods", "plugins", "progress", "compile_cache", "cores")
 
 
 def method_column(method: str, n_rows: int, methods: Sequence[str] | None = None) -> pd.Categorical:

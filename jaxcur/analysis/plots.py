@@ -10,10 +10,11 @@ import os
 from typing import Any
 
 import matplotlib.pyplot as plt
+import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from jaxcur.analysis.frames import SWEEP_FIXED
+from jaxcur.analysis.frames import SWEEP_FIXED, UNSWEPT
 from jaxcur.io.files import write_atomic
 
 METHOD_STYLE = {
@@ -207,9 +208,10 @@ def _cell(value) -> object:
 
 
 def swept_keys(table: pd.DataFrame) -> list[str]:
-    """The override columns of a sweep table that take more than one value, sorted by name."""
+    """The config columns of a sweep table that take more than one value, sorted by name,
+    but those that change no method's rows (`frames.UNSWEPT`: chunk, trace_seeds, ...)."""
     keys = []
-    for key in sorted(c for c in table.columns if c not in SWEEP_FIXED):
+    for key in sorted(c for c in table.columns if c not in SWEEP_FIXED and c not in UNSWEPT):
         if len({_cell(value) for value in table[key]}) > 1:
             keys.append(key)
     return keys
@@ -242,10 +244,11 @@ def sweep_heatmaps(table: pd.DataFrame, value: str) -> Figure:
     """Mean over seeds of `value` over the swept grid, one panel a method.
 
     With two or more swept keys (override columns taking more than one value; see
-    `swept_keys`), a heatmap of the first two by name: x is the first, y the second, and the
-    others are averaged over; the image of a panel is the array [y level, x level] of the
-    means (NaN where the grid has no run), on one color scale shared by the panels, with a
-    single colorbar as the last axes of the figure. With one swept key, the means as points
+    `swept_keys`), a heatmap of the first two by name: x is the first, y the second; the image
+    of a panel is the array [y level, x level] of the means (NaN where the grid has no run),
+    on one color scale shared by the panels of a row, with a colorbar at the row's end. A
+    third swept key and beyond are never averaged over: the figure has one row of panels per
+    combination of their values, each titled with it. With one swept key, the means as points
     joined by a line (x: the key; y: the mean). With none, the same over the runs. Every cell
     or point is annotated with its number.
 
@@ -258,26 +261,38 @@ def sweep_heatmaps(table: pd.DataFrame, value: str) -> Figure:
     methods = method_order(table["method"])
     if not methods:
         raise ValueError("the sweep table has no rows to plot")
-    keys = swept_keys(table) or ["run"]
-    keys = keys[:2]
-    means = sweep_means(table, value, keys)
-    # a set comprehension, not Series.map: map turns None back into NaN in a float column
-    levels = [sorted({_cell(v) for v in means[key]}, key=_level_key) for key in keys]
-    width = 0.9 * len(levels[0]) + 2.4 if len(keys) == 2 else 4.8
-    fig, axes = plt.subplots(
-        1,
+    swept = swept_keys(table) or ["run"]
+    keys, others = swept[:2], swept[2:]
+    # one row of panels per combination of the other swept keys' values (none: one row)
+    cells = pd.DataFrame({key: [_cell(v) for v in table[key]] for key in others}, index=table.index)
+    combos = sorted(
+        {tuple(row) for row in cells.itertuples(index=False, name=None)} if others else {()},
+        key=lambda combo: [_level_key(v) for v in combo],
+    )
+    width = 0.9 * len({_cell(v) for v in table[keys[0]]}) + 2.4 if len(keys) == 2 else 4.8
+    fig, grid = plt.subplots(
+        len(combos),
         len(methods),
-        figsize=(max(width, 4.0) * len(methods) + 1.2, 4.2),
+        figsize=(max(width, 4.0) * len(methods) + 1.2, 4.2 * len(combos)),
         constrained_layout=True,
         squeeze=False,
     )
-    axes = list(axes[0])  # type: ignore[assignment]
-    if len(keys) == 2:
-        _draw_heatmaps(fig, axes, methods, means, keys, levels, value)
-    else:
-        _draw_lines(axes, methods, means, keys[0], levels[0], value)
-    for ax, method in zip(axes, methods, strict=True):
-        ax.set_title(f"{method}: mean {value}")
+    for row_axes, combo in zip(grid, combos, strict=True):
+        at = np.ones(len(table), bool)
+        for key, level in zip(others, combo, strict=True):
+            at &= np.array([_cell(v) == level for v in cells[key]], bool)
+        part = table[at]
+        means = sweep_means(part, value, keys)
+        levels = [sorted({_cell(v) for v in means[key]}, key=_level_key) for key in keys]
+        axes = list(row_axes)
+        if len(keys) == 2:
+            _draw_heatmaps(fig, axes, methods, means, keys, levels, value)
+        else:
+            _draw_lines(axes, methods, means, keys[0], levels[0], value)
+        where = ", ".join(f"{k}={_level_text(v)}" for k, v in zip(others, combo, strict=True))
+        for ax, method in zip(axes, methods, strict=True):
+            title = f"{method}: mean {value}"
+            ax.set_title(f"{title}\n{where}" if where else title)
     return fig
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import datetime
 import json
 import math
+import numbers
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -71,8 +72,11 @@ def spell(value: Any) -> str:
         return value
     if isinstance(value, (list, tuple)):
         return "[" + ",".join(spell(item) for item in value) + "]"
-    if isinstance(value, float):
-        return repr(value)  # 1.0 and 1e-06, as the config shows them
+    if isinstance(value, (bool, numbers.Integral)) or value is None:
+        return json.dumps(value if isinstance(value, bool) or value is None else int(value))
+    if isinstance(value, numbers.Real):
+        # 1.0 and 1e-06, as the config shows them; NaN is how a table holds a null
+        return "null" if math.isnan(value) else repr(float(value))
     return json.dumps(value)
 
 

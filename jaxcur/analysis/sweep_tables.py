@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 from jaxcur.analysis import stats
-from jaxcur.analysis.frames import ROW_KEYS, SWEEP_FIXED, SWEEP_VALUES
+from jaxcur.analysis.frames import COMPARABLE, ROW_KEYS, SWEEP_FIXED, SWEEP_VALUES
 from jaxcur.config import SWEPT, ExperimentConfig
 from jaxcur.core.constants import CURVE_METRICS
 from jaxcur.io.files import read_parquet
@@ -97,18 +97,33 @@ def run_summary(run_dir: Path) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["method", "seed", *SWEEP_VALUES])
 
 
+def resolved_config(run_dir: Path) -> dict[str, Any]:
+    """The run's whole resolved config from its marker (DONE.json), flattened to dotted keys:
+    defaults included, as the run used them ({} where the marker has none)."""
+    from jaxcur.analysis.runs import flatten
+    from jaxcur.io import store
+
+    _, marker = store.read_marker(Path(run_dir))
+    config = (marker or {}).get("config")
+    return flatten(config) if isinstance(config, dict) else {}
+
+
 def sweep_table(root: Path, finished: list[tuple[Path, str]]) -> pd.DataFrame:
     """One row per (run, method, seed) of the finished runs under `root`.
 
     Columns: run (its path relative to `root`; for a grid point of a vectorized sweep, the
-    path then the point, 'sweep/alpha=0.3,gamma=0.9,transition_lr=None'), one per override key,
-    sorted (e.g. 'agent.alpha', values parsed by `parse_override`; a vectorized sweep's grid
-    point gives 'agent.alpha', 'agent.gamma' and 'agent.transition_lr'; a key that clashes
-    with a fixed column, like the base 'seed', becomes 'config.seed'), method, seed,
-    final_distance and final_margin_error (at the last step), distance_auc and
-    margin_error_auc (trapezoidal area under the seed's curve over steps 1..T). Rows sorted by
-    run (in the order given; grid points in grid order), method, seed. Only deterministic
-    outputs enter it, so two identical sweeps give equal tables.
+    path then the point, 'sweep/alpha=0.3,gamma=0.9,transition_lr=None'), one per config key
+    that was overridden in some run or differs between the runs, sorted (e.g. 'agent.alpha';
+    a key that clashes with a fixed column, like the base 'seed', becomes 'config.seed'),
+    method, seed, final_distance and final_margin_error (at the last step), distance_auc and
+    margin_error_auc (trapezoidal area under the seed's curve over steps 1..T). A key's value
+    is the run's resolved one (DONE.json's config: a run that did not override agent.alpha
+    has its default, 1.0, and agent.transition_lr=None is the config's null, 1/n); a key the
+    config does not have (a Hydra group) is the override's value as parsed by
+    `parse_override`; a grid point's agent.alpha, agent.gamma and agent.transition_lr are
+    the point's. A list is written as an override spells it ('[random,curiosity]'). Rows
+    sorted by run (in the order given; grid points in grid order), method, seed. Only
+    deterministic outputs enter it, so two identical sweeps give equal tables.
 
     `finished` lists the verified finished runs to read as (directory, kind), kind "fig5"
     (metrics.parquet) or "sweep" (jaxcur-sweep's sweep.parquet).
@@ -116,37 +131,51 @@ def sweep_table(root: Path, finished: list[tuple[Path, str]]) -> pd.DataFrame:
     Raises:
       ValueError: a finished run's files are missing or unreadable, naming the run.
     """
+    from jaxcur.analysis.runs import spell
+
     root = Path(root)
     frames, keys = [], []
     for run_dir, kind in finished:
         try:
             parts = sweep_points(run_dir) if kind == "sweep" else [("", {}, run_summary(run_dir))]
             base = run_overrides(run_dir)
+            resolved = resolved_config(run_dir)
         except (OSError, ValueError, KeyError, AttributeError) as error:
             raise ValueError(f"cannot read the finished run {run_dir}: {error}") from error
         for label, point, frame in parts:
-            overrides = {
-                (f"config.{key}" if key in SWEEP_FIXED else key): value
-                for key, value in ({**base, **point}).items()
+            config = {k: v for k, v in resolved.items() if not k.startswith("grid.")}
+            config.update(point)
+            values = {key: config.get(key, value) for key, value in {**base, **point}.items()}
+            values = {
+                key: value
+                for key, value in values.items()
                 if not (kind == "sweep" and key.startswith("grid."))
             }
-            keys += [key for key in overrides if key not in keys]
+            keys += [key for key in values if key not in keys]
             name = run_dir.relative_to(root).as_posix()
             frame.insert(0, "run", f"{name}/{label}" if label else name)
-            frames.append((frame, overrides))
-    keys = sorted(keys)
-    columns = ["run", *keys, *SWEEP_FIXED[1:]]
+            frames.append((frame, values, config))
+    # and every resolved key whose value is not the same in all runs
+    absent = object()
+    for key in dict.fromkeys(k for _, _, config in frames for k in config):
+        spelled = {spell(c[key]) if key in c else absent for _, _, c in frames}
+        if len(spelled) > 1 and key not in keys:
+            keys.append(key)
+    column = {key: f"config.{key}" if key in SWEEP_FIXED else key for key in keys}
+    keys = sorted(keys, key=lambda key: column[key])
+    columns = ["run", *(column[key] for key in keys), *SWEEP_FIXED[1:]]
     if not frames:
         return pd.DataFrame(columns=columns)
     parts = []
-    for frame, overrides in frames:
+    for frame, values, config in frames:
         for key in keys:
-            frame[key] = pd.Series(
-                [overrides.get(key)] * len(frame), index=frame.index, dtype=object
-            )
+            value = values[key] if key in values else config.get(key)
+            if isinstance(value, (list, tuple)):
+                value = spell(value)
+            frame[column[key]] = pd.Series([value] * len(frame), index=frame.index, dtype=object)
         parts.append(frame)
     table = pd.concat(parts, ignore_index=True)[columns]
-    for key in keys:
+    for key in (column[key] for key in keys):
         present = [value for value in table[key] if value is not None]
         if len({_kind(value) for value in present}) > 1:  # e.g. 0.1 and 'auto': keep parquet-able
             table[key] = [None if value is None else str(value) for value in table[key]]
@@ -199,3 +228,104 @@ def grid_frame(
     for key in SWEEP_VALUES:
         frame[key] = values[key]
     return frame
+
+
+# --- A study's answer: comparable groups, and the best configuration in each ------------------
+
+
+def comparable_groups(table: pd.DataFrame) -> list[tuple[str, pd.DataFrame]]:
+    """The table's rows split by the COMPARABLE keys it has columns for (world, steps, seeds,
+    dtype: runs that differ in one measure different things), as (label, rows) in order of
+    first appearance; the label spells the keys' values ('' when all rows are one group)."""
+    from jaxcur.analysis.runs import spell
+
+    keys = [key for key in COMPARABLE if key in table.columns]
+    spelled = table[keys].apply(lambda column: column.map(spell)) if keys else None
+    if spelled is None or all(spelled[key].nunique() <= 1 for key in keys):
+        return [("", table)]
+    varying = [key for key in keys if spelled[key].nunique() > 1]
+    labels = spelled[varying].apply(lambda row: ",".join(f"{k}={row[k]}" for k in varying), axis=1)
+    return [(str(label), table[labels == label]) for label in pd.unique(labels)]
+
+
+def summary(
+    table: pd.DataFrame, keys: list[str], value: str = "final_distance", **kw: Any
+) -> pd.DataFrame:
+    """Per method, every configuration (a combination of the swept `keys`' values; none: a
+    run) ranked by the mean of `value` over seeds (lowest first), with its 95% bootstrap
+    interval, and the difference to the best (this − best, paired where both have the same
+    seeds, and so the same true models, unpaired otherwise) with its interval.
+
+    Returns:
+      Columns method, rank, *keys (or run), n_seeds, mean, lo, hi, vs_best, vs_best_lo,
+      vs_best_hi, paired.
+    """
+    from jaxcur.analysis.runs import spell
+
+    by = keys or ["run"]
+    rows = []
+    for method in pd.unique(table["method"].astype(str)):
+        part = table[table["method"].astype(str) == method]
+        configs = []
+        for point, frame in part.groupby([part[k].map(spell) for k in by], sort=False):
+            frame = frame.sort_values("seed", kind="stable")
+            values = frame[value].to_numpy(np.float64)
+            interval = stats.bootstrap([values], stats.mean, **kw)
+            point = point if isinstance(point, tuple) else (point,)
+            configs.append((float(interval.point), point, frame, interval))
+        configs.sort(key=lambda c: c[0])
+        best = configs[0]
+        for rank, (mean, point, frame, interval) in enumerate(configs, start=1):
+            row: dict[str, Any] = {"method": method, "rank": rank}
+            row.update({k: frame[k].iloc[0] for k in by})
+            row.update(n_seeds=len(frame), mean=mean, lo=float(interval.lo), hi=float(interval.hi))
+            if rank == 1:
+                row.update(vs_best=0.0, vs_best_lo=0.0, vs_best_hi=0.0, paired=None)
+            else:
+                paired = np.array_equal(frame["seed"].to_numpy(), best[2]["seed"].to_numpy())
+                diff = stats.difference(
+                    frame[value].to_numpy(np.float64),
+                    best[2][value].to_numpy(np.float64),
+                    paired=paired,
+                    **kw,
+                )
+                row.update(
+                    vs_best=float(diff.point),
+                    vs_best_lo=float(diff.lo),
+                    vs_best_hi=float(diff.hi),
+                    paired=paired,
+                )
+            rows.append(row)
+            del point
+    return pd.DataFrame(rows)
+
+
+def summary_lines(frame: pd.DataFrame, keys: list[str], value: str) -> list[str]:
+    """Each method's best configuration, named by its parameters, with its interval, and the
+    runner-up with its difference to the best."""
+    from jaxcur.analysis.runs import spell
+
+    by = keys or ["run"]
+    lines = []
+    for method, rows in frame.groupby("method", sort=False):
+        rows = rows.sort_values("rank")
+
+        def name(row: pd.Series) -> str:
+            return " ".join(f"{k}={spell(row[k])}" for k in by)
+
+        best = rows.iloc[0]
+        text = (
+            f"{method}: best {name(best)}: {value} {best['mean']:.4g} "
+            f"[{best['lo']:.4g}, {best['hi']:.4g}] ({best['n_seeds']} seeds)"
+        )
+        if len(rows) > 1:
+            second = rows.iloc[1]
+            resolved = second["vs_best_lo"] > 0
+            text += (
+                f"; runner-up {name(second)}: {second['mean']:.4g}, runner-up − best "
+                f"{second['vs_best']:.4g} [{second['vs_best_lo']:.4g}, {second['vs_best_hi']:.4g}]"
+                f" ({'paired' if second['paired'] else 'unpaired'}"
+                f"{'' if resolved else ', not resolved: the interval holds 0'})"
+            )
+        lines.append(text)
+    return lines

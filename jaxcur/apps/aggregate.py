@@ -8,11 +8,16 @@ Finds the finished runs under DIR (any depth; a run is finished once it holds DO
 unfinished ones are listed as skipped), verifies each against its manifest (a missing or
 changed file stops with exit 2, naming it), reads the fig5 runs and the grid points of
 jaxcur-sweep runs (play runs are skipped with a note), and writes into DIR/aggregate/:
-sweep.parquet (one row per run or grid point, method and seed: the overrides, final values
-and areas under the curves), heatmap_final_distance.png and heatmap_distance_auc.png (mean
-over seeds over the swept grid, one panel a method) and best_worst.png (the distance curves
-of the fig5 runs with the lowest and highest mean final distance, for one method). Exits 2
-if DIR does not exist or holds no finished run to aggregate, naming it.
+sweep.parquet (one row per run or grid point, method and seed: the resolved config values
+of the keys some run overrode or that differ, final values and areas under the curves),
+heatmap_final_distance.png and heatmap_distance_auc.png (mean over seeds over the first two
+swept keys, one panel a method, a row of panels per value of any other swept key),
+summary.csv (every configuration ranked per method, with its bootstrap interval and its
+difference to the best; the best named by its parameters is printed) and best_worst.png (the
+distance curves of the fig5 runs with the lowest and highest mean final distance, for one
+method). Runs that differ in world, steps, seeds or dtype are aggregated apart, each group
+into DIR/aggregate/<key>=<value>,.../. Exits 2 if DIR does not exist or holds no finished run
+to aggregate, naming it.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from jaxcur.apps.cli import argument_parser, fail
 
@@ -46,10 +52,9 @@ def main(argv: list[str] | None = None) -> int:
         return fail(f"sweep directory {root} does not exist")
 
     # Imported here, not at the top: matplotlib loads slowly, and usage errors stay instant.
-    import pandas as pd
 
     from jaxcur.analysis import plots, sweep_tables
-    from jaxcur.io import files, store
+    from jaxcur.io import store
 
     finished, unfinished = store.finished_runs(root)
     for run_dir in unfinished:
@@ -77,7 +82,31 @@ def main(argv: list[str] | None = None) -> int:
     method = args.method or plots.default_method(methods)
     if method not in methods:
         return fail(f"no finished run of {root} has method {method!r}; methods: {methods}")
-    out = root / OUT
+    groups = sweep_tables.comparable_groups(table)
+    if len(groups) > 1:
+        apart = sorted({part.split("=")[0] for label, _ in groups for part in label.split(",")})
+        print(
+            f"set apart: the runs differ in {', '.join(apart)}, which shape the metric; "
+            f"each group is aggregated on its own ({len(groups)} groups)"
+        )
+    for label, rows in groups:
+        out = root / OUT / label if label else root / OUT
+        if label:
+            print(f"\n== {label} ({rows['run'].nunique()} run(s) or grid point(s)) -> {out}")
+        code = aggregate(root, out, rows.reset_index(drop=True), runs, method)
+        if code:
+            return code
+    return 0
+
+
+def aggregate(root: Path, out: Path, table: Any, runs: list, method: str) -> int:
+    """One comparable group's outputs into `out`: its table, heatmaps, summary and the best
+    and worst fig5 runs' curves."""
+    import pandas as pd
+
+    from jaxcur.analysis import plots, sweep_tables
+    from jaxcur.io import files
+
     path = out / "sweep.parquet"
     files.write_atomic(path, lambda tmp: table.to_parquet(tmp, index=False))
     print(f"wrote {path} ({len(table)} rows)")
@@ -90,6 +119,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"swept keys: {', '.join(swept) if swept else 'none'}")
     for value in HEATMAPS:
         save(plots.sweep_heatmaps(table, value), out / f"heatmap_{value}.png")
+    summary = sweep_tables.summary(table, swept, "final_distance")
+    files.write_atomic(out / "summary.csv", lambda tmp: summary.to_csv(tmp, index=False))
+    print("summary: final distance, mean over seeds, 95% bootstrap interval:")
+    for line in sweep_tables.summary_lines(summary, swept, "final distance"):
+        print(f"  {line}")
+    print(f"wrote {out / 'summary.csv'}")
 
     with_curves = {run_dir.relative_to(root).as_posix() for run_dir, kind in runs if kind == "fig5"}
     chosen = table[(table["method"] == method) & table["run"].isin(with_curves)]
@@ -98,18 +133,28 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     finals = chosen.groupby("run", sort=False)["final_distance"].mean()
     best, worst = str(finals.idxmin()), str(finals.idxmax())
-    labels = {run: sweep_tables.override_label(root / run) or run for run in (best, worst)}
+    labels = {run: run_label(table, run, swept) for run in (best, worst)}
     if best != worst and labels[best] == labels[worst]:
         labels = {run: f"{run}: {label}" for run, label in labels.items()}
     try:
         curves = {labels[run]: pd.read_csv(root / run / "curves.csv") for run in (best, worst)}
     except (OSError, ValueError) as error:
         return fail(f"cannot read the curves of {root / best} or {root / worst}: {error}")
-    print(f"{method}: best run {best} (mean final distance {finals[best]:.4g})")
-    print(f"{method}: worst run {worst} (mean final distance {finals[worst]:.4g})")
+    print(f"{method}: best run {best}: {labels[best]} (mean final distance {finals[best]:.4g})")
+    print(f"{method}: worst run {worst}: {labels[worst]} (mean final distance {finals[worst]:.4g})")
     figure = plots.best_worst_curves(curves, labels[best], labels[worst], method)
     save(figure, out / "best_worst.png")
     return 0
+
+
+def run_label(table: Any, run: str, keys: list[str]) -> str:
+    """A run named by its swept keys' values (its path where nothing is swept)."""
+    from jaxcur.analysis.runs import spell
+
+    if not keys:
+        return run
+    row = table[table["run"] == run].iloc[0]
+    return " ".join(f"{key}={spell(row[key])}" for key in keys)
 
 
 if __name__ == "__main__":

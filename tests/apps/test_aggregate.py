@@ -216,17 +216,49 @@ def test_parse_override_reads_values_as_hydra_does(text: str, expected: tuple) -
     assert type(value) is type(expected[1])  # 10 stays an int, '1' a string
 
 
+def rewrite_config(run_dir: Path, **changes: object) -> None:
+    """Changes the resolved config a finished run's marker records (dotted keys)."""
+    done = json.loads((run_dir / store.DONE).read_text())
+    for dotted, value in changes.items():
+        *path, last = dotted.split("__")
+        node = done["config"]
+        for part in path:
+            node = node.setdefault(part, {})
+        node[last] = value
+    (run_dir / store.DONE).write_text(json.dumps(done))
+
+
 def test_clashing_and_mixed_overrides(tmp_path: Path) -> None:
-    for run, extra in enumerate(("0.5", "auto")):
+    for run, extra in enumerate((0.5, "auto")):
         write_run(tmp_path / str(run), run)
         meta = json.loads((tmp_path / str(run) / "meta.json").read_text())
         meta["overrides"] = ["seed=7", f"agent.transition_lr={extra}"]
         (tmp_path / str(run) / "meta.json").write_text(json.dumps(meta))
+        rewrite_config(tmp_path / str(run), seed=7, agent__transition_lr=extra)
     table = table_of(tmp_path)
     assert (table["config.seed"] == 7).all()  # the base seed, apart from the seed index
     assert sorted(table["seed"].unique()) == list(range(SEEDS))
     assert sorted(table["agent.transition_lr"].unique()) == ["0.5", "auto"]  # one kind: text
     table.to_parquet(tmp_path / "sweep.parquet")
+
+
+def test_a_key_never_overridden_has_its_resolved_value(tmp_path: Path) -> None:
+    """The default run sits at alpha 1, gamma 0.9 (its config's), not at null; null is the
+    config's own null (transition_lr: 1/n); a resolved key that differs is a column even
+    where no run overrode it."""
+    write_run(tmp_path / "0", 0)  # alpha 0.1, gamma 0.5, overridden
+    write_run(tmp_path / "1", 3)
+    meta = json.loads((tmp_path / "1" / "meta.json").read_text())
+    meta["overrides"] = []  # the default run: nothing overridden
+    (tmp_path / "1" / "meta.json").write_text(json.dumps(meta))
+    rewrite_config(tmp_path / "1", agent__alpha=1.0, agent__gamma=0.9, chunk=50)
+    rewrite_config(tmp_path / "0", chunk=250)
+    table = table_of(tmp_path)
+    default = table[table["run"] == "1"]
+    assert (default["agent.alpha"] == 1.0).all() and (default["agent.gamma"] == 0.9).all()
+    assert default["agent.transition_lr"].isna().all()  # the config's null
+    assert set(table["chunk"]) == {50, 250}  # never overridden, but it differs
+    assert plots.swept_keys(table) == ["agent.alpha", "agent.gamma"]  # chunk shapes no rows
 
 
 def test_sweep_table_of_nothing_is_empty(tmp_path: Path) -> None:
@@ -266,14 +298,21 @@ def test_heatmaps_show_the_mean_over_seeds_on_the_grid(table: pd.DataFrame, valu
         plt.close(figure)
 
 
-def test_heatmaps_average_over_the_third_key(table: pd.DataFrame) -> None:
+def test_heatmaps_never_average_over_a_third_key(table: pd.DataFrame) -> None:
+    """A third swept key gets a row of panels per value, each titled with it (averaged over,
+    zeta=2's zeros would halve every cell)."""
     wider = pd.concat([table.assign(zeta=1), table.assign(zeta=2, final_distance=0.0)])
     figure = plots.sweep_heatmaps(wider, "final_distance")
     try:
-        ax = figure.axes[0]
-        assert (ax.get_xlabel(), ax.get_ylabel()) == ("agent.alpha", "agent.gamma")
+        panels = [ax for ax in figure.axes if ax.images]
+        assert len(panels) == 2 * len(METHODS)  # a row per zeta, a panel per method
         expected = grid_means(table, "curiosity", "final_distance", "agent.alpha", "agent.gamma")
-        np.testing.assert_allclose(ax.images[0].get_array(), expected / 2)
+        by_title = {ax.get_title(): ax for ax in panels}
+        ones = by_title["curiosity: mean final_distance\nzeta=1"]
+        assert (ones.get_xlabel(), ones.get_ylabel()) == ("agent.alpha", "agent.gamma")
+        np.testing.assert_allclose(ones.images[0].get_array(), expected)
+        twos = by_title["curiosity: mean final_distance\nzeta=2"]
+        np.testing.assert_allclose(twos.images[0].get_array(), 0.0)
     finally:
         plt.close(figure)
 
@@ -341,7 +380,25 @@ def test_cli_writes_the_table_and_plots(sweep: Path) -> None:
     assert done.returncode == 0, done.stderr
     assert f"found {len(GRID)} finished run(s)" in done.stdout
     assert f"skipped unfinished run {sweep / '4'}" in done.stdout
-    assert "curiosity: best run 0 " in done.stdout and "curiosity: worst run 3 " in done.stdout
+    # the best and worst runs, and the best configuration, are named by their parameters
+    assert "curiosity: best run 0: agent.alpha=0.1 agent.gamma=0.5 " in done.stdout
+    assert "curiosity: worst run 3: agent.alpha=1.0 agent.gamma=0.9 " in done.stdout
+    summary = pd.read_csv(sweep / "aggregate" / "summary.csv")
+    table = table_of(sweep)
+    for method in METHODS:
+        rows = summary[summary["method"] == method].sort_values("rank")
+        means = table[table["method"] == method].groupby(["agent.alpha", "agent.gamma"])
+        means = means["final_distance"].mean().sort_values()
+        assert list(zip(rows["agent.alpha"], rows["agent.gamma"], strict=True)) == list(means.index)
+        np.testing.assert_allclose(rows["mean"], means.to_numpy())
+        assert (rows["lo"] <= rows["mean"]).all() and (rows["mean"] <= rows["hi"]).all()
+        best = rows.iloc[0]
+        alpha, gamma = means.index[0]
+        assert f"{method}: best agent.alpha={float(alpha)!r} agent.gamma={float(gamma)!r}: " in (
+            done.stdout
+        )
+        assert rows.iloc[1]["paired"]  # the same seeds: paired
+        assert best["vs_best"] == 0 and rows.iloc[1]["vs_best"] > 0
     written = pd.read_parquet(sweep / "aggregate" / "sweep.parquet")
     pd.testing.assert_frame_equal(written, table_of(sweep), check_dtype=False)
     for name in ("heatmap_final_distance.png", "heatmap_distance_auc.png", "best_worst.png"):
@@ -380,3 +437,21 @@ def test_heatmaps_take_a_key_that_is_null_in_some_runs(table: pd.DataFrame) -> N
         assert "null" in [t.get_text() for t in figure.axes[0].get_yticklabels()]
     finally:
         plt.close(figure)
+
+
+def test_runs_that_measure_different_things_are_never_pooled(sweep: Path) -> None:
+    """Runs 2 and 3 ran 20 steps: they are aggregated apart from 0 and 1, each group with its
+    own table, heatmaps, summary and best run, and the output says what set them apart."""
+    for run in ("2", "3"):
+        rewrite_config(sweep / run, steps=20)
+    done = aggregate(sweep)
+    assert done.returncode == 0, done.stderr
+    assert "set apart: the runs differ in steps, which shape the metric" in done.stdout
+    for label, runs in (("steps=10", {"0", "1"}), ("steps=20", {"2", "3"})):
+        out = sweep / "aggregate" / label
+        written = pd.read_parquet(out / "sweep.parquet")
+        assert set(written["run"]) == runs
+        summary = pd.read_csv(out / "summary.csv")
+        assert len(summary) == len(METHODS) * 2  # two configurations a method, in this group
+        assert (out / "heatmap_final_distance.png").is_file()
+    assert not (sweep / "aggregate" / "sweep.parquet").exists()  # no pooled table

@@ -155,14 +155,20 @@ def test_aggregate_reads_vectorized_sweeps_and_skips_play_runs(mixed_root: Path)
     assert done.returncode == 0, done.stderr
     assert f"note: skipped {mixed_root / 'play'}: a play run" in done.stdout
     assert "found 3 finished run(s) to aggregate" in done.stdout
-    table = pd.read_parquet(mixed_root / "aggregate" / "sweep.parquet")
-    points = table[table["run"].str.startswith("vector/")]
+    # the multirun (3 blocks, 3 seeds) and the sweep (8 blocks, 4 seeds) are never pooled
+    assert "set apart: the runs differ in seeds, world.n_blocks" in done.stdout
+    assert not (mixed_root / "aggregate" / "sweep.parquet").exists()
+    points = pd.read_parquet(
+        mixed_root / "aggregate" / "world.n_blocks=8,seeds=4" / "sweep.parquet"
+    )
+    assert points["run"].str.startswith("vector/").all()
     assert sorted(points["agent.alpha"].unique()) == [0.3, 1.0]
     assert (points["agent.gamma"] == 0.9).all() and points["agent.transition_lr"].isna().all()
     assert len(points) == 2 * 4  # two grid points x four seeds, one method
     vector = pd.read_parquet(mixed_root / "vector" / "sweep.parquet")
     assert sorted(points["final_distance"]) == sorted(vector["final_distance"])
-    runs = table[table["run"].str.startswith("multi/")]
+    runs = pd.read_parquet(mixed_root / "aggregate" / "world.n_blocks=3,seeds=3" / "sweep.parquet")
+    assert runs["run"].str.startswith("multi/").all()
     assert sorted(runs["agent.alpha"].unique()) == [0.5, 2.0]
     alone = script("aggregate", str(mixed_root / "vector"))  # a sweep.py directory on its own
     assert alone.returncode == 0, alone.stderr
