@@ -42,31 +42,40 @@ def save_png(fig: Figure, path: str | os.PathLike) -> None:
 
 
 def fig5(curves: pd.DataFrame) -> Figure:
-    """Learning curves: mean over seeds with the 95% interval as a band, one line a method.
+    """Learning curves: mean over seeds with the 95% interval as a band, one line a method;
+    a panel a metric, on a linear step axis (paper Fig. 5) and below on a log one (the early
+    crossover: who leads in the first tens of steps).
 
     Args:
       curves: rows of `results.curves_frame`, for one or more methods.
     """
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
+    fig, grid = plt.subplots(2, 2, figsize=(11, 8.2), constrained_layout=True)
     n_seeds = int(curves["n_seeds"].max())
-    for ax, (metric, ylabel, title) in zip(axes, PANELS, strict=True):
-        for method, frame in curves.groupby("method", sort=False, observed=True):
-            style = METHOD_STYLE.get(str(method), {"label": str(method)})
-            (line,) = ax.plot(frame["step"], frame[f"{metric}_mean"], **style)
-            ax.fill_between(
-                frame["step"],
-                frame[f"{metric}_lo"],
-                frame[f"{metric}_hi"],
-                color=line.get_color(),
-                alpha=0.25,
-                linewidth=0,
-            )
-        ax.set_xlabel("step")
-        ax.set_ylabel(ylabel)
-        ax.set_title(title)
-        ax.set_ylim(bottom=0)
-        ax.grid(alpha=0.3)
-    axes[0].legend(title=f"mean ± 95% CI, {n_seeds} seeds")
+    # top row: steps on a linear axis (the paper's); bottom row: the same curves from step 1
+    # on a log axis, where the early steps, and who leads in them, can be seen
+    for row, log in zip(grid, (False, True), strict=True):
+        for ax, (metric, ylabel, title) in zip(row, PANELS, strict=True):
+            for method, frame in curves.groupby("method", sort=False, observed=True):
+                if log:
+                    frame = frame[frame["step"] >= 1]
+                style = METHOD_STYLE.get(str(method), {"label": str(method)})
+                (line,) = ax.plot(frame["step"], frame[f"{metric}_mean"], **style)
+                ax.fill_between(
+                    frame["step"],
+                    frame[f"{metric}_lo"],
+                    frame[f"{metric}_hi"],
+                    color=line.get_color(),
+                    alpha=0.25,
+                    linewidth=0,
+                )
+            ax.set_xlabel("step (log)" if log else "step")
+            ax.set_ylabel(ylabel)
+            ax.set_title(f"{title}, early steps" if log else title)
+            if log:
+                ax.set_xscale("log")
+            ax.set_ylim(bottom=0)
+            ax.grid(alpha=0.3, which="both" if log else "major")
+    grid[0][0].legend(title=f"mean ± 95% CI, {n_seeds} seeds")
     return fig
 
 

@@ -4,8 +4,11 @@
     jaxcur-figures DIR --method curiosity --seed 0 --window 25
 
 Writes DIR/fig6.png (share of placements at each height over steps, one panel a method)
-and, where the run traced some seeds (DIR/trace.parquet), DIR/fig7.png (learning progress
-and predicted P(stable) of every action at heights 1 and 2, for one method and seed).
+and, where the run traced some seeds (DIR/trace.parquet), DIR/fig7_METHOD_seedSEED.png
+(learning progress and predicted P(stable) of every action at heights 1 and 2, for one
+method and seed). --until STEP draws steps up to STEP only, --log-steps on a log step axis
+(the early steps, where the methods part), and --window smooths Fig. 6; each option is in
+the file names (fig6_w25_until500_log.png), so no figure overwrites another's.
 Draws only from a finished run whose files match its manifest (DONE.json), and enters the
 figures into that manifest. Other run kinds (sweep, play) are skipped with a note. Exits 2
 on an unfinished run, or a missing, changed or unreadable input, naming it.
@@ -46,7 +49,21 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         default=1,
         help="centered rolling mean over this many steps for Fig. 6 (default 1: none)",
     )
+    parser.add_argument(
+        "--until", type=positive_int, help="draw steps 1..UNTIL only (default: the whole run)"
+    )
+    parser.add_argument(
+        "--log-steps", action="store_true", help="a log step axis (the early steps in detail)"
+    )
     return parser.parse_args(argv)
+
+
+def suffix(args: argparse.Namespace) -> str:
+    """The options that change a figure, as its file name carries them."""
+    parts = [f"w{args.window}"] if args.window > 1 else []
+    parts += [f"until{args.until}"] if args.until else []
+    parts += ["log"] if args.log_steps else []
+    return "".join(f"_{part}" for part in parts)
 
 
 def n_blocks_of(config_path: Path) -> int:
@@ -90,11 +107,17 @@ def main(argv: list[str] | None = None) -> int:
         metrics = files.read_parquet(metrics_path, columns=[*frames.ROW_KEYS, "state"])
     except (ValueError, OSError) as error:
         return fail(str(error))
+    last = int(metrics["step"].max()) if len(metrics) else 0
+    if args.until is not None and args.until > last:
+        return fail(f"--until {args.until} is past the end of {run_dir}: its last step is {last}")
+    if args.until is not None:
+        metrics = metrics[metrics["step"] <= args.until]
     outputs = {}
+    name = suffix(args)
 
     try:
         stages = stats.stage_shares(metrics, n_blocks, window=args.window)
-        outputs["fig6.png"] = plots.fig6(stages, n_blocks)
+        outputs[f"fig6{name}.png"] = plots.fig6(stages, n_blocks)
     except ValueError as error:
         return fail(f"{metrics_path}: {error}")
 
@@ -106,18 +129,25 @@ def main(argv: list[str] | None = None) -> int:
             return fail(f"cannot read {trace_path}: {error}")
         if trace.empty:
             return fail(f"{trace_path} has no rows; to record a trace, {TRACE_NOTE}")
+        if args.until is not None:
+            trace = trace[trace["step"] <= args.until]
         method = args.method or plots.default_method(plots.method_order(trace["method"]))
         seed = args.seed
         if seed is None:
             seeds = trace.loc[trace["method"].astype(str) == method, "seed"]
             seed = int(seeds.min()) if len(seeds) else 0  # no rows: fig7 names the method
         try:
-            outputs["fig7.png"] = plots.fig7(trace, method, seed)
+            outputs[f"fig7_{method}_seed{seed}{name}.png"] = plots.fig7(trace, method, seed)
         except ValueError as error:
             return fail(f"{trace_path}: {error}")
         print(f"fig7: method {method}, seed {seed}")
     else:
         print(f"note: no {trace_path}, so no Fig. 7; to record a trace, {TRACE_NOTE}")
+    if args.log_steps:
+        for figure in outputs.values():
+            for ax in figure.axes:
+                if ax.get_xlabel().startswith(("step", "interaction")):
+                    ax.set_xscale("symlog", linthresh=1.0)  # step 0 stays on the axis
     # The figures enter the run's manifest: verified with it, and never left behind as strays.
     store.add_outputs(
         run_dir,

@@ -103,13 +103,17 @@ def test_the_manifest_lists_every_output_with_its_checksum(run_dir: Path) -> Non
 
 def test_figure_has_its_series_and_labels(run_dir: Path) -> None:
     figure = plots.fig5(pd.read_csv(run_dir / "curves.csv"))
-    distance_ax, margin_ax = figure.axes
+    distance_ax, margin_ax, distance_log, margin_log = figure.axes
     for ax in (distance_ax, margin_ax):
-        assert ax.get_xlabel() == "step"
+        assert ax.get_xlabel() == "step" and ax.get_xscale() == "linear"
         assert len(ax.get_lines()) == 3
         assert len(ax.collections) == 3  # one interval band per method
         np.testing.assert_array_equal(ax.get_lines()[0].get_xdata(), np.arange(21))
-    assert "Fig. 5" in distance_ax.get_title()
+    for ax in (distance_log, margin_log):  # the early steps: the same curves, from step 1
+        assert ax.get_xlabel() == "step (log)" and ax.get_xscale() == "log"
+        assert len(ax.get_lines()) == 3 and len(ax.collections) == 3
+        np.testing.assert_array_equal(ax.get_lines()[0].get_xdata(), np.arange(1, 21))
+    assert "Fig. 5" in distance_ax.get_title() and "early steps" in distance_log.get_title()
     labels = [text.get_text() for text in distance_ax.get_legend().get_texts()]
     assert labels == [plots.METHOD_STYLE[m]["label"] for m in ("random", "optimistic", "curiosity")]
     assert "3 seeds" in distance_ax.get_legend().get_title().get_text()

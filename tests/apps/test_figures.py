@@ -246,15 +246,53 @@ def figures(*args: str | Path) -> entry.Done:
 def test_cli_writes_both_figures(run_dir: Path) -> None:
     done = figures(run_dir, "--window", "3")
     assert done.returncode == 0, done.stderr
-    for name in ("fig6.png", "fig7.png"):
+    fig7 = f"fig7_curiosity_seed{TRACED_SEED}_w3.png"  # named by method, seed and options
+    for name in ("fig6_w3.png", fig7):
         path = run_dir / name
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
         assert str(path) in done.stdout
     assert f"method curiosity, seed {TRACED_SEED}" in done.stdout  # the defaults
     assert not list(run_dir.glob(".*.tmp")), "no temporary files are left behind"
     files = store.verify(run_dir)["files"]  # the figures enter the run's manifest
-    assert files["fig6.png"]["by"] == files["fig7.png"]["by"] == "jaxcur-figures"
+    assert files["fig6_w3.png"]["by"] == files[fig7]["by"] == "jaxcur-figures"
     assert figures(run_dir).returncode == 0  # drawn again: still a verified run
+    assert {"fig6.png", f"fig7_curiosity_seed{TRACED_SEED}.png"} <= set(
+        store.verify(run_dir)["files"]
+    )
+
+
+def test_figures_of_other_options_never_overwrite_each_other(run_dir: Path) -> None:
+    """Another method, --until or --log-steps writes a file of its own beside the first."""
+    assert figures(run_dir).returncode == 0
+    first = (run_dir / "fig6.png").read_bytes()
+    done = figures(run_dir, "--until", "5", "--log-steps")
+    assert done.returncode == 0, done.stderr
+    assert (run_dir / "fig6.png").read_bytes() == first
+    names = set(store.verify(run_dir)["files"])
+    assert {"fig6_until5_log.png", f"fig7_curiosity_seed{TRACED_SEED}_until5_log.png"} <= names
+
+
+def test_until_and_log_steps_change_what_is_drawn(
+    metrics: pd.DataFrame, run_dir: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from jaxcur.apps import figures as app
+
+    drawn = {}
+    original = plots.save_png
+
+    def keep(figure, path):  # path: the temporary name the figure is written under
+        drawn[Path(path).name] = [(ax.get_xscale(), ax.get_xlim()) for ax in figure.axes]
+        original(figure, path)
+
+    monkeypatch.setattr(plots, "save_png", keep)
+    assert app.main([str(run_dir), "--until", "5", "--log-steps"]) == 0
+    (scales,) = [axes for name, axes in drawn.items() if "fig6_until5_log.png" in name]
+    assert [scale for scale, _ in scales if scale != "linear"]  # fig6's panels: log steps
+    assert all(scale in ("symlog", "linear") for scale, _ in scales)
+    assert max(right for scale, (_, right) in scales if scale == "symlog") <= 5.5  # steps <= 5
+    last = int(metrics["step"].max())
+    done = figures(run_dir, "--until", str(last + 1))
+    assert done.returncode == 2 and f"its last step is {last}" in done.stderr
 
 
 def test_cli_without_trace(tmp_path: Path, metrics: pd.DataFrame) -> None:
@@ -262,7 +300,7 @@ def test_cli_without_trace(tmp_path: Path, metrics: pd.DataFrame) -> None:
     done = figures(run_dir)
     assert done.returncode == 0, done.stderr
     assert (run_dir / "fig6.png").stat().st_size > 0
-    assert not (run_dir / "fig7.png").exists()
+    assert not list(run_dir.glob("fig7*.png"))
     assert "trace_seeds=[0]" in done.stdout
 
 
