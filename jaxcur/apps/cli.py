@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Iterable
+from pathlib import Path
 
 
 def argument_parser(prog: str, doc: str | None) -> argparse.ArgumentParser:
@@ -20,6 +22,14 @@ def fail(message: str) -> int:
     """Prints `error: message` to stderr; returns the exit code 2 (bad input, nothing done)."""
     print(f"error: {message}", file=sys.stderr)
     return 2
+
+
+def require_dirs(paths: Iterable[Path]) -> int:
+    """0 if every path is a directory; else the error exit (2), naming the first that is not."""
+    for path in paths:
+        if not Path(path).is_dir():
+            return fail(f"{path} does not exist or is not a directory")
+    return 0
 
 
 def positive_int(text: str) -> int:

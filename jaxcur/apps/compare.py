@@ -37,7 +37,7 @@ import hashlib
 import sys
 from pathlib import Path
 
-from jaxcur.apps.cli import argument_parser, fail, positive_int
+from jaxcur.apps.cli import argument_parser, fail, positive_int, require_dirs
 from jaxcur.core.constants import CURVE_METRICS
 
 PROG = "jaxcur-compare"  # its console script: usage lines and the provenance it records
@@ -120,11 +120,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    for path in args.dirs:
-        if not path.is_dir():
-            return fail(f"{path} does not exist or is not a directory")
+    if code := require_dirs(args.dirs):
+        return code
 
-    # Imported here, not at the top: matplotlib and scipy load slowly; usage errors stay instant.
+    # Imported here, not at the top: pandas and matplotlib load slowly; usage errors stay instant.
     import numpy as np
     import pandas as pd
 

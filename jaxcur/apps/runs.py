@@ -22,7 +22,7 @@ import json
 import sys
 from pathlib import Path
 
-from jaxcur.apps.cli import argument_parser, fail
+from jaxcur.apps.cli import argument_parser, fail, require_dirs
 
 PROG = "jaxcur-runs"
 FORMATS = ("table", "csv", "json")
@@ -65,9 +65,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    for path in args.dirs:
-        if not path.is_dir():
-            return fail(f"{path} does not exist or is not a directory")
+    if code := require_dirs(args.dirs):
+        return code
     for condition in args.where:
         if "=" not in condition:
             return fail(f"--where {condition!r} is not allowed: expected KEY=VALUE")
