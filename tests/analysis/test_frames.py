@@ -82,10 +82,13 @@ def test_fig5_draws_a_one_seed_curve_without_a_band():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         figure = plots.fig5(curves)
-    for ax, (metric, _, _) in zip(figure.axes, plots.PANELS, strict=True):
-        (line,) = ax.get_lines()  # the mean is drawn
-        np.testing.assert_allclose(line.get_ydata(), curves[f"{metric}_mean"])
-        assert all(len(band.get_paths()) == 0 for band in ax.collections)  # no band filled
+    linear, log = figure.axes[:2], figure.axes[2:]  # the log-step row starts at step 1
+    for axes, first in ((linear, 0), (log, 1)):
+        for ax, (metric, _, _) in zip(axes, plots.PANELS, strict=True):
+            (line,) = ax.get_lines()  # the mean is drawn
+            means = curves[curves["step"] >= first][f"{metric}_mean"]
+            np.testing.assert_allclose(line.get_ydata(), means)
+            assert all(len(band.get_paths()) == 0 for band in ax.collections)  # no band filled
 
 
 def test_method_column_is_a_categorical_over_the_jobs_methods():
