@@ -267,25 +267,24 @@ def summary(
     for method in pd.unique(table["method"].astype(str)):
         part = table[table["method"].astype(str) == method]
         configs = []
-        for point, frame in part.groupby([part[k].map(spell) for k in by], sort=False):
+        for _, frame in part.groupby([part[k].map(spell) for k in by], sort=False):
             frame = frame.sort_values("seed", kind="stable")
             values = frame[value].to_numpy(np.float64)
             interval = stats.bootstrap([values], stats.mean, **kw)
-            point = point if isinstance(point, tuple) else (point,)
-            configs.append((float(interval.point), point, frame, interval))
+            configs.append((float(interval.point), frame, interval))
         configs.sort(key=lambda c: c[0])
         best = configs[0]
-        for rank, (mean, point, frame, interval) in enumerate(configs, start=1):
+        for rank, (mean, frame, interval) in enumerate(configs, start=1):
             row: dict[str, Any] = {"method": method, "rank": rank}
             row.update({k: frame[k].iloc[0] for k in by})
             row.update(n_seeds=len(frame), mean=mean, lo=float(interval.lo), hi=float(interval.hi))
             if rank == 1:
                 row.update(vs_best=0.0, vs_best_lo=0.0, vs_best_hi=0.0, paired=None)
             else:
-                paired = np.array_equal(frame["seed"].to_numpy(), best[2]["seed"].to_numpy())
+                paired = np.array_equal(frame["seed"].to_numpy(), best[1]["seed"].to_numpy())
                 diff = stats.difference(
                     frame[value].to_numpy(np.float64),
-                    best[2][value].to_numpy(np.float64),
+                    best[1][value].to_numpy(np.float64),
                     paired=paired,
                     **kw,
                 )
@@ -296,7 +295,6 @@ def summary(
                     paired=paired,
                 )
             rows.append(row)
-            del point
     return pd.DataFrame(rows)
 
 
