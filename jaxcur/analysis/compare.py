@@ -153,7 +153,7 @@ def _fig5_groups(run_dir: Path, marker: dict, metric: str) -> list[Group]:
     for method in config.get("methods") or [str(m) for m in pd.unique(metrics["method"])]:
         rows = metrics[metrics["method"] == method]
         order = rows["seed"].to_numpy().astype(np.int64) * (1 << 32) + rows["step"].to_numpy()
-        if np.any(np.diff(order) < 0):  # runs write seed-major rows: sorted already
+        if np.any(np.diff(order) < 0):  # sorted only where needed: a run writes them so
             rows = rows.sort_values(["seed", "step"], kind="stable")
         if rows.empty:
             raise ValueError(f"{run_dir / 'metrics.parquet'} has no rows of method {method!r}")

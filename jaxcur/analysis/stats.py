@@ -4,8 +4,8 @@ Two kinds of interval, each defined once here:
 
 - `normal_interval`: mean ± z·sd/√n, the cheap band every fig5 run writes into curves.csv.
 - `bootstrap`: the percentile bootstrap over seeds, vectorized (the mean of every resample
-  is one matrix product of resampling weights with the data; it agrees with
-  `scipy.stats.bootstrap`'s percentile method within Monte Carlo error), the method of
+  is one matrix product of resample counts with the data; from the same seed it draws the
+  resamples `scipy.stats.bootstrap` draws, and gives its percentile interval), the method of
   rliable (Agarwal et al., "Deep RL at the Edge of the Statistical Precipice", NeurIPS 2021).
   Each method's seeds are resampled on their own (the stratified bootstrap with one task);
   two methods whose seeds share a true model are resampled jointly (`paired=True`), which
@@ -237,10 +237,10 @@ def bootstrap(
     Vectorized: the resamples' seeds are drawn at once and counted (`resample_counts`); the
     mean, the IQM and P(lower) of every resample are computed from the counts by matrix
     products (`resampled_mean`, `resampled_iqm`, `resampled_p_lower`), without gathering a
-    resample; any other statistic is computed on the gathered resamples in batches. The
-    interval agrees with `scipy.stats.bootstrap`'s percentile method within Monte Carlo
-    error (tests/analysis/test_stats.py) and is a deterministic function of the data,
-    `resamples` and `seed`.
+    resample; any other statistic is computed on the gathered resamples in batches. From
+    the same seed it draws the resamples `scipy.stats.bootstrap` draws (all at once), and
+    gives its percentile interval to rounding (tests/analysis/test_stats.py); the interval is
+    a deterministic function of the data, `resamples` and `seed`.
 
     Args:
       samples: arrays with the seeds on axis 0 and any trailing axes (steps, thresholds);
@@ -316,10 +316,19 @@ def difference(
 
 def _p_lower(x: np.ndarray, y: np.ndarray, axis: int = -1) -> np.ndarray:
     """P(X < Y) + P(X = Y)/2 over all pairs of entries along `axis` (the Mann-Whitney U
-    statistic over n m), counted pair by pair."""
-    x, y = np.moveaxis(x, axis, -1)[..., :, None], np.moveaxis(y, axis, -1)[..., None, :]
-    pairs = (x < y).sum(axis=(-2, -1)) + 0.5 * (x == y).sum(axis=(-2, -1))
-    return pairs / (x.shape[-2] * y.shape[-1])
+    statistic over n m): for each x, the y above it and half the y equal to it, counted in
+    the sorted y (n log m a column, never an n x m array)."""
+    x, y = np.moveaxis(np.asarray(x), axis, -1), np.moveaxis(np.asarray(y), axis, -1)
+    n, m = x.shape[-1], y.shape[-1]
+    lead = np.broadcast_shapes(x.shape[:-1], y.shape[:-1])
+    xs = np.broadcast_to(x, (*lead, n)).reshape(-1, n)
+    ys = np.sort(np.broadcast_to(y, (*lead, m)).reshape(-1, m), axis=-1)
+    pairs = np.empty(len(xs))
+    for k, (row_x, row_y) in enumerate(zip(xs, ys, strict=True)):
+        left = np.searchsorted(row_y, row_x, side="left")
+        right = np.searchsorted(row_y, row_x, side="right")
+        pairs[k] = (m - right).sum() + 0.5 * (right - left).sum()
+    return (pairs / (n * m)).reshape(lead)
 
 
 def probability_of_improvement(

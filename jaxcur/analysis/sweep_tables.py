@@ -66,13 +66,6 @@ def run_overrides(run_dir: Path) -> dict[str, Any]:
     return dict(item for item in parsed if item is not None)
 
 
-def override_label(run_dir: Path) -> str:
-    """The run's overrides as given on the command line, space-separated (Hydra's left out)."""
-    meta = json.loads((Path(run_dir) / "meta.json").read_text())
-    texts = [str(text) for text in meta.get("overrides") or []]
-    return " ".join(text for text in texts if parse_override(text) is not None)
-
-
 def _kind(value: Any) -> str:
     if isinstance(value, bool):
         return "bool"
@@ -298,29 +291,31 @@ def summary(
     return pd.DataFrame(rows)
 
 
+def config_name(row: pd.Series, keys: list[str]) -> str:
+    """A row's configuration by its keys' values, as overrides spell them
+    ('agent.alpha=0.1 agent.gamma=0.5')."""
+    from jaxcur.analysis.runs import spell
+
+    return " ".join(f"{key}={spell(row[key])}" for key in keys)
+
+
 def summary_lines(frame: pd.DataFrame, keys: list[str], value: str) -> list[str]:
     """Each method's best configuration, named by its parameters, with its interval, and the
     runner-up with its difference to the best."""
-    from jaxcur.analysis.runs import spell
-
     by = keys or ["run"]
     lines = []
     for method, rows in frame.groupby("method", sort=False):
         rows = rows.sort_values("rank")
-
-        def name(row: pd.Series) -> str:
-            return " ".join(f"{k}={spell(row[k])}" for k in by)
-
         best = rows.iloc[0]
         text = (
-            f"{method}: best {name(best)}: {value} {best['mean']:.4g} "
+            f"{method}: best {config_name(best, by)}: {value} {best['mean']:.4g} "
             f"[{best['lo']:.4g}, {best['hi']:.4g}] ({best['n_seeds']} seeds)"
         )
         if len(rows) > 1:
             second = rows.iloc[1]
             resolved = second["vs_best_lo"] > 0
             text += (
-                f"; runner-up {name(second)}: {second['mean']:.4g}, runner-up − best "
+                f"; runner-up {config_name(second, by)}: {second['mean']:.4g}, runner-up − best "
                 f"{second['vs_best']:.4g} [{second['vs_best_lo']:.4g}, {second['vs_best_hi']:.4g}]"
                 f" ({'paired' if second['paired'] else 'unpaired'}"
                 f"{'' if resolved else ', not resolved: the interval holds 0'})"

@@ -149,12 +149,9 @@ def aggregate(root: Path, out: Path, table: Any, runs: list, method: str) -> int
 
 def run_label(table: Any, run: str, keys: list[str]) -> str:
     """A run named by its swept keys' values (its path where nothing is swept)."""
-    from jaxcur.analysis.runs import spell
+    from jaxcur.analysis.sweep_tables import config_name
 
-    if not keys:
-        return run
-    row = table[table["run"] == run].iloc[0]
-    return " ".join(f"{key}={spell(row[key])}" for key in keys)
+    return config_name(table[table["run"] == run].iloc[0], keys) if keys else run
 
 
 if __name__ == "__main__":
