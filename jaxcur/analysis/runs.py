@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from jaxcur.io import store
+from jaxcur.io import files, store
 
 STATUSES = ("finished", "unfinished", "corrupt")
 METRICS = ("distance", "margin_error")
@@ -36,9 +36,8 @@ class RunRow:
     date: str  # when it finished (unfinished: started), local time, to the minute
     code: str  # the git commit it ran from, 9 digits ('' where not recorded)
     config: dict[str, Any]  # the resolved config, flattened: 'agent.alpha' -> 1.0
-    final: dict[str, tuple[float, float, float]] = field(
-        default_factory=dict
-    )  # method -> m, lo, hi
+    # each method's final metric: mean, lo, hi
+    final: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     problem: str = ""  # why it is corrupt
 
     def value(self, key: str) -> Any:
@@ -160,8 +159,9 @@ def collect(dirs: Iterable[Path], metric: str = "distance") -> list[RunRow]:
         if not root.is_dir():
             raise ValueError(f"{root} does not exist or is not a directory")
         finished, unfinished = store.finished_runs(root)
-        found = sorted(
-            [(d, "finished") for d in finished] + [(d, "unfinished") for d in unfinished]
+        found = sorted(  # naturally, as store.finished_runs orders them: 2 before 10
+            [(d, "finished") for d in finished] + [(d, "unfinished") for d in unfinished],
+            key=lambda found: files.natural_key(found[0]),
         )
         for run_dir, state in found:
             rows.extend(_rows(run_dir, state, metric))

@@ -175,3 +175,16 @@ def test_values_are_spelled_as_overrides() -> None:
         "plugins": [],
         "grid": {},
     }
+
+
+def test_runs_are_listed_in_natural_order(tmp_path, capsys) -> None:
+    """Job 2 before job 10, as Hydra numbers a multirun's jobs (and finished before or
+    after unfinished only by their names)."""
+    for name in ("10", "2", "1"):
+        writer = store.begin(tmp_path / name, store.identity("bench", {"seeds": 1, "steps": 1}))
+        assert writer is not None
+        if name != "2":
+            writer.finish()
+    records = as_records(capsys, tmp_path)
+    assert [Path(r["run"]).name for r in records] == ["1", "2", "10"]
+    assert [r["status"] for r in records] == ["finished", "unfinished", "finished"]
