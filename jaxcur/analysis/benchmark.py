@@ -70,7 +70,8 @@ def measure(case: Case) -> dict[str, Any]:
         seed_ids, params = pad_seeds(ids, params, n_devices)
         slots, _ = trace_slots([], len(seed_ids) // n_devices, n_devices)  # nothing traced
         alpha = np.asarray(params.alpha)[: case.seeds]
-        carry, _, _ = jax.block_until_ready(init(seed_keys(config.seed, seed_ids), params))
+        keys = seed_keys(config.seed, seed_ids)
+        carry, _, _ = jax.block_until_ready(init(keys, params, case.steps))
         start = time.perf_counter()
         # `batched` gives jax.jit functions, typed as plain callables there
         compiled = cast("jax.stages.Wrapped", advance).lower(carry, params, slots).compile()

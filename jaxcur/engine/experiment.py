@@ -31,6 +31,7 @@ from jaxcur.engine import lowering, numerics
 from jaxcur.engine.devices import seed_devices
 
 SEED_GROUP = 128  # seeds a device advances together (see `batched`)
+MIN_BUCKET = 32  # the fewest seeds a device's program is compiled for (see `bucket_size`)
 MAX_PROGRAMS = 32  # batched programs `programs` keeps per process
 
 _PROGRAMS: OrderedDict[tuple, tuple[Callable, Callable]] = OrderedDict()
@@ -46,6 +47,7 @@ class Carry(NamedTuple):
     world: WorldState
     agent: AgentState
     t: jnp.ndarray  # [] int32, steps done
+    end: jnp.ndarray  # [] int32, the run's steps: steps from `end` on leave the carry as it is
     bad_reward: jnp.ndarray  # [] int32, the first step whose reward table was not finite; -1
 
 
@@ -61,8 +63,10 @@ class StepRecord(NamedTuple):
 
 
 class Run(NamedTuple):
-    init: Callable[[jax.Array, AgentParams], Carry]
-    # one step from the step's key; steps past `config.steps` leave the carry as it is
+    # (key, params[, end]): the carry before step 0 of a run of `end` steps (default
+    # config.steps); the end is data, so one program serves runs of any length
+    init: Callable[..., Carry]
+    # one step from the step's key; steps past the carry's `end` leave the carry as it is
     step: Callable[[Carry, jax.Array, AgentParams], tuple[Carry, StepRecord]]
     advance: Callable[[Carry, AgentParams, int], tuple[Carry, StepRecord]]
     run: Callable[[jax.Array, AgentParams], tuple[jnp.ndarray, StepRecord]]
@@ -153,8 +157,9 @@ def make_run(config: ExperimentConfig, method: str) -> Run:
     def agent_tables(state: AgentState) -> Tables:
         return tables(state, agent.reward)
 
-    def init(key: jax.Array, params: AgentParams) -> Carry:
+    def init(key: jax.Array, params: AgentParams, end: jnp.ndarray | int | None = None) -> Carry:
         key_model, key_steps = split_seed_key(key)
+        end = config.steps if end is None else end
         true_model = world.sample_true_model(key_model, n_heights, dtype)
         return Carry(
             key=key_steps,
@@ -162,6 +167,7 @@ def make_run(config: ExperimentConfig, method: str) -> Run:
             world=world.init(n_blocks),
             agent=agent.init(params, true_model),
             t=jnp.zeros((), jnp.int32),
+            end=jnp.asarray(end, jnp.int32),
             bad_reward=jnp.full((), -1, jnp.int32),
         )
 
@@ -188,8 +194,8 @@ def make_run(config: ExperimentConfig, method: str) -> Run:
             world=world_state, agent=agent_state, t=carry.t + 1, bad_reward=bad
         )
         # steps past the run's end leave the carry as it is, so every chunk of a run can
-        # have one shape (one compilation)
-        active = carry.t < config.steps
+        # have one shape (one compilation), and runs of any length share the program
+        active = carry.t < carry.end
         return jax.tree.map(lambda new, old: jnp.where(active, new, old), stepped, carry), record
 
     def advance(carry: Carry, params: AgentParams, n_steps: int) -> tuple[Carry, StepRecord]:
@@ -228,10 +234,26 @@ class BatchResult(NamedTuple):
     traced: tuple[int, ...] = ()  # the traced seeds, in the order of `tables`
 
 
+def bucket_size(n_local: int) -> int:
+    """The seeds a device's program is compiled for when it runs `n_local`: the next power
+    of two from MIN_BUCKET up to SEED_GROUP, then the next multiple of SEED_GROUP.
+
+    Batches of nearby sizes (a seed alone, 8 seeds, 24 seeds) so share one program; the
+    padding seeds cost at most 2x the work of a small batch and < 1 group of a large one.
+    """
+    if n_local > SEED_GROUP:
+        return -(-n_local // SEED_GROUP) * SEED_GROUP
+    size = MIN_BUCKET
+    while size < n_local:
+        size *= 2
+    return min(size, SEED_GROUP)
+
+
 def pad_seeds(
     ids: np.ndarray, params: AgentParams, n_devices: int
 ) -> tuple[np.ndarray, AgentParams]:
-    """Pads a batch of seeds to a whole number of shards with extra seeds, to drop at the end.
+    """Pads a batch of seeds to `bucket_size` seeds per shard with extra seeds, to drop at
+    the end (a seed's result does not depend on its batch, padding included).
 
     Args:
       ids: the seed indices [seeds].
@@ -242,7 +264,7 @@ def pad_seeds(
       The ids followed by new ones past the largest, and params with one value per padded
       seed (the padding repeats the last seed's).
     """
-    n_pad = -len(ids) % n_devices
+    n_pad = bucket_size(-(-len(ids) // n_devices)) * n_devices - len(ids)
     padded = np.concatenate([ids, ids.max() + 1 + np.arange(n_pad)])
     params = jax.tree.map(
         lambda p: jnp.pad(jnp.broadcast_to(p, ids.shape), (0, n_pad), mode="edge"), params
@@ -292,7 +314,7 @@ def run_batch(
         rows = [position[seed] for seed in traced]
         slots, where = trace_slots(rows, len(padded) // n_devices, n_devices)
         init, advance = programs(config, method, chunk, slots.shape[1] if traced else 0)
-        carry, initial, first = init(seed_keys(config.seed, padded), params)
+        carry, initial, first = init(seed_keys(config.seed, padded), params, config.steps)
         alpha = np.asarray(params.alpha)[: len(ids)]
         initial = np.asarray(initial)[: len(ids)]
         named = {name: initial[:, i : i + 1] for i, name in enumerate(CURVE_METRICS)}
@@ -332,20 +354,20 @@ def programs(
 ) -> tuple[Callable, Callable]:
     """`batched(make_run(config, method), chunk, n_slots)`, built once per process for each
     program: a later batch of the same program (any seeds, base seed, traced seeds or numeric
-    hyperparameters) reuses the jitted functions, and with them every shape they compiled.
+    hyperparameters, run length) reuses the jitted functions, and with them every shape they
+    compiled.
 
     The key is everything the program is built from: the world, the agent's static fields
     (its numeric ones, alpha, gamma and transition_lr, reach the program as `AgentParams` at
-    call time, as in the vectorized sweep), the dtype, the steps (steps past them are
-    masked), the method's registered signal, the chunk, the traced slots per group and the
-    devices.
+    call time, as in the vectorized sweep), the dtype, the method's registered signal, the
+    chunk, the traced slots per group and the devices. The run's steps are data (the
+    carry's `end`), not part of the program.
     """
     static = dataclasses.replace(config.agent, **NUMERIC_DEFAULTS)
     key = (
         config.world,
         static,
         config.dtype,
-        config.steps,
         signals.get(method),
         chunk,
         n_slots,
@@ -354,7 +376,7 @@ def programs(
     if key in _PROGRAMS:
         _PROGRAMS.move_to_end(key)
     else:
-        built = make_run(dataclasses.replace(config, agent=static), method)
+        built = make_run(dataclasses.replace(config, agent=static, steps=chunk), method)
         _PROGRAMS[key] = batched(built, chunk, n_slots)
         while len(_PROGRAMS) > MAX_PROGRAMS:
             _PROGRAMS.popitem(last=False)  # the least recently used, with its executables
@@ -432,15 +454,15 @@ def batched(experiment: Run, chunk: int, n_slots: int = 0) -> tuple[Callable, Ca
     """jit(vmap(...)) of `init` and of `advance` by `chunk` steps, over seeds with one
     AgentParams each, split into one shard per device (`jaxcur.engine.devices`).
 
-    `init(keys, params)` -> (carry, step-0 metrics [seeds, 2], step-0 tables of every seed
-    or None). `advance(carry, params, slots)` -> (carry, records [seeds, chunk]), or with
+    `init(keys, params, end)` -> (carry of runs of `end` steps, step-0 metrics [seeds, 2],
+    step-0 tables of every seed or None). `advance(carry, params, slots)` -> (carry, records [seeds, chunk]), or with
     `n_slots` traced seeds per group (carry, (records, tables [groups, chunk, n_slots, ...]))
     where `slots` [groups, n_slots] (`trace_slots`) says which rows of each group are traced.
     The traced tables come from the batch's own steps, so tracing adds no second program.
     """
 
-    def init(keys: jax.Array, params: AgentParams) -> tuple[Carry, jnp.ndarray, Any]:
-        carry = jax.vmap(experiment.init)(keys, params)
+    def init(keys: jax.Array, params: AgentParams, end: jnp.ndarray) -> tuple[Carry, Any, Any]:
+        carry = jax.vmap(experiment.init, in_axes=(0, 0, None))(keys, params, end)
         initial = jax.vmap(lambda c: jnp.stack(evaluate(c.agent, c.true_model)))(carry)
         first = jax.vmap(experiment.tables)(carry.agent) if n_slots else None
         return carry, initial, first
@@ -482,7 +504,7 @@ def batched(experiment: Run, chunk: int, n_slots: int = 0) -> tuple[Callable, Ca
     mesh = Mesh(np.array(devices), ("seeds",))
     spread = partial(jax.shard_map, mesh=mesh, check_vma=False)
     return (
-        jax.jit(spread(init, in_specs=(P("seeds"), P("seeds")), out_specs=P("seeds"))),
+        jax.jit(spread(init, in_specs=(P("seeds"), P("seeds"), P()), out_specs=P("seeds"))),
         jax.jit(
             spread(advance, in_specs=(P("seeds"), P("seeds"), P("seeds")), out_specs=P("seeds"))
         ),

@@ -13,7 +13,14 @@ import pytest
 
 from jaxcur.config import ExperimentConfig
 from jaxcur.core.params import AgentConfig, WorldConfig, agent_params
-from jaxcur.engine.experiment import StepRecord, make_run, run_batch, seed_keys
+from jaxcur.engine.experiment import (
+    StepRecord,
+    bucket_size,
+    make_run,
+    pad_seeds,
+    run_batch,
+    seed_keys,
+)
 
 TRAJECTORY = ("state", "action", "outcome", "next_state")
 
@@ -144,6 +151,32 @@ def test_a_batch_of_a_program_already_built_compiles_nothing(
     alone = run_batch(other, "curiosity", progress=False, seed_ids=[6])
     for name, field in alone.records._asdict().items():
         np.testing.assert_array_equal(field[0], getattr(again.records, name)[6])
+
+
+def test_a_shorter_run_is_the_start_of_a_longer_one_and_compiles_nothing(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """The run's end is data (the carry's `end`): a run of 114 steps (3 chunks of 38) uses the
+    program of the 150-step run (4 chunks of 38) and gives its first 114 steps."""
+    config = _float32_config()
+    longer = run_batch(config, "curiosity", progress=False)
+    with jax.log_compiles(), caplog.at_level(logging.WARNING):
+        shorter = run_batch(dataclasses.replace(config, steps=114), "curiosity", progress=False)
+    programs = [r.getMessage() for r in caplog.records if r.getMessage().startswith("Compiling")]
+    assert not [m for m in programs if "advance" in m or "init" in m], programs
+    np.testing.assert_array_equal(shorter.initial, longer.initial)
+    for a, b in zip(shorter.records, longer.records, strict=True):
+        assert a.shape == (8, 114)
+        np.testing.assert_array_equal(a, b[:, :114])
+
+
+def test_batches_are_padded_to_buckets_of_seeds() -> None:
+    assert [bucket_size(n) for n in (1, 24, 32, 33, 64, 65, 128)] == [32, 32, 32, 64, 64, 128, 128]
+    assert [bucket_size(n) for n in (129, 250, 256, 257)] == [256, 256, 256, 384]
+    params = agent_params(AgentConfig())
+    ids, padded = pad_seeds(np.array([5, 2]), params, n_devices=2)
+    np.testing.assert_array_equal(ids, [5, 2, *range(6, 68)])  # 2 devices x 32
+    assert np.shape(padded.alpha) == (64,)
 
 
 def test_record_fields_have_their_ranges() -> None:
