@@ -189,7 +189,7 @@ def fig7(trace: pd.DataFrame, method: str, seed: int, heights: tuple[int, ...] =
 
 
 def _is_null(value) -> bool:
-    return value is None or (isinstance(value, float) and value != value)
+    return value is None or value is pd.NA or (isinstance(value, float) and value != value)
 
 
 def _level_key(value) -> tuple:
@@ -273,7 +273,14 @@ def sweep_heatmaps(table: pd.DataFrame, value: str) -> Figure:
     swept = swept_keys(table) or ["run"]
     keys, others = swept[:2], swept[2:]
     # one row of panels per combination of the other swept keys' values (none: one row)
-    cells = pd.DataFrame({key: [_cell(v) for v in table[key]] for key in others}, index=table.index)
+    # (object columns: a null stays None, one level, where a float column would make it NaN)
+    cells = pd.DataFrame(
+        {
+            key: pd.Series([_cell(v) for v in table[key]], index=table.index, dtype=object)
+            for key in others
+        },
+        index=table.index,
+    )
     combos = sorted(
         {tuple(row) for row in cells.itertuples(index=False, name=None)} if others else {()},
         key=lambda combo: [_level_key(v) for v in combo],
@@ -399,6 +406,62 @@ def best_worst_curves(
     ax.legend(
         title="mean ± 95% CI", fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.14)
     )
+    return fig
+
+
+def sweep_curves(
+    curves: pd.DataFrame, keys: list[str], metric: str = "distance", labelled: int = 8
+) -> Figure:
+    """A vectorized sweep's learning curves of `metric`: one panel a method, one line a grid
+    point (mean over seeds) named by its values of `keys`, on a log step axis.
+
+    With at most `labelled` points every line has a label and its 95% band; with more, the
+    best and the worst point by final mean have them, and the others are thin grey lines (the
+    title says how many).
+
+    Args:
+      curves: rows of `sweep_tables.grid_curves`, for one or more methods.
+      keys: the swept columns that name a point.
+    """
+    methods = method_order(curves["method"])
+    fig, axes = _grid(len(methods), width=5.6, height=4.2)
+    n_seeds = int(curves["n_seeds"].max())
+    for ax, method in zip(axes, methods, strict=True):
+        rows = curves[(curves["method"].astype(str) == method) & (curves["step"] >= 1)]
+        points = []
+        for values, frame in rows.groupby(
+            [rows[k].map(_cell) for k in keys], sort=False, dropna=False
+        ):
+            values = values if isinstance(values, tuple) else (values,)
+            name = " ".join(f"{k}={_level_text(v)}" for k, v in zip(keys, values, strict=True))
+            frame = frame.sort_values("step")
+            points.append((float(frame[f"{metric}_mean"].iloc[-1]), name, frame))
+        points.sort(key=lambda point: point[0])
+        every = len(points) <= labelled
+        shown = points if every else [points[0], points[-1]]
+        if not every:
+            for _, _, frame in points[1:-1]:
+                ax.plot(frame["step"], frame[f"{metric}_mean"], color="0.6", lw=0.7, alpha=0.6)
+        colors = plt.get_cmap("viridis")(np.linspace(0, 0.9, len(shown)))
+        for (_, name, frame), color in zip(shown, colors, strict=True):
+            role = "" if every else ("best: " if frame is points[0][2] else "worst: ")
+            ax.plot(frame["step"], frame[f"{metric}_mean"], color=color, label=f"{role}{name}")
+            ax.fill_between(
+                frame["step"],
+                frame[f"{metric}_lo"],
+                frame[f"{metric}_hi"],
+                color=color,
+                alpha=0.2,
+                linewidth=0,
+            )
+        extra = "" if every else f" ({len(points) - 2} other points in grey)"
+        ax.set_title(f"{method}: {len(points)} grid points{extra}", fontsize="medium")
+        ax.set_xscale("log")
+        ax.set_xlabel("step (log)")
+        ax.set_ylabel(dict((p[0], p[1]) for p in PANELS)[metric])
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(title=f"mean ± 95% CI, {n_seeds} seeds", fontsize="x-small")
     return fig
 
 

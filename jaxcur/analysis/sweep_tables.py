@@ -105,7 +105,7 @@ def sweep_table(root: Path, finished: list[tuple[Path, str]]) -> pd.DataFrame:
     """One row per (run, method, seed) of the finished runs under `root`.
 
     Columns: run (its path relative to `root`; for a grid point of a vectorized sweep, the
-    path then the point, 'sweep/alpha=0.3,gamma=0.9,transition_lr=None'), one per config key
+    path then the point, 'sweep/alpha=0.3,gamma=0.9,transition_lr=null'), one per config key
     that was overridden in some run or differs between the runs, sorted (e.g. 'agent.alpha';
     a key that clashes with a fixed column, like the base 'seed', becomes 'config.seed'),
     method, seed, final_distance and final_margin_error (at the last step), distance_auc and
@@ -179,6 +179,8 @@ def sweep_table(root: Path, finished: list[tuple[Path, str]]) -> pd.DataFrame:
 
 def sweep_points(run_dir: Path) -> list[tuple[str, dict[str, Any], pd.DataFrame]]:
     """A vectorized sweep's rows, one (label, {'agent.alpha': ...}, rows) per grid point."""
+    from jaxcur.analysis.runs import spell
+
     table = read_parquet(Path(run_dir) / "sweep.parquet")
     table["method"] = table["method"].astype(str)
     points = []
@@ -187,7 +189,7 @@ def sweep_points(run_dir: Path) -> list[tuple[str, dict[str, Any], pd.DataFrame]
             f"agent.{key}": None if value is None or pd.isna(value) else float(value)
             for key, value in zip(SWEPT, values, strict=True)
         }
-        label = ",".join(f"{key}={point[f'agent.{key}']}" for key in SWEPT)
+        label = ",".join(f"{key}={spell(point[f'agent.{key}'])}" for key in SWEPT)
         rows = frame.sort_values(["method", "seed"], kind="stable")[
             ["method", "seed", *SWEEP_VALUES]
         ]
@@ -205,9 +207,13 @@ def grid_frame(
 
     agents = grid_agents(config, points)
     records = result.records
+    # floats and None as objects: a null (transition_lr's 1/n) is a null in the parquet
+    # file (and None in the frame), not NaN
     frame = pd.DataFrame(
         {
-            key: [getattr(agent, key) for agent in agents for _ in range(config.seeds)]
+            key: pd.Series(
+                [getattr(agent, key) for agent in agents for _ in range(config.seeds)], dtype=object
+            )
             for key in SWEPT
         }
     )
@@ -221,6 +227,30 @@ def grid_frame(
     for key in SWEEP_VALUES:
         frame[key] = values[key]
     return frame
+
+
+def grid_curves(
+    config: ExperimentConfig, method: str, points: list[dict], result: BatchResult
+) -> pd.DataFrame:
+    """A vectorized sweep's learning curves: `frames.curves_frame` (mean over seeds and 95%
+    normal interval per step, from step 0) of every grid point, with the point's alpha, gamma
+    and transition_lr first (a null transition_lr is None: the config's 1/n)."""
+    from jaxcur.analysis.frames import curves_frame
+    from jaxcur.engine.sweep import grid_agents
+
+    n = config.seeds
+    parts = []
+    for g, agent in enumerate(grid_agents(config, points)):
+        rows = slice(g * n, (g + 1) * n)
+        point = type(result)(
+            initial=result.initial[rows],
+            records=type(result.records)(*(field[rows] for field in result.records)),
+        )
+        frame = curves_frame(method, point)
+        for i, key in enumerate(SWEPT):
+            frame.insert(i, key, pd.Series([getattr(agent, key)] * len(frame), dtype=object))
+        parts.append(frame)
+    return pd.concat(parts, ignore_index=True)
 
 
 # --- A study's answer: comparable groups, and the best configuration in each ------------------

@@ -4,11 +4,19 @@
     jaxcur-sweep 'grid.alpha=[0.1,1,10]' 'grid.gamma=[0.9]' seeds=64 steps=2000
     jaxcur-sweep grid.gamma=null agent.gamma=0.5      # gamma not swept: agent.gamma holds it
 
-Writes sweep.parquet into the run directory: one row per grid point, method and seed, with
-the final distance, final margin error and the area under each curve; plus config.yaml
-(with the grid), meta.json and, last, DONE.json (the manifest: jaxcur.io.store). The grid is
-part of the run's identity: a finished directory of the same config and grid is skipped on
-rerun, one of another is refused (exit 2) before anything is written.
+Writes into the run directory, as a fig5 run does:
+- sweep.parquet: one row per grid point, method and seed, with the point's alpha, gamma and
+  transition_lr (a null, the config's 1/n, is a null, not NaN), the final distance, final
+  margin error and the area under each curve;
+- curves.csv: each point's learning curves (mean over seeds and 95% interval per step);
+- summary.csv: per method, every point ranked by mean final distance with its 95% bootstrap
+  interval and its (paired) difference to the best; the best and the runner-up are logged;
+- sweep.png (each point's distance curve, a panel a method), heatmap_final_distance.png and
+  heatmap_distance_auc.png (one panel per method and value of a third swept key);
+- config.yaml (with the grid), meta.json and, last, DONE.json (the manifest: jaxcur.io.store).
+
+The grid is part of the run's identity: a finished directory of the same config and grid is
+skipped on rerun, one of another is refused (exit 2) before anything is written.
 """
 
 from __future__ import annotations
@@ -24,7 +32,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from jaxcur.apps import cli, launch
-from jaxcur.config import SWEPT, ExperimentConfig, SweepConfig, from_mapping, grid_points
+from jaxcur.config import ExperimentConfig, SweepConfig, from_mapping, grid_points
 from jaxcur.config.hydra import schema
 from jaxcur.core.checks import ConfigError
 from jaxcur.engine import compile_cache
@@ -83,28 +91,35 @@ def run(
     progress: bool,
     overrides: list[str],
 ) -> None:
-    """Runs every grid point of every method and writes sweep.parquet through `writer`."""
+    """Runs every grid point of every method and writes the sweep's outputs through `writer`
+    (see the module docstring); the summary's best point per method is logged."""
     import pandas as pd
 
-    from jaxcur.analysis import sweep_tables
+    from jaxcur.analysis import plots, sweep_tables
     from jaxcur.engine import sweep
     from jaxcur.io import provenance
 
     started = time.perf_counter()
     log.info("%d grid points x %d seeds x %d steps", len(points), config.seeds, config.steps)
-    table = pd.concat(
-        [
-            sweep_tables.grid_frame(
-                config, method, points, sweep.run_grid(config, method, points, progress)
-            )
-            for method in config.methods
-        ],
-        ignore_index=True,
-    )
+    tables, curves = [], []
+    for method in config.methods:
+        result = sweep.run_grid(config, method, points, progress)
+        tables.append(sweep_tables.grid_frame(config, method, points, result))
+        curves.append(sweep_tables.grid_curves(config, method, points, result))
+    table = pd.concat(tables, ignore_index=True)
+    curve_table = pd.concat(curves, ignore_index=True)
+    keys = list(grid)  # the swept keys, in SWEPT order
+    summary = sweep_tables.summary(table, keys, "final_distance")
     writer.write("sweep.parquet", lambda tmp: table.to_parquet(tmp))
+    writer.write("curves.csv", lambda tmp: curve_table.to_csv(tmp, index=False))
+    writer.write("summary.csv", lambda tmp: summary.to_csv(tmp, index=False))
+    plots.save_png(plots.sweep_curves(curve_table, keys), writer.path("sweep.png"))
+    for value in ("final_distance", "distance_auc"):
+        figure = plots.sweep_heatmaps(table, value)
+        plots.save_png(figure, writer.path(f"heatmap_{value}.png"))
     provenance.finish_run(writer, config, started, grid=grid, overrides=overrides)
-    summary = table.groupby(["method", *SWEPT], dropna=False)["final_distance"].mean()
-    log.info("mean final distance:\n%s", summary.to_string())
+    lines = sweep_tables.summary_lines(summary, keys, "final distance")
+    log.info("final distance, mean over seeds, 95%% bootstrap interval:\n  %s", "\n  ".join(lines))
     log.info("wrote %s", writer.dir)
 
 

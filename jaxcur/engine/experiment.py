@@ -455,9 +455,10 @@ def batched(experiment: Run, chunk: int, n_slots: int = 0) -> tuple[Callable, Ca
     AgentParams each, split into one shard per device (`jaxcur.engine.devices`).
 
     `init(keys, params, end)` -> (carry of runs of `end` steps, step-0 metrics [seeds, 2],
-    step-0 tables of every seed or None). `advance(carry, params, slots)` -> (carry, records [seeds, chunk]), or with
-    `n_slots` traced seeds per group (carry, (records, tables [groups, chunk, n_slots, ...]))
-    where `slots` [groups, n_slots] (`trace_slots`) says which rows of each group are traced.
+    step-0 tables of every seed or None). `advance(carry, params, slots)` -> (carry,
+    records [seeds, chunk]), or with `n_slots` traced seeds per group (carry, (records,
+    tables [groups, chunk, n_slots, ...])) where `slots` [groups, n_slots] (`trace_slots`)
+    says which rows of each group are traced.
     The traced tables come from the batch's own steps, so tracing adds no second program.
     """
 

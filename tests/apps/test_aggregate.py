@@ -317,6 +317,23 @@ def test_heatmaps_never_average_over_a_third_key(table: pd.DataFrame) -> None:
         plt.close(figure)
 
 
+def test_a_third_key_that_is_null_in_some_rows_is_one_row_of_panels(
+    table: pd.DataFrame,
+) -> None:
+    """A null third key read from a float column (NaN, as parquet gives it back) is one level,
+    not a row of empty panels per NaN row."""
+    wider = pd.concat([table.assign(zeta=np.nan), table.assign(zeta=0.1, final_distance=0.0)])
+    figure = plots.sweep_heatmaps(wider, "final_distance")
+    try:
+        panels = [ax for ax in figure.axes if ax.images]
+        assert len(panels) == 2 * len(METHODS)
+        titles = {ax.get_title().split("\n")[1] for ax in panels}
+        assert titles == {"zeta=null", "zeta=0.1"}
+        assert all(np.isfinite(ax.images[0].get_array()).all() for ax in panels)
+    finally:
+        plt.close(figure)
+
+
 def test_one_swept_key_gives_points(table: pd.DataFrame) -> None:
     line = table[table["agent.gamma"] == 0.9]
     figure = plots.sweep_heatmaps(line, "final_distance")

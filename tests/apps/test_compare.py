@@ -70,8 +70,8 @@ def test_read_groups_reads_every_kind_and_skips_the_rest(root: Path) -> None:
         f"curiosity @ {root / 'fig5_seed1'}",
     ]
     assert [g.label for g in by_kind["sweep"]] == [
-        "curiosity [alpha=0.3,gamma=0.9,transition_lr=None]",
-        "curiosity [alpha=1.0,gamma=0.9,transition_lr=None]",
+        "curiosity [alpha=0.3,gamma=0.9,transition_lr=null]",
+        "curiosity [alpha=1.0,gamma=0.9,transition_lr=null]",
     ]
     (robot,) = by_kind["play"]
     assert robot.label == "robot curiosity" and robot.seeds.tolist() == [1, 2]
