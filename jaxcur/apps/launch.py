@@ -91,6 +91,22 @@ class FailedJobs(Callback):
         sys.exit(1)
 
 
+class StudySummary(Callback):
+    """Hydra callback (jaxcur-fig5 and jaxcur-sweep): after a multirun, its finished runs are
+    aggregated as `jaxcur-aggregate DIR` does, DIR the sweep directory: each comparable
+    group's ranked summary is printed (the best configuration named by its parameters, with
+    its interval and the paired difference to the runner-up) and written with the table and
+    heatmaps into DIR/aggregate/. Runs before `FailedJobs` (Hydra ends callbacks in reverse)."""
+
+    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
+        from jaxcur.apps import aggregate
+
+        sweep_dir = Path(config.hydra.sweep.dir)
+        print(f"\n== the study: {aggregate.PROG} {sweep_dir}")
+        if aggregate.main([str(sweep_dir)]):
+            print("(no summary: see the error above)", file=sys.stderr)
+
+
 def is_search(config: DictConfig) -> bool:
     """Whether the multirun is an Optuna search (hydra/sweeper=optuna)."""
     return "optuna" in str(config.hydra.sweeper.get("_target_", "")).lower()

@@ -4,7 +4,7 @@
 # work starts. Print the whole config with: jaxcur-fig5 --cfg job
 defaults:
   - fig5_schema
-  - override hydra/callbacks: failed_jobs
+  - override hydra/callbacks: study
   - override hydra/job_logging: console
   - override hydra/help: engine
   - _self_

@@ -4,7 +4,7 @@
 # the whole config with: jaxcur-sweep --cfg job
 defaults:
   - sweep_schema
-  - override hydra/callbacks: failed_jobs
+  - override hydra/callbacks: study
   - override hydra/job_logging: console
   - override hydra/help: engine
   - _self_

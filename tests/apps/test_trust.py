@@ -150,6 +150,30 @@ def mixed_root(tmp_path_factory: pytest.TempPathFactory, sweep_run: Path) -> Pat
     return root
 
 
+def test_a_multirun_ends_with_the_studys_summary(tmp_path: Path) -> None:
+    """The summary aggregate prints and writes, at the end of the multirun itself: the best
+    configuration named by its parameters, its interval, the runner-up's difference."""
+    done = script(
+        "fig5",
+        "-m",
+        *TINY,
+        "methods=[random,curiosity]",
+        "agent.alpha=0.5,2",
+        f"hydra.sweep.dir={tmp_path}",
+    )
+    assert done.returncode == 0, done.stderr
+    assert f"== the study: jaxcur-aggregate {tmp_path}" in done.stdout
+    summary = pd.read_csv(tmp_path / "aggregate" / "summary.csv")
+    assert sorted(summary["method"]) == ["curiosity", "curiosity", "random", "random"]
+    assert sorted(summary["agent.alpha"].unique()) == [0.5, 2.0]
+    best = summary[(summary["method"] == "curiosity") & (summary["rank"] == 1)].iloc[0]
+    alpha = float(best["agent.alpha"])
+    line = f"curiosity: best agent.alpha={alpha!r}: final distance {best['mean']:.4g}"
+    assert line in done.stdout
+    assert "runner-up agent.alpha=" in done.stdout and "(paired" in done.stdout
+    assert (tmp_path / "aggregate" / "heatmap_final_distance.png").exists()
+
+
 def test_aggregate_reads_vectorized_sweeps_and_skips_play_runs(mixed_root: Path) -> None:
     done = script("aggregate", str(mixed_root))
     assert done.returncode == 0, done.stderr
