@@ -96,7 +96,9 @@ class StudySummary(Callback):
     aggregated as `jaxcur-aggregate DIR` does, DIR the sweep directory: each comparable
     group's ranked summary is printed (the best configuration named by its parameters, with
     its interval and the paired difference to the runner-up) and written with the table and
-    heatmaps into DIR/aggregate/. Runs before `FailedJobs` (Hydra ends callbacks in reverse)."""
+    heatmaps into DIR/aggregate/. After an Optuna search, its top trials and its defaults run
+    again on fresh seeds (`jaxcur.apps.reevaluate`). Runs before `FailedJobs` (Hydra ends
+    callbacks in reverse order)."""
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         from jaxcur.apps import aggregate
@@ -105,6 +107,14 @@ class StudySummary(Callback):
         print(f"\n== the study: {aggregate.PROG} {sweep_dir}")
         if aggregate.main([str(sweep_dir)]):
             print("(no summary: see the error above)", file=sys.stderr)
+        if is_search(config):
+            from jaxcur.apps import reevaluate
+
+            print("\n== the search's best trials and its defaults on fresh seeds")
+            try:
+                reevaluate.reevaluate(sweep_dir, reevaluate.job_config(config))
+            except Exception as error:  # the search itself is done and stored: say why, go on
+                print(f"(no re-evaluation: {type(error).__name__}: {error})", file=sys.stderr)
 
 
 def is_search(config: DictConfig) -> bool:

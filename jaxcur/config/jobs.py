@@ -36,6 +36,21 @@ class ObjectiveConfig:
             fail("objective.method", self.method, "expected null or a method's name")
 
 
+@dataclasses.dataclass(frozen=True)
+class ReevalConfig:
+    """After an Optuna search (configs/search.yaml): the top trials and the defaults run again
+    on fresh seeds, so the winner's curse is measured (`jaxcur.apps.reevaluate`)."""
+
+    top_k: int = 3  # the best trials by their search objective to run again; 0: none
+    # the base seed of the fresh runs; None: the search's seed + 1 (seeds the search never saw)
+    seed: int | None = None
+
+    def __post_init__(self) -> None:
+        check_int("reeval.top_k", self.top_k, 0)
+        if self.seed is not None and (not is_int(self.seed) or self.seed < 0):
+            fail("reeval.seed", self.seed, "expected null or an integer >= 0")
+
+
 def check_cache(value: Any, key: str = "compile_cache") -> None:
     """A compile-cache setting: "auto", "off" or a directory (`jaxcur.engine.compile_cache`)."""
     if not isinstance(value, str) or not value.strip():
@@ -65,6 +80,8 @@ class Fig5Config(JobConfig):
     # machine (hydra/launcher=joblib): keep n_jobs x cores <= the machine's cores
     cores: int | None = None
     objective: ObjectiveConfig = dataclasses.field(default_factory=ObjectiveConfig)
+    # a search's re-evaluation of its top trials on fresh seeds (configs/search.yaml)
+    reeval: ReevalConfig = dataclasses.field(default_factory=ReevalConfig)
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -10,6 +10,9 @@
 # <sweep dir>/study.db (rerun the same command with the same hydra.sweep.dir to resume it and
 # add trials) and the best parameters in <sweep dir>/optimization_results.yaml. A trial that
 # fails (a bad value, a numerics stop) is recorded as failed in the study, which goes on.
+# At the end: the study's summary (jaxcur-aggregate over the sweep dir), then the winner's
+# curse measured: the top reeval.top_k trials and the defaults rerun on fresh seeds
+# (<sweep dir>/reeval/summary.csv).
 defaults:
   - fig5
   - override hydra/sweeper: optuna

@@ -31,6 +31,7 @@ def study_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     )
     assert done.returncode == 0, done.stderr
     assert "recorded as failed trials of the study; the search went on" in done.stderr
+    (root / "search.out").write_text(done.stdout)  # read by the re-evaluation's test
     return root
 
 
@@ -96,3 +97,41 @@ def test_the_area_objective_is_the_mean_of_the_seeds_areas(tmp_path: Path) -> No
     assert Objective.of(Fig5Config(methods=("random",))).method == "random"
     with pytest.raises(ConfigError, match=r"objective\.method='kl' is not allowed"):
         Fig5Config(methods=("random",), objective=ObjectiveConfig(method="kl"))
+
+
+def test_the_top_trials_and_the_defaults_run_again_on_fresh_seeds(study_dir: Path) -> None:
+    """The winner's curse measured: the 3 best trials by objective and the defaults, rerun
+    as fig5 runs on base seed 1 (the search's is 0), each against the defaults, paired."""
+    from jaxcur.io import store
+
+    study = optuna.load_study(study_name="search", storage=f"sqlite:///{study_dir / 'study.db'}")
+    complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    top = sorted(complete, key=lambda t: (t.value, t.number))[:3]
+    summary = pd.read_csv(study_dir / "reeval" / "summary.csv")
+    assert list(summary["name"]) == [*(f"trial{t.number}" for t in top), "defaults"]
+    for trial, (_, row) in zip(top, summary.iterrows(), strict=False):
+        assert row["search_mean"] == pytest.approx(trial.value, rel=1e-6)
+        assert row["agent.alpha"] == pytest.approx(trial.params["agent.alpha"])
+    defaults = summary.iloc[-1]
+    assert (defaults["agent.alpha"], defaults["agent.gamma"]) == (1.0, 0.9)
+    assert pd.isna(defaults["agent.transition_lr"]) and pd.isna(defaults["search_mean"])
+    fresh = {}
+    for name in summary["name"]:
+        manifest = store.verify(study_dir / "reeval" / name)
+        assert manifest["config"]["seed"] == 1 and manifest["config"]["seeds"] == 3
+        metrics = pd.read_parquet(study_dir / "reeval" / name / "metrics.parquet")
+        fresh[name] = metrics[metrics["step"] == 20].sort_values("seed")["distance"].to_numpy()
+    for row in summary.itertuples():
+        assert row.fresh_mean == pytest.approx(fresh[row.name].mean(), rel=1e-6)
+        assert row.fresh_lo <= row.fresh_mean <= row.fresh_hi
+        diff = (fresh[row.name] - fresh["defaults"]).mean()
+        assert row.vs_defaults == pytest.approx(diff, rel=1e-6, abs=1e-9)
+    curses = summary["fresh_mean"] - summary["search_mean"]
+    np.testing.assert_allclose(summary["curse"][:3], curses[:3], rtol=1e-9)
+    out = (study_dir / "search.out").read_text()
+    best = summary.iloc[0]
+    assert (
+        f"best trial {top[0].number}: final_distance of curiosity {best['search_mean']:.4g} ["
+        in out
+    )
+    assert "on fresh seeds (final_distance of curiosity" in out
