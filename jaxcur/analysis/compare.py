@@ -309,9 +309,89 @@ def pairs(groups: list[Group], against: str | None = None) -> list[tuple[Group, 
     return [(group, baseline) for group in groups if group is not baseline]
 
 
+def matched(a: Group, b: Group) -> tuple[np.ndarray, np.ndarray] | None:
+    """The rows of `a` and of `b` whose seeds share their true model (same key: world, dtype
+    and base seed; same seed id), in seed order; None where they share none. A 100-seed and
+    a 200-seed run of one base seed share seeds 0..99."""
+    if a.key is None or a.key != b.key:
+        return None
+    common, rows_a, rows_b = np.intersect1d(a.seeds, b.seeds, return_indices=True)
+    return (rows_a, rows_b) if len(common) else None
+
+
 def paired(a: Group, b: Group) -> bool:
-    """Whether seed i of `a` and of `b` share their true model (same key and seeds)."""
-    return a.key is not None and a.key == b.key and np.array_equal(a.seeds, b.seeds)
+    """Whether some seeds of `a` and `b` share their true model (`matched`): their
+    differences are then taken over those seeds, paired."""
+    return matched(a, b) is not None
+
+
+def pair_values(a: Group, b: Group, x: np.ndarray, y: np.ndarray) -> tuple:
+    """(x, y, paired) for a difference of `a` minus `b`: the matched seeds' rows of x and y
+    (seeds first) where they share true models, else all of both, unpaired."""
+    rows = matched(a, b)
+    if rows is None:
+        return x, y, False
+    return x[rows[0]], y[rows[1]], True
+
+
+def pairing_notes(groups: list[Group], against: str | None = None) -> list[str]:
+    """A line for each compared pair that is paired on only some of its seeds."""
+    notes = []
+    for group, baseline in pairs(groups, against):
+        rows = matched(group, baseline)
+        if rows is None or len(rows[0]) == len(group.seeds) == len(baseline.seeds):
+            continue
+        notes.append(
+            f"{group.label} − {baseline.label}: paired on their {len(rows[0])} common seeds "
+            f"({group.label} has {len(group.seeds)}, {baseline.label} {len(baseline.seeds)}); "
+            "the others are left out of the differences"
+        )
+    return notes
+
+
+def check_finite(groups: list[Group]) -> None:
+    """Refuses a group holding a value that cannot be right.
+
+    Raises:
+      ValueError: naming the group (method), its run, the seed and the step of the first
+        non-finite value.
+    """
+    for group in groups:
+        for point, values in group.finals.items():
+            bad_seeds = group.seeds[~np.isfinite(values)]
+            if group.curves is None and len(bad_seeds):
+                raise ValueError(
+                    f"{group.label}: a non-finite {point_name(point)} value in run "
+                    f"{group.runs[0]}, seed {bad_seeds[0]}: nothing was compared"
+                )
+        if group.curves is None:
+            continue
+        bad = np.argwhere(~np.isfinite(group.curves))
+        if len(bad):
+            row, column = bad[0]
+            run = group.runs[row] if len(group.runs) == len(group.seeds) else group.runs[0]
+            assert group.steps is not None  # a group with curves has their steps
+            raise ValueError(
+                f"{group.label}: a non-finite value ({group.curves[row, column]}) in run {run}, "
+                f"seed {group.seeds[row]}, step {group.steps[column]}; "
+                f"{len(bad)} value(s) of the group are not finite: nothing was compared"
+            )
+
+
+def default_threshold(groups: list[Group]) -> float:
+    """The default `--threshold`: one per placement height, H (8 at the paper's N = 8), so it
+    scales with the world (the distance starts near 7H/3).
+
+    Raises:
+      ValueError: the groups with curves have different H, naming them: give --threshold.
+    """
+    heights = {group.n_blocks for group in groups if group.curves is not None}
+    if len(heights) > 1:
+        raise ValueError(
+            f"the runs have {sorted(heights)} placement heights: steps to reach one threshold "
+            "need it given (--threshold)"
+        )
+    return float(heights.pop()) if heights else 8.0
 
 
 def point_name(point: int | str) -> str:
@@ -362,11 +442,11 @@ def statistics(
                 interval = stats.bootstrap([values], function, resamples=resamples, seed=seed)
                 add("aggregate", group.label, "", point, name, interval, len(values), False)
     for group, baseline in pairs(with_values, against):
-        is_paired = paired(group, baseline)
         for point in points:
             x, y = group.at(point), baseline.at(point)
             if x is None or y is None:
                 continue
+            x, y, is_paired = pair_values(group, baseline, x, y)
             kw: dict[str, Any] = {"paired": is_paired, "resamples": resamples, "seed": seed}
             for name in stats.STATISTICS:
                 interval = stats.difference(x, y, name, **kw)
@@ -460,10 +540,12 @@ def paired_curves(
         if not np.array_equal(group.steps, baseline.steps):
             continue
         keep = np.isin(group.steps, curve_steps(group.steps))
-        is_paired = paired(group, baseline)
+        x, y, is_paired = pair_values(
+            group, baseline, group.curves[:, keep], baseline.curves[:, keep]
+        )
         band = stats.difference(
-            group.curves[:, keep],
-            baseline.curves[:, keep],
+            x,
+            y,
             paired=is_paired,
             resamples=resamples,
             seed=seed,
@@ -496,13 +578,16 @@ def crossover(curve: pd.DataFrame) -> str:
     parts = []
     if ahead.size:
         parts.append(
-            f"{baseline} significantly ahead at {ahead.size} of the {len(steps)} steps "
-            f"evaluated, between steps {ahead[0]} and {ahead[-1]}"
+            f"{baseline} significantly ahead of {group} at {ahead.size} of the {len(steps)} "
+            f"steps evaluated, between steps {ahead[0]} and {ahead[-1]}"
         )
     if tail.any():
-        parts.append(f"{group} significantly ahead at every step evaluated from {steps[tail][0]}")
+        parts.append(
+            f"{group} significantly ahead of {baseline} at every step evaluated from "
+            f"{steps[tail][0]}"
+        )
     else:
-        parts.append(f"{group} not significantly ahead for good by the last step")
+        parts.append(f"{group} not significantly ahead of {baseline} for good by the last step")
     return "; ".join(parts)
 
 

@@ -17,7 +17,13 @@ curve), it computes with `jaxcur.analysis.stats`:
 - for every pair (or each method against `--against METHOD`), the difference (paired over
   seeds that share a true model: same world, dtype and base seed; otherwise unpaired) and
   the probability of improvement, with intervals;
-- the steps each seed takes to bring the metric to `--threshold`, median and share reached.
+- the steps each seed takes to bring the metric to `--threshold` (default H, the placement
+  heights: 8 at N = 8), median and share reached.
+
+Seeds of runs of one world, dtype and base seed share their true models: differences over
+them are paired, on the seeds the two runs have in common (a 100-seed and a 200-seed run
+share seeds 0..99; the output says so). A `--steps` past a run's end, or a non-finite value
+(named by run, method, seed and step), is an error before any output is written.
 
 It prints stats.md and writes into OUT (default results/compare/<date_time>, a run of the
 results store, kind "compare", identified by its inputs' manifests and these options):
@@ -76,8 +82,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "--steps",
         type=point,
         nargs="+",
-        default=[point(s) for s in DEFAULT_STEPS],
-        help="steps of the table (integers, or 'final'; default: 100 500 final); AUC is added",
+        default=None,
+        help="steps of the table (integers, or 'final'; default: 100 500 final, the steps past "
+        "a run's end left out); AUC is added. A step past the end of a run is an error",
     )
     parser.add_argument(
         "--metric",
@@ -88,8 +95,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--threshold",
         type=finite_float,
-        default=8.0,
-        help="steps to bring the metric to at most this (default 8)",
+        default=None,
+        help="steps to bring the metric to at most this (default: H, the runs' placement "
+        "heights, 8 at N = 8; required where the runs' H differ)",
     )
     parser.add_argument(
         "--resamples", type=positive_int, default=2000, help="bootstrap resamples (default 2000)"
@@ -148,10 +156,36 @@ def main(argv: list[str] | None = None) -> int:
         )
     if not groups:
         return fail(f"no finished run under {', '.join(map(str, args.dirs))} has seeds to compare")
+    try:
+        compare.check_finite(groups)
+        if args.threshold is None:
+            args.threshold = compare.default_threshold(groups)
+    except ValueError as error:
+        return fail(str(error))
+    # each group with per-step values, and its last step
+    ends = {
+        g.label: int(g.steps[-1]) for g in groups if g.steps is not None and g.curves is not None
+    }
+    with_curves = [g for g in groups if g.label in ends]
+    if args.steps is None:
+        args.steps = [point(s) for s in DEFAULT_STEPS]
+        for step in [s for s in args.steps if isinstance(s, int)]:
+            if short := [g for g in with_curves if step > ends[g.label]]:
+                print(f"note: step {step} is past the end of {describe(short)}: left out")
+                args.steps.remove(step)
+    else:
+        for step in [s for s in args.steps if isinstance(s, int)]:
+            if short := [g for g in with_curves if step > ends[g.label]]:
+                return fail(
+                    f"--steps {step} is past the end of {describe(short)}; "
+                    "ask for steps within every run, or 'final'"
+                )
     print(
         f"comparing {len(groups)} group(s): "
         + ", ".join(f"{g.label} ({len(g.seeds)} seeds)" for g in groups)
     )
+    for note in compare.pairing_notes([g for g in groups if g.finals], args.against):
+        print(f"note: {note}")
 
     out = args.out or Path("results/compare") / datetime.datetime.now().strftime(
         "%Y-%m-%d_%H-%M-%S"
@@ -244,6 +278,11 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     print(f"wrote {', '.join(sorted([*outputs, *figures]))} into {out}")
     return 0
+
+
+def describe(groups: list) -> str:
+    """Groups with curves named with their run and last step, for messages."""
+    return ", ".join(f"{g.label} ({g.runs[0]}: {int(g.steps[-1])} steps)" for g in groups)
 
 
 if __name__ == "__main__":

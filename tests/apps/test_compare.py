@@ -148,8 +148,8 @@ def test_crossover_names_the_overtaking_step() -> None:
         }
     )
     assert compare.crossover(curve) == (
-        "a significantly ahead at 2 of the 6 steps evaluated, between steps 1 and 2; "
-        "b significantly ahead at every step evaluated from 6"
+        "a significantly ahead of b at 2 of the 6 steps evaluated, between steps 1 and 2; "
+        "b significantly ahead of a at every step evaluated from 6"
     )
 
 
@@ -249,3 +249,67 @@ def test_the_cli_offers_the_metrics_that_have_curves() -> None:
     with pytest.raises(SystemExit):
         app.parse_args(["d", "--metric", "reward"])
     assert app.parse_args(["d", "--metric", "margin_error"]).metric == "margin_error"
+
+
+def test_runs_of_one_base_seed_are_paired_on_their_common_seeds(root: Path, tmp_path: Path) -> None:
+    """A 5-seed run beside the 3-seed run of the same base seed: seeds 0..2 are the same
+    seeds (the same true models), so their differences are paired over those three."""
+    wider = tmp_path / "five"
+    done = script("fig5", *TINY, "methods=[random,curiosity]", "seeds=5", f"hydra.run.dir={wider}")
+    assert done.returncode == 0, done.stderr
+    groups, _ = compare.read_groups([root / "fig5", wider])
+    curious = [g for g in groups if g.label.startswith("curiosity @")]
+    small = next(g for g in curious if len(g.seeds) == 3)
+    large = next(g for g in curious if len(g.seeds) == 5)
+    assert compare.paired(large, small)
+    table = compare.statistics([small, large], ["final"], threshold=3.0, resamples=200)
+    diff = table[(table["table"] == "difference") & (table["statistic"] == "mean")].iloc[0]
+    assert diff["paired"] and diff["n_seeds"] == 3
+    expected = (large.at("final")[:3] - small.at("final")).mean()
+    assert diff["value"] == pytest.approx(expected)
+    (note,) = compare.pairing_notes([small, large])
+    assert "paired on their 3 common seeds" in note and "has 5" in note
+    out = run_compare(root / "fig5", wider, "--resamples", "200", "--out", tmp_path / "out")
+    assert out.returncode == 0, out.stderr
+    assert "paired on their 3 common seeds" in out.stdout
+
+
+def test_a_step_past_the_end_is_an_error_and_writes_nothing(root: Path, tmp_path: Path) -> None:
+    done = run_compare(root / "fig5", "--steps", "10", "50", "--out", tmp_path / "x")
+    assert done.returncode == 2
+    assert "--steps 50 is past the end of random (" in done.stderr and "20 steps)" in done.stderr
+    assert not (tmp_path / "x").exists()
+    default = run_compare(root / "fig5", "--resamples", "200", "--out", tmp_path / "y")
+    assert default.returncode == 0, default.stderr
+    assert "note: step 100 is past the end of random" in default.stdout  # said, not silent
+
+
+def test_a_non_finite_value_is_an_error_naming_where_it_is(root: Path, tmp_path: Path) -> None:
+    """A finished run (its manifest intact) holding a NaN: named by method, run, seed and
+    step, and nothing written."""
+    marker = store.verify(root / "fig5")
+    bad = tmp_path / "nan"
+    metrics = metrics_of(root / "fig5")
+    at = (metrics["method"] == "curiosity") & (metrics["seed"] == 1) & (metrics["step"] == 7)
+    metrics.loc[at, "distance"] = np.nan
+    writer = store.begin(bad, store.identity("fig5", marker["config"]))
+    writer.write("metrics.parquet", lambda tmp: metrics.to_parquet(tmp))
+    writer.finish()
+    done = run_compare(bad, "--out", tmp_path / "x")
+    assert done.returncode == 2
+    assert f"curiosity: a non-finite value (nan) in run {bad}, seed 1, step 7" in done.stderr
+    assert not (tmp_path / "x").exists()
+
+
+def test_the_default_threshold_is_one_per_placement_height(root: Path, tmp_path: Path) -> None:
+    import dataclasses
+
+    groups, _ = compare.read_groups([root / "fig5"])
+    assert compare.default_threshold(groups) == 3.0  # N = 3
+    wider = dataclasses.replace(groups[0], label="eight", n_blocks=8)
+    with pytest.raises(ValueError, match=r"the runs have \[3, 8\] placement heights"):
+        compare.default_threshold([*groups, wider])
+    done = run_compare(root / "fig5", "--resamples", "200", "--out", tmp_path / "out")
+    assert done.returncode == 0, done.stderr
+    reached = pd.read_csv(tmp_path / "out" / "stats.csv")
+    assert set(reached[reached["table"] == "reached"]["point"]) == {"<= 3"}
