@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from jaxcur.analysis import frames, stats, sweep_tables
+from jaxcur.analysis.runs import flatten, spell
 from jaxcur.core import constants
 from jaxcur.io import files, store
 
@@ -52,6 +53,9 @@ class Group:
       states: [n, T] the height placed upon at each step, or None.
       n_blocks: placement heights 0..n_blocks-1.
       runs: the run directories it was read from.
+      method: its method (signal).
+      params: its run's resolved config, flattened ('agent.alpha': 1.0), a grid point's
+        values included; what its label names of it (`label_by_parameters`).
     """
 
     label: str
@@ -64,6 +68,8 @@ class Group:
     states: np.ndarray | None
     n_blocks: int
     runs: list[Path]
+    method: str = ""
+    params: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     def until(self, step: int) -> Group:
         """The group cut to its steps <= `step` ("final" and "auc" then end there too); a
@@ -171,6 +177,8 @@ def _fig5_groups(run_dir: Path, marker: dict, metric: str) -> list[Group]:
                 states=_by_seed(rows, "state", len(seeds), len(steps)),
                 n_blocks=placement_heights(config),
                 runs=[run_dir],
+                method=str(method),
+                params=flatten(config),
             )
         )
     return groups
@@ -179,7 +187,8 @@ def _fig5_groups(run_dir: Path, marker: dict, metric: str) -> list[Group]:
 def _sweep_groups(run_dir: Path, marker: dict, metric: str) -> list[Group]:
     config = marker["config"]
     groups = []
-    for label, _, rows in sweep_tables.sweep_points(run_dir):
+    base = {k: v for k, v in flatten(config).items() if not k.startswith("grid.")}
+    for label, point, rows in sweep_tables.sweep_points(run_dir):
         for method, frame in rows.groupby("method", sort=False):
             frame = frame.sort_values("seed")
             groups.append(
@@ -197,6 +206,8 @@ def _sweep_groups(run_dir: Path, marker: dict, metric: str) -> list[Group]:
                     states=None,
                     n_blocks=placement_heights(config),
                     runs=[run_dir],
+                    method=str(method),
+                    params=base | point,
                 )
             )
     return groups
@@ -250,6 +261,7 @@ def _play_groups(play: list[tuple[Path, dict]]) -> tuple[list[Group], list[str]]
                 states=states,
                 n_blocks=PLAY_HEIGHTS,
                 runs=[d for d, _ in runs],
+                method=method,
             )
         )
     return groups, notes
@@ -286,11 +298,40 @@ def read_groups(dirs: Iterable[Path], metric: str = "distance") -> tuple[list[Gr
         ) from error
     groups += play_groups
     notes += play_notes
+    label_by_parameters([g for g in groups if g.kind != "play"])
     counts = pd.Series([group.label for group in groups]).value_counts()
     for group in groups:
         if counts.get(group.label, 0) > 1 and group.kind != "play":
             group.label = f"{group.label} @ {group.runs[0]}"
     return groups, notes
+
+
+# config keys that name no difference between groups' results (how a run is run or shown)
+UNLABELLED = (*frames.UNSWEPT, "methods")
+
+
+def differing_keys(groups: list[Group]) -> list[str]:
+    """The config keys whose value (as the config spells it) is not the same in all `groups`,
+    sorted; keys that change no method's rows (`UNLABELLED`) left out."""
+    absent = object()
+    keys = sorted({key for group in groups for key in group.params})
+    found = []
+    for key in keys:
+        if key in UNLABELLED or key.split(".")[0] in UNLABELLED:
+            continue
+        values = {spell(g.params[key]) if key in g.params else absent for g in groups}
+        if len(values) > 1:
+            found.append(key)
+    return found
+
+
+def label_by_parameters(groups: list[Group]) -> None:
+    """Labels each group by its method and the parameters that differ between the groups
+    ('curiosity [agent.alpha=0.5 agent.gamma=0.9]'); the method alone where none differ."""
+    keys = differing_keys(groups)
+    for group in groups:
+        named = [f"{key}={spell(group.params.get(key))}" for key in keys]
+        group.label = f"{group.method} [{' '.join(named)}]" if named else group.method
 
 
 def pairs(groups: list[Group], against: str | None = None) -> list[tuple[Group, Group]]:
@@ -303,10 +344,27 @@ def pairs(groups: list[Group], against: str | None = None) -> list[tuple[Group, 
     if against is None:
         return [(second, first) for first, second in itertools.combinations(groups, 2)]
     labels = [group.label for group in groups]
-    if against not in labels:
-        raise ValueError(f"--against {against!r} is not allowed: expected one of {labels}")
-    baseline = groups[labels.index(against)]
-    return [(group, baseline) for group in groups if group is not baseline]
+    if against in labels:
+        baseline = groups[labels.index(against)]
+        return [(group, baseline) for group in groups if group is not baseline]
+    methods = {group.method for group in groups}
+    if against not in methods:
+        raise ValueError(
+            f"--against {against!r} is not allowed: expected one of {labels} or a method, "
+            f"one of {sorted(methods)}"
+        )
+    # a method: each group against that method's group of the same parameters (grid point)
+    keys = [k for k in differing_keys(groups) if k != "method"]
+
+    def point(group: Group) -> str:
+        return json.dumps({k: spell(group.params.get(k)) for k in keys}, sort_keys=True)
+
+    baselines = {point(g): g for g in groups if g.method == against}
+    return [
+        (group, baselines[point(group)])
+        for group in groups
+        if group.method != against and point(group) in baselines
+    ]
 
 
 def matched(a: Group, b: Group) -> tuple[np.ndarray, np.ndarray] | None:
@@ -531,7 +589,8 @@ def paired_curves(
     paired, step, mean, lo, hi."""
     frames = []
     with_curves = [g for g in groups if g.curves is not None]
-    if against is not None and against not in [g.label for g in with_curves]:
+    names = {g.label for g in with_curves} | {g.method for g in with_curves}
+    if against is not None and against not in names:
         return pd.DataFrame()
     for group, baseline in pairs(with_curves, against):
         # groups with curves have their steps
@@ -621,6 +680,84 @@ def _cell(row: pd.Series | None, digits: int = 3) -> str:
     if row is None:
         return "—"
     return f"{row['value']:.{digits}f} [{row['lo']:.{digits}f}, {row['hi']:.{digits}f}]"
+
+
+RANKED_AFTER = 6  # beyond this many groups, and with no --against, a comparison ranks them
+
+
+def best_group(groups: list[Group]) -> Group:
+    """The group with the lowest mean final value (the first of equals)."""
+    finals = [g for g in groups if "final" in g.finals]
+    if not finals:
+        raise ValueError("no group has a final value to rank by")
+    return min(finals, key=lambda g: float(np.mean(g.finals["final"])))
+
+
+def ranking(table: pd.DataFrame, best: str) -> pd.DataFrame:
+    """Every group ranked by its mean final value (`statistics` rows), with its interval, its
+    difference to the best group (`best`; it must be the baseline of every difference) and
+    P(lower than the best), each with its interval.
+
+    Returns:
+      Columns rank, group, n_seeds, mean, lo, hi, vs_best, vs_best_lo, vs_best_hi,
+      p_lower, p_lower_lo, p_lower_hi, paired; the best first (its differences 0, NaN P).
+    """
+    at = table[table["point"] == "final"]
+    means = at[(at["table"] == "aggregate") & (at["statistic"] == "mean")]
+    diffs = at[(at["table"] == "difference") & (at["statistic"] == "mean")]
+    diffs = diffs[diffs["baseline"] == best].set_index("group")
+    better = at[(at["table"] == "improvement") & (at["baseline"] == best)].set_index("group")
+    rows = []
+    for row in means.itertuples():
+        entry: dict[str, Any] = {
+            "group": row.group,
+            "n_seeds": row.n_seeds,
+            "mean": row.value,
+            "lo": row.lo,
+            "hi": row.hi,
+        }
+        if row.group == best:
+            entry |= {"vs_best": 0.0, "vs_best_lo": 0.0, "vs_best_hi": 0.0, "paired": None}
+            entry |= {"p_lower": np.nan, "p_lower_lo": np.nan, "p_lower_hi": np.nan}
+        else:
+            diff, p_lower = diffs.loc[row.group], better.loc[row.group]
+            entry |= {
+                "vs_best": diff["value"],
+                "vs_best_lo": diff["lo"],
+                "vs_best_hi": diff["hi"],
+                "paired": bool(diff["paired"]),
+                "p_lower": p_lower["value"],
+                "p_lower_lo": p_lower["lo"],
+                "p_lower_hi": p_lower["hi"],
+            }
+        rows.append(entry)
+    columns = ["group", "n_seeds", "mean", "lo", "hi", "vs_best", "vs_best_lo", "vs_best_hi"]
+    frame = pd.DataFrame(rows, columns=[*columns, "p_lower", "p_lower_lo", "p_lower_hi", "paired"])
+    order = np.lexsort((frame["group"] != best, frame["mean"].to_numpy()))
+    frame = frame.iloc[order].reset_index(drop=True)
+    frame.insert(0, "rank", np.arange(1, len(frame) + 1))
+    return frame
+
+
+def ranked_markdown(frame: pd.DataFrame, metric: str) -> str:
+    """The ranking (`ranking`) as a table for stats.md."""
+    best = frame.iloc[0]["group"]
+    lines = [
+        f"### {metric} at the final step: every group ranked, each against the best ({best})",
+        "",
+        "| rank | group | seeds | mean [95% CI] | − best [95% CI] | P(lower than best) | paired |",
+        "|---:|---|---:|---:|---:|---:|---|",
+    ]
+    for row in frame.itertuples():
+        first = row.rank == 1
+        vs = "" if first else f"{row.vs_best:+.3g} [{row.vs_best_lo:+.3g}, {row.vs_best_hi:+.3g}]"
+        p = "" if first else f"{row.p_lower:.2f} [{row.p_lower_lo:.2f}, {row.p_lower_hi:.2f}]"
+        paired_text = "" if first else ("yes" if row.paired else "no")
+        lines.append(
+            f"| {row.rank} | {row.group} | {row.n_seeds} | {row.mean:.3g} "
+            f"[{row.lo:.3g}, {row.hi:.3g}] | {vs} | {p} | {paired_text} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def markdown(table: pd.DataFrame, metric: str, threshold: float) -> str:

@@ -502,6 +502,45 @@ def compare_curves(bands: pd.DataFrame, metric: str) -> Figure:
     return fig
 
 
+def ranked_intervals(frame: pd.DataFrame, metric: str) -> Figure:
+    """Every group's mean final value with its 95% interval, best at the top, and beside it
+    its difference to the best with its interval (rows of `compare.ranking`); one row of text
+    a group, so it reads at 30 groups and more."""
+    n = len(frame)
+    fig, (left, right) = plt.subplots(
+        1, 2, figsize=(12, 1.2 + 0.28 * n), sharey=True, constrained_layout=True
+    )
+    y = np.arange(n)[::-1]
+    left.errorbar(
+        frame["mean"],
+        y,
+        xerr=[frame["mean"] - frame["lo"], frame["hi"] - frame["mean"]],
+        fmt="o",
+        ms=3,
+        color="tab:blue",
+        capsize=2,
+    )
+    left.set_yticks(y, [f"{r} {g}" for r, g in zip(frame["rank"], frame["group"], strict=True)])
+    left.tick_params(axis="y", labelsize="small")
+    left.set_xlabel(f"final {metric}: mean, 95% bootstrap CI")
+    left.set_title(f"{n} groups ranked by final {metric}")
+    right.errorbar(
+        frame["vs_best"],
+        y,
+        xerr=[frame["vs_best"] - frame["vs_best_lo"], frame["vs_best_hi"] - frame["vs_best"]],
+        fmt="o",
+        ms=3,
+        color="tab:red",
+        capsize=2,
+    )
+    right.axvline(0.0, color="black", linewidth=0.8)
+    right.set_xlabel("this − best, 95% CI (> 0: behind the best)")
+    right.set_title("difference to the best, rank 1 (paired where seeds are shared)")
+    for ax in (left, right):
+        ax.grid(alpha=0.3, axis="x")
+    return fig
+
+
 def paired_differences(curves: pd.DataFrame, metric: str) -> Figure:
     """One panel a pair: `group - baseline` per step with its 95% bootstrap band (rows of
     `compare.paired_curves`); where the band leaves zero, one overtakes the other."""

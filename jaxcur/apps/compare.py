@@ -31,8 +31,17 @@ stats.csv (every statistic), stats.md (the tables, to paste into a paper), curve
 curves with bootstrap bands), paired.png (each pair's difference over steps with its band:
 where it crosses zero, one overtakes the other), profiles.png (performance profiles at each
 point), stages.png and stages.csv (the share of seeds placing at each height per step, the
-paper's Fig. 6 as a population) and paired.csv, curves.csv. Exits 2 on bad options, a
-missing DIR, nothing to compare, or an output directory that holds another run.
+paper's Fig. 6 as a population) and paired.csv, curves.csv. Beyond 6 groups (a study) and
+without --against, every group is compared with the best by mean final value instead of in
+every pair: stats.md opens with the ranked table (each group's interval, its difference to
+the best and P(lower than the best), with intervals), ranked.csv and ranked.png (the ranked
+intervals, readable at 30 groups and more), and the curves and paired differences show the 6
+best. Groups are named by method and the parameters that differ between them
+('curiosity [agent.alpha=0.5]'); `--against METHOD` compares each group with that method's
+group of the same parameters (each grid point's curiosity with its own optimistic).
+
+Exits 2 on bad options, a missing DIR, nothing to compare, or an output directory that holds
+another run.
 """
 
 from __future__ import annotations
@@ -112,7 +121,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--against",
         metavar="METHOD",
-        help="compare each method with this one only (default: every pair)",
+        help="compare each group with this one only, or with this method's group of the same "
+        "parameters (each grid point against its own baseline); default: every pair",
     )
     parser.add_argument(
         "--until",
@@ -149,10 +159,12 @@ def main(argv: list[str] | None = None) -> int:
             return fail(str(error))
     for note in notes:
         print(f"note: {note}")
-    if args.against is not None and args.against not in [g.label for g in groups]:
+    allowed = [g.label for g in groups] + sorted({g.method for g in groups} - {""})
+    if args.against is not None and args.against not in allowed:
         return fail(
-            f"--against {args.against!r} is not allowed: "
-            f"expected one of {[g.label for g in groups]}"
+            f"--against {args.against!r} is not allowed: expected a group, one of "
+            f"{[g.label for g in groups]}, or a method (each group against that method's group "
+            f"of the same parameters), one of {sorted({g.method for g in groups})}"
         )
     if not groups:
         return fail(f"no finished run under {', '.join(map(str, args.dirs))} has seeds to compare")
@@ -184,7 +196,23 @@ def main(argv: list[str] | None = None) -> int:
         f"comparing {len(groups)} group(s): "
         + ", ".join(f"{g.label} ({len(g.seeds)} seeds)" for g in groups)
     )
-    for note in compare.pairing_notes([g for g in groups if g.finals], args.against):
+    against, shown = args.against, groups
+    ranked_groups = [g for g in groups if "final" in g.finals]
+    ranked = against is None and len(ranked_groups) > compare.RANKED_AFTER
+    if ranked:
+        order = sorted(ranked_groups, key=lambda g: float(np.mean(g.finals["final"])))
+        against = order[0].label
+        n = len(ranked_groups)
+        print(
+            f"note: {n} groups: each is compared with the best by mean final {args.metric}, "
+            f"{against}, not in all {n * (n - 1) // 2} pairs (the ranking: stats.md, "
+            f"ranked.csv, ranked.png; curves and paired differences of the "
+            f"{compare.RANKED_AFTER} best); --against chooses another baseline"
+        )
+        shown = order[: compare.RANKED_AFTER]
+        if "final" not in args.steps:
+            args.steps.append("final")
+    for note in compare.pairing_notes([g for g in groups if g.finals], against):
         print(f"note: {note}")
 
     out = args.out or Path("results/compare") / datetime.datetime.now().strftime(
@@ -218,10 +246,13 @@ def main(argv: list[str] | None = None) -> int:
     points = [
         p for p in points if not (isinstance(p, int) and p in final_steps and "final" in points)
     ]
-    table = compare.statistics(groups, points, args.threshold, against=args.against, **kw)
-    curves = [g for g in groups if g.curves is not None]
-    paired = compare.paired_curves(groups, against=args.against, **kw)
+    table = compare.statistics(groups, points, args.threshold, against=against, **kw)
+    curves = [g for g in shown if g.curves is not None]
+    paired = compare.paired_curves(shown, against=against, **kw)
     text = compare.markdown(table, args.metric, args.threshold)
+    ranks = compare.ranking(table, against) if ranked else None
+    if ranks is not None:
+        text = compare.ranked_markdown(ranks, args.metric) + "\n" + text
     if not paired.empty:
         lines = [
             compare.crossover(rows) for _, rows in paired.groupby(["group", "baseline"], sort=False)
@@ -235,6 +266,9 @@ def main(argv: list[str] | None = None) -> int:
         "stats.md": lambda tmp: tmp.write_text(text),
     }
     figures = {}
+    if ranks is not None:
+        outputs["ranked.csv"] = lambda tmp: ranks.to_csv(tmp, index=False)
+        figures["ranked.png"] = plots.ranked_intervals(ranks, args.metric)
     if curves:
         bands = pd.concat([compare.curve_bands(g, **kw) for g in curves], ignore_index=True)
         outputs["curves.csv"] = lambda tmp: bands.to_csv(tmp, index=False)

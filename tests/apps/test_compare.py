@@ -63,15 +63,22 @@ def test_read_groups_reads_every_kind_and_skips_the_rest(root: Path) -> None:
     groups, notes = compare.read_groups([root])
     by_kind = {kind: [g for g in groups if g.kind == kind] for kind in compare.KINDS}
     by_kind["fig5"].sort(key=lambda g: str(g.runs[0]))  # runs come in natural order
+    # each group named by its method and the parameters that differ between the groups
+    fig5 = "agent.alpha=1.0 seed={} seeds=3 world.n_blocks=3"
     assert [g.label for g in by_kind["fig5"]] == [
-        f"random @ {root / 'fig5'}",
-        f"curiosity @ {root / 'fig5'}",
-        f"random @ {root / 'fig5_seed1'}",
-        f"curiosity @ {root / 'fig5_seed1'}",
+        f"random [{fig5.format(0)}]",
+        f"curiosity [{fig5.format(0)}]",
+        f"random [{fig5.format(1)}]",
+        f"curiosity [{fig5.format(1)}]",
     ]
     assert [g.label for g in by_kind["sweep"]] == [
-        "curiosity [alpha=0.3,gamma=0.9,transition_lr=null]",
-        "curiosity [alpha=1.0,gamma=0.9,transition_lr=null]",
+        "curiosity [agent.alpha=0.3 seed=0 seeds=4 world.n_blocks=8]",
+        "curiosity [agent.alpha=1.0 seed=0 seeds=4 world.n_blocks=8]",
+    ]
+    alone, _ = compare.read_groups([root / "sweep"])  # of the sweep alone, only alpha differs
+    assert [g.label for g in alone] == [
+        "curiosity [agent.alpha=0.3]",
+        "curiosity [agent.alpha=1.0]",
     ]
     (robot,) = by_kind["play"]
     assert robot.label == "robot curiosity" and robot.seeds.tolist() == [1, 2]
@@ -258,9 +265,9 @@ def test_runs_of_one_base_seed_are_paired_on_their_common_seeds(root: Path, tmp_
     done = script("fig5", *TINY, "methods=[random,curiosity]", "seeds=5", f"hydra.run.dir={wider}")
     assert done.returncode == 0, done.stderr
     groups, _ = compare.read_groups([root / "fig5", wider])
-    curious = [g for g in groups if g.label.startswith("curiosity @")]
-    small = next(g for g in curious if len(g.seeds) == 3)
-    large = next(g for g in curious if len(g.seeds) == 5)
+    labels = [g.label for g in groups]
+    assert labels == [f"{m} [seeds={n}]" for n in (3, 5) for m in ("random", "curiosity")]
+    small, large = groups[1], groups[3]
     assert compare.paired(large, small)
     table = compare.statistics([small, large], ["final"], threshold=3.0, resamples=200)
     diff = table[(table["table"] == "difference") & (table["statistic"] == "mean")].iloc[0]

@@ -75,3 +75,67 @@ def test_the_summary_ranks_every_point_and_names_the_best(sweep_run) -> None:
         alpha, gamma = float(best["alpha"]), float(best["gamma"])
         name = f"alpha={alpha!r} gamma={gamma!r} transition_lr={spelled}"
         assert f"{method}: best {name}: final distance" in done.stdout + done.stderr
+
+
+def test_compare_against_a_method_matches_each_grid_point(sweep_run, tmp_path: Path) -> None:
+    """`--against random` compares each grid point's curiosity with random at that point,
+    not with one random group picked among four."""
+    from jaxcur.analysis import compare
+
+    run_dir, _ = sweep_run
+    groups, _ = compare.read_groups([run_dir])
+    assert len(groups) == 8
+    pairs = compare.pairs(groups, "random")
+    assert len(pairs) == 4
+    for group, baseline in pairs:
+        assert (group.method, baseline.method) == ("curiosity", "random")
+        assert group.label.removeprefix("curiosity") == baseline.label.removeprefix("random")
+        assert group.params == baseline.params
+    done = entry.run(
+        "compare",
+        run_dir,
+        "--against",
+        "random",
+        "--resamples",
+        "200",
+        "--out",
+        tmp_path / "c",
+        cwd=ROOT,
+    )
+    assert done.returncode == 0, done.stderr
+    table = pd.read_csv(tmp_path / "c" / "stats.csv")
+    differences = table[(table["table"] == "difference") & (table["statistic"] == "mean")]
+    assert len(differences[differences["point"] == "final"]) == 4
+    for row in differences.itertuples():
+        assert row.group.removeprefix("curiosity") == row.baseline.removeprefix("random")
+
+
+def test_compare_ranks_a_study_against_its_best(sweep_run, tmp_path: Path) -> None:
+    """8 groups (4 grid points x 2 methods): ranked against the best, not 28 pairs."""
+    run_dir, _ = sweep_run
+    table = pd.read_parquet(run_dir / "sweep.parquet").astype({"final_distance": float})
+    out = tmp_path / "c"
+    done = entry.run("compare", run_dir, "--resamples", "200", "--out", out, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    assert "note: 8 groups: each is compared with the best by mean final distance" in done.stdout
+    ranked = pd.read_csv(out / "ranked.csv")
+    assert list(ranked["rank"]) == list(range(1, 9))
+    assert ranked["mean"].is_monotonic_increasing
+    # the same ranking as the table's own means per method and point
+    keys = ["method", "alpha", "gamma", "transition_lr"]
+    means = table.fillna({"transition_lr": -1}).groupby(keys)["final_distance"].mean()
+    np.testing.assert_allclose(ranked["mean"], np.sort(means.to_numpy()), rtol=1e-9)
+    best = ranked.iloc[0]
+    assert best["vs_best"] == 0 and pd.isna(best["p_lower"])
+    assert ranked["paired"].iloc[1:].all()  # every grid point runs the same seeds
+    assert (ranked["vs_best_lo"] <= ranked["vs_best"]).all()
+    assert (ranked["vs_best"].iloc[1:] >= 0).all()  # behind the best, by its mean
+    stats_table = pd.read_csv(out / "stats.csv")
+    differences = stats_table[stats_table["table"] == "difference"]
+    assert set(differences["baseline"]) == {best["group"]}  # 7 pairs, each with the best
+    assert len(set(differences["group"])) == 7
+    text = (out / "stats.md").read_text()
+    title = "### distance at the final step: every group ranked, each against the best"
+    assert text.startswith(f"{title} ({best['group']})")
+    assert (out / "ranked.png").stat().st_size > 0
+    assert "ranked.png" in store.verify(out)["files"]
