@@ -277,7 +277,8 @@ def summary(
     """Per method, every configuration (a combination of the swept `keys`' values; none: a
     run) ranked by the mean of `value` over seeds (lowest first), with its 95% bootstrap
     interval, and the difference to the best (this − best, paired where both have the same
-    seeds, and so the same true models, unpaired otherwise) with its interval.
+    seeds, and so the same true models, unpaired otherwise) with its interval. A seed that
+    two runs of one configuration both ran counts once.
 
     Returns:
       Columns method, rank, *keys (or run), n_seeds, mean, lo, hi, vs_best, vs_best_lo,
@@ -291,7 +292,9 @@ def summary(
         part = table[table["method"].astype(str) == method]
         configs = []
         for _, frame in part.groupby([part[k].map(spell) for k in by], sort=False):
-            frame = frame.sort_values("seed", kind="stable")
+            # a seed counts once: two runs of one configuration (a fig5 job and a grid point
+            # of the same values, or one run twice) run the same seed identically
+            frame = frame.sort_values("seed", kind="stable").drop_duplicates("seed")
             values = frame[value].to_numpy(np.float64)
             interval = stats.bootstrap([values], stats.mean, **kw)
             configs.append((float(interval.point), frame, interval))

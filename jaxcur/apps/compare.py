@@ -35,8 +35,8 @@ paper's Fig. 6 as a population) and paired.csv, curves.csv. Beyond 6 groups (a s
 without --against, every group is compared with the best by mean final value instead of in
 every pair: stats.md opens with the ranked table (each group's interval, its difference to
 the best and P(lower than the best), with intervals), ranked.csv and ranked.png (the ranked
-intervals, readable at 30 groups and more), and the curves and paired differences show the 6
-best. Groups are named by method and the parameters that differ between them
+intervals, readable at 30 groups and more), and the curves, paired differences, profiles and
+stages show the 6 best. Groups are named by method and the parameters that differ between them
 ('curiosity [agent.alpha=0.5]'); `--against METHOD` compares each group with that method's
 group of the same parameters (each grid point's curiosity with its own optimistic).
 
@@ -209,7 +209,8 @@ def main(argv: list[str] | None = None) -> int:
             f"ranked.csv, ranked.png; curves and paired differences of the "
             f"{compare.RANKED_AFTER} best); --against chooses another baseline"
         )
-        shown = order[: compare.RANKED_AFTER]
+        # the best, and every group that has no final value to rank by (robot play runs)
+        shown = order[: compare.RANKED_AFTER] + [g for g in groups if "final" not in g.finals]
         if "final" not in args.steps:
             args.steps.append("final")
     for note in compare.pairing_notes([g for g in groups if g.finals], against):
@@ -276,7 +277,7 @@ def main(argv: list[str] | None = None) -> int:
     if not paired.empty:
         outputs["paired.csv"] = lambda tmp: paired.to_csv(tmp, index=False)
         figures["paired.png"] = plots.paired_differences(paired, args.metric)
-    with_values = [g for g in groups if g.finals]
+    with_values = [g for g in shown if g.finals]
     if with_values:
         profile_values = {}
         for p in points:
@@ -292,7 +293,7 @@ def main(argv: list[str] | None = None) -> int:
                 for g, v in present
             }
         figures["profiles.png"] = plots.profiles(profile_values, args.metric)
-    staged = [g for g in groups if g.states is not None]
+    staged = [g for g in shown if g.states is not None]
     if staged:
         stage_frames = []
         for g in staged:

@@ -472,3 +472,24 @@ def test_runs_that_measure_different_things_are_never_pooled(sweep: Path) -> Non
         assert len(summary) == len(METHODS) * 2  # two configurations a method, in this group
         assert (out / "heatmap_final_distance.png").is_file()
     assert not (sweep / "aggregate" / "sweep.parquet").exists()  # no pooled table
+
+
+def test_the_summary_counts_a_seed_of_one_configuration_once() -> None:
+    """A fig5 job and a grid point of the same values ran the same seeds identically: their
+    rows are one configuration's seeds once, not twice (an interval twice too narrow)."""
+    rows = pd.DataFrame(
+        {
+            "run": ["job/0"] * 3 + ["sweep/alpha=0.5"] * 3 + ["job/1"] * 3,
+            "agent.alpha": [0.5] * 6 + [2.0] * 3,
+            "method": "curiosity",
+            "seed": [0, 1, 2] * 3,
+            "final_distance": [4.0, 5.0, 9.0] * 2 + [6.0, 7.0, 8.0],
+        }
+    )
+    summary = sweep_tables.summary(rows, ["agent.alpha"], resamples=500)
+    assert list(summary["n_seeds"]) == [3, 3]
+    first = summary.iloc[0]
+    assert first["agent.alpha"] == 0.5 and first["mean"] == pytest.approx(6.0)
+    alone = stats.bootstrap([np.array([4.0, 5.0, 9.0])], stats.mean, resamples=500)
+    assert (first["lo"], first["hi"]) == pytest.approx((float(alone.lo), float(alone.hi)))
+    assert bool(summary.iloc[1]["paired"])
