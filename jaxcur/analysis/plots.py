@@ -511,28 +511,18 @@ def ranked_intervals(frame: pd.DataFrame, metric: str) -> Figure:
         1, 2, figsize=(12, 1.2 + 0.28 * n), sharey=True, constrained_layout=True
     )
     y = np.arange(n)[::-1]
-    left.errorbar(
-        frame["mean"],
-        y,
-        xerr=[frame["mean"] - frame["lo"], frame["hi"] - frame["mean"]],
-        fmt="o",
-        ms=3,
-        color="tab:blue",
-        capsize=2,
+    drawn = (
+        (left, "mean", "lo", "hi", "tab:blue"),
+        (right, "vs_best", "vs_best_lo", "vs_best_hi", "tab:red"),
     )
+    for ax, column, low, high, color in drawn:
+        point = frame[column]
+        error = [point - frame[low], frame[high] - point]
+        ax.errorbar(point, y, xerr=error, fmt="o", ms=3, color=color, capsize=2)
     left.set_yticks(y, [f"{r} {g}" for r, g in zip(frame["rank"], frame["group"], strict=True)])
     left.tick_params(axis="y", labelsize="small")
     left.set_xlabel(f"final {metric}: mean, 95% bootstrap CI")
     left.set_title(f"{n} groups ranked by final {metric}")
-    right.errorbar(
-        frame["vs_best"],
-        y,
-        xerr=[frame["vs_best"] - frame["vs_best_lo"], frame["vs_best_hi"] - frame["vs_best"]],
-        fmt="o",
-        ms=3,
-        color="tab:red",
-        capsize=2,
-    )
     right.axvline(0.0, color="black", linewidth=0.8)
     right.set_xlabel("this − best, 95% CI (> 0: behind the best)")
     right.set_title("difference to the best, rank 1 (paired where seeds are shared)")

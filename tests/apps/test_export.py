@@ -15,7 +15,7 @@ import pandas as pd
 import pytest
 
 from tests import entry
-from tests.apps.test_trust import GRID_A, SWEEP, TINY, script
+from tests.apps.test_trust import GRID_A, SWEEP, alpha_multirun, script
 
 ROOT = Path(__file__).resolve().parents[2]
 pytest.importorskip("tensorboard", reason="the dev extra installs TensorBoard (jaxcur[track])")
@@ -25,15 +25,7 @@ pytest.importorskip("tensorboard", reason="the dev extra installs TensorBoard (j
 def study(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A fig5 multirun over alpha (2 runs x 2 methods) and a vectorized sweep (2 points)."""
     root = tmp_path_factory.mktemp("study")
-    multirun = script(
-        "fig5",
-        "-m",
-        *TINY,
-        "methods=[random,curiosity]",
-        "agent.alpha=0.5,2",
-        f"hydra.sweep.dir={root / 'multi'}",
-        "hydra/callbacks=failed_jobs",
-    )
+    multirun = alpha_multirun(root / "multi", "hydra/callbacks=failed_jobs")
     assert multirun.returncode == 0, multirun.stderr
     sweep = script("sweep", *GRID_A, *SWEEP, f"hydra.run.dir={root / 'vector'}")
     assert sweep.returncode == 0, sweep.stderr

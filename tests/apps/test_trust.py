@@ -75,6 +75,19 @@ def process(name: str, *args: str) -> subprocess.Popen:
     )
 
 
+def alpha_multirun(sweep_dir: Path, *extra: str) -> entry.Done:
+    """A tiny fig5 multirun over agent.alpha=0.5,2, random and curiosity, into `sweep_dir`."""
+    return script(
+        "fig5",
+        "-m",
+        *TINY,
+        "methods=[random,curiosity]",
+        "agent.alpha=0.5,2",
+        f"hydra.sweep.dir={sweep_dir}",
+        *extra,
+    )
+
+
 @pytest.fixture(scope="module")
 def sweep_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A finished vectorized sweep of GRID_A (run once; the tests read copies of it)."""
@@ -134,14 +147,7 @@ def test_a_multirun_survives_a_bad_point_and_lists_it(tmp_path: Path) -> None:
 def mixed_root(tmp_path_factory: pytest.TempPathFactory, sweep_run: Path) -> Path:
     """A root holding a fig5 multirun, a vectorized sweep and a (finished) play run."""
     root = tmp_path_factory.mktemp("mixed")
-    multirun = script(
-        "fig5",
-        "-m",
-        *TINY,
-        "methods=[random,curiosity]",
-        "agent.alpha=0.5,2",
-        f"hydra.sweep.dir={root / 'multi'}",
-    )
+    multirun = alpha_multirun(root / "multi")
     assert multirun.returncode == 0, multirun.stderr
     shutil.copytree(sweep_run, root / "vector")
     writer = store.begin(root / "play", store.identity("play", {"interactions": 1}))
@@ -153,14 +159,7 @@ def mixed_root(tmp_path_factory: pytest.TempPathFactory, sweep_run: Path) -> Pat
 def test_a_multirun_ends_with_the_studys_summary(tmp_path: Path) -> None:
     """The summary aggregate prints and writes, at the end of the multirun itself: the best
     configuration named by its parameters, its interval, the runner-up's difference."""
-    done = script(
-        "fig5",
-        "-m",
-        *TINY,
-        "methods=[random,curiosity]",
-        "agent.alpha=0.5,2",
-        f"hydra.sweep.dir={tmp_path}",
-    )
+    done = alpha_multirun(tmp_path)
     assert done.returncode == 0, done.stderr
     assert f"== the study: jaxcur-aggregate {tmp_path}" in done.stdout
     summary = pd.read_csv(tmp_path / "aggregate" / "summary.csv")
