@@ -487,10 +487,17 @@ def _grid(n: int, width: float = 4.6, height: float = 3.6) -> tuple[Figure, list
 
 
 def compare_curves(bands: pd.DataFrame, metric: str) -> Figure:
-    """Mean curve per group with its 95% bootstrap band (rows of `compare.curve_bands`)."""
+    """Mean curve per group with its 95% bootstrap band (rows of `compare.curve_bands`); a
+    group in its method's colour where it is the method's only group, else in its own."""
     fig, ax = plt.subplots(figsize=(8, 4.6), constrained_layout=True)
-    for index, (group, rows) in enumerate(bands.groupby("group", sort=False)):
+    groups = list(bands.groupby("group", sort=False))
+    methods = [str(group).split(" ")[0] for group, _ in groups]
+    # a method's own colour only where it names one group; else a colour a group
+    palette = plt.get_cmap("tab10" if len(groups) <= 10 else "tab20")
+    for index, (group, rows) in enumerate(groups):
         style = _style(str(group), index)
+        if methods.count(methods[index]) > 1:
+            style["color"] = palette(index % palette.N)
         ax.plot(rows["step"], rows["mean"], **style)
         ax.fill_between(rows["step"], rows["lo"], rows["hi"], color=style["color"], alpha=0.2, lw=0)
     ax.set_xscale("log")

@@ -320,3 +320,28 @@ def test_the_default_threshold_is_one_per_placement_height(root: Path, tmp_path:
     assert done.returncode == 0, done.stderr
     reached = pd.read_csv(tmp_path / "out" / "stats.csv")
     assert set(reached[reached["table"] == "reached"]["point"]) == {"<= 3"}
+
+
+def test_curves_of_several_groups_of_one_method_differ_in_colour(root: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    from jaxcur.analysis import plots
+
+    groups, _ = compare.read_groups([root / "fig5", root / "fig5_seed1"])
+    bands = pd.concat([compare.curve_bands(g, resamples=100, seed=0) for g in groups])
+    figure = plots.compare_curves(bands, "distance")
+    try:
+        lines = figure.axes[0].get_lines()
+        assert [line.get_label() for line in lines] == [g.label for g in groups]
+        assert len({line.get_color() for line in lines}) == 4  # two groups of each method
+    finally:
+        plt.close(figure)
+    alone, _ = compare.read_groups([root / "fig5"])  # one group a method: the method's colour
+    figure = plots.compare_curves(
+        pd.concat([compare.curve_bands(g, resamples=100, seed=0) for g in alone]), "distance"
+    )
+    try:
+        colours = [line.get_color() for line in figure.axes[0].get_lines()]
+        assert colours == [plots.METHOD_STYLE[g.method]["color"] for g in alone]
+    finally:
+        plt.close(figure)
