@@ -306,6 +306,94 @@ def read_groups(dirs: Iterable[Path], metric: str = "distance") -> tuple[list[Gr
     return groups, notes
 
 
+SHAPING = ("world.n_blocks", "world.max_height", "steps", "dtype")  # never pooled over
+
+
+def regroup(groups: list[Group], by: list[str]) -> tuple[list[Group], list[str]]:
+    """Groups formed by method and the values of the config keys `by` (`--by`): the fig5 and
+    sweep groups that agree on them are pooled, their seeds together (replicate runs of other
+    base seeds, say); play groups are kept as they are. Returns the groups, labelled
+    'method [key=value ...]', and notes on what was pooled.
+
+    Raises:
+      ValueError: a key no group has; pooled groups that differ in what shapes the metric
+        (world, steps, dtype) or in their steps; or that share seeds (the same base seed and
+        seed ids: a seed would count twice), naming them.
+    """
+    known = {key for group in groups for key in group.params}
+    if missing := [key for key in by if key not in known and key != "method"]:
+        raise ValueError(f"--by {missing} is not allowed: expected config keys, of {sorted(known)}")
+    keys = [key for key in by if key != "method"]
+    buckets: dict[tuple, list[Group]] = {}
+    for group in groups:
+        if group.kind != "play":
+            values = tuple(spell(group.params.get(key)) for key in keys)
+            buckets.setdefault((group.method, values), []).append(group)
+    pooled, notes = [], []
+    for (method, values), members in buckets.items():
+        named = " ".join(f"{k}={v}" for k, v in zip(keys, values, strict=True))
+        label = f"{method} [{named}]" if keys else method
+        check_poolable(label, members)
+        pooled.append(pool(label, members))
+        if len(members) > 1:
+            runs = [str(run) for member in members for run in member.runs]
+            n_seeds = sum(len(member.seeds) for member in members)
+            notes.append(f"{label}: {len(members)} groups pooled, {n_seeds} seeds, of {runs}")
+    return pooled + [g for g in groups if g.kind == "play"], notes
+
+
+def check_poolable(label: str, members: list[Group]) -> None:
+    """Raises ValueError where `members` cannot be one group (see `regroup`)."""
+    for key in SHAPING:
+        seen = {spell(member.params.get(key)) for member in members}
+        if len(seen) > 1:
+            raise ValueError(f"{label} would pool runs of {key} = {sorted(seen)}: add it to --by")
+    steps = [member.steps for member in members if member.steps is not None]
+    if any(not np.array_equal(other, steps[0]) for other in steps[1:]):
+        raise ValueError(f"{label} would pool runs of different steps")
+    taken: dict[str, set[int]] = {}
+    for member in members:
+        if member.key is None:
+            continue
+        seeds = set(member.seeds.tolist())
+        if taken.setdefault(member.key, set()) & seeds:
+            runs = [str(run) for m in members for run in m.runs]
+            raise ValueError(
+                f"{label} would pool runs that share seeds (one base seed and world: {runs}): "
+                "a seed would count twice"
+            )
+        taken[member.key] |= seeds
+
+
+def pool(label: str, members: list[Group]) -> Group:
+    """One group of `members`' seeds (checked by `check_poolable`), labelled `label`."""
+    first = members[0]
+    if len(members) == 1:
+        return dataclasses.replace(first, label=label)
+
+    def stacked(name: str) -> np.ndarray | None:
+        parts = [getattr(member, name) for member in members]
+        return None if parts[0] is None else np.concatenate(parts)
+
+    same = {
+        key: value
+        for key, value in first.params.items()
+        if all(spell(m.params.get(key)) == spell(value) for m in members)
+    }
+    pairing = {member.key for member in members}
+    return dataclasses.replace(
+        first,
+        label=label,
+        key=pairing.pop() if len(pairing) == 1 else None,
+        seeds=np.concatenate([member.seeds for member in members]),
+        curves=stacked("curves"),
+        states=stacked("states"),
+        finals={p: np.concatenate([m.finals[p] for m in members]) for p in first.finals},
+        runs=[run for member in members for run in member.runs],
+        params=same,
+    )
+
+
 # config keys that name no difference between groups' results (how a run is run or shown)
 UNLABELLED = (*frames.UNSWEPT, "methods")
 

@@ -39,6 +39,9 @@ intervals, readable at 30 groups and more), and the curves, paired differences, 
 stages show the 6 best. Groups are named by method and the parameters that differ between them
 ('curiosity [agent.alpha=0.5]'); `--against METHOD` compares each group with that method's
 group of the same parameters (each grid point's curiosity with its own optimistic).
+`--by KEY ...` groups by method and those keys instead, pooling the runs that agree on them
+(replicate runs of other base seeds: their seeds together, unpaired); it refuses to pool runs
+of another world, steps or dtype, or runs that share seeds.
 
 Exits 2 on bad options, a missing DIR, nothing to compare, or an output directory that holds
 another run.
@@ -131,6 +134,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "robot runs set beside a fig5 run)",
     )
     parser.add_argument(
+        "--by",
+        metavar="KEY",
+        nargs="+",
+        help="group by method and these config keys (e.g. agent.alpha): runs that agree on them "
+        "are pooled, their seeds together (replicates of other base seeds); default: every "
+        "configuration its own group",
+    )
+    parser.add_argument(
         "--out", type=Path, help="output directory (default results/compare/<date_time>)"
     )
     return parser.parse_args(argv)
@@ -157,6 +168,12 @@ def main(argv: list[str] | None = None) -> int:
             groups = [group.until(args.until) for group in groups]
         except ValueError as error:
             return fail(str(error))
+    if args.by:
+        try:
+            groups, pooled = compare.regroup(groups, args.by)
+        except ValueError as error:
+            return fail(f"--by {' '.join(args.by)}: {error}")
+        notes += pooled
     for note in notes:
         print(f"note: {note}")
     allowed = [g.label for g in groups] + sorted({g.method for g in groups} - {""})

@@ -345,3 +345,39 @@ def test_curves_of_several_groups_of_one_method_differ_in_colour(root: Path) -> 
         assert colours == [plots.METHOD_STYLE[g.method]["color"] for g in alone]
     finally:
         plt.close(figure)
+
+
+def test_by_pools_replicate_runs_of_other_base_seeds(root: Path, tmp_path: Path) -> None:
+    """--by agent.alpha: the runs of base seeds 0 and 1 (one config) are one group a method,
+    of their 6 seeds, unpaired; pooling runs that share seeds is refused."""
+    groups, _ = compare.read_groups([root / "fig5", root / "fig5_seed1"])
+    pooled, notes = compare.regroup(groups, ["agent.alpha"])
+    assert [g.label for g in pooled] == ["random [agent.alpha=1.0]", "curiosity [agent.alpha=1.0]"]
+    curiosity = pooled[1]
+    assert len(curiosity.seeds) == 6 and curiosity.key is None
+    parts = [g for g in groups if g.method == "curiosity"]
+    np.testing.assert_array_equal(
+        curiosity.at("final"), np.concatenate([g.at("final") for g in parts])
+    )
+    assert any("2 groups pooled, 6 seeds" in note for note in notes)
+    out = run_compare(
+        root / "fig5",
+        root / "fig5_seed1",
+        "--by",
+        "agent.alpha",
+        "--resamples",
+        "200",
+        "--out",
+        tmp_path / "out",
+    )
+    assert out.returncode == 0, out.stderr
+    assert "comparing 2 group(s): random [agent.alpha=1.0] (6 seeds)" in out.stdout
+    table = pd.read_csv(tmp_path / "out" / "stats.csv")
+    assert not table[table["table"] == "difference"]["paired"].any()
+    with pytest.raises(ValueError, match="would pool runs that share seeds"):
+        compare.regroup([*groups, *compare.read_groups([root / "fig5"])[0]], ["method"])
+    with pytest.raises(ValueError, match=r"would pool runs of world\.n_blocks"):
+        compare.regroup(compare.read_groups([root / "fig5", root / "sweep"])[0], ["method"])
+    refused = run_compare(root / "fig5", "--by", "nope", "--out", tmp_path / "x")
+    assert refused.returncode == 2 and "--by ['nope'] is not allowed" in refused.stderr
+    assert not (tmp_path / "x").exists()
