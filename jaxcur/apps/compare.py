@@ -170,10 +170,10 @@ def main(argv: list[str] | None = None) -> int:
             return fail(str(error))
     if args.by:
         try:
-            groups, pooled = compare.regroup(groups, args.by)
+            groups, pool_notes = compare.regroup(groups, args.by)
         except ValueError as error:
             return fail(f"--by {' '.join(args.by)}: {error}")
-        notes += pooled
+        notes += pool_notes
     for note in notes:
         print(f"note: {note}")
     allowed = [g.label for g in groups] + sorted({g.method for g in groups} - {""})
