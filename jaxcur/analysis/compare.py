@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from jaxcur.analysis import frames, stats, sweep_tables
+from jaxcur.analysis.runs import differing_keys as differing_keys_of
 from jaxcur.analysis.runs import flatten, spell
 from jaxcur.core import constants
 from jaxcur.io import files, store
@@ -401,16 +402,7 @@ UNLABELLED = (*frames.UNSWEPT, "methods")
 def differing_keys(groups: list[Group]) -> list[str]:
     """The config keys whose value (as the config spells it) is not the same in all `groups`,
     sorted; keys that change no method's rows (`UNLABELLED`) left out."""
-    absent = object()
-    keys = sorted({key for group in groups for key in group.params})
-    found = []
-    for key in keys:
-        if key in UNLABELLED or key.split(".")[0] in UNLABELLED:
-            continue
-        values = {spell(g.params[key]) if key in g.params else absent for g in groups}
-        if len(values) > 1:
-            found.append(key)
-    return found
+    return sorted(differing_keys_of([group.params for group in groups], skip=UNLABELLED))
 
 
 def label_by_parameters(groups: list[Group]) -> None:

@@ -208,14 +208,26 @@ def _row(run_dir: Path, name: str, marker: Mapping, status: str, problem: str = 
 def differing(rows: Sequence[RunRow]) -> list[str]:
     """The config keys whose value is not the same in every row (a key some rows lack
     counts as differing), in first-seen order."""
+    return differing_keys([row.config for row in rows], skip=FIXED)
+
+
+def differing_keys(configs: Sequence[Mapping[str, Any]], skip: Iterable[str] = ()) -> list[str]:
+    """The keys of flattened configs whose value, as the config spells it, is not the same
+    in all of them (a key some lack counts as differing), in first-seen order; a key in
+    `skip`, or under a section named in it ('chunk', 'robot' for 'robot.arm'), left out."""
+    skipped = set(skip)
     keys: list[str] = []
-    for row in rows:
-        keys += [key for key in row.config if key not in keys and key not in FIXED]
+    for config in configs:
+        keys += [
+            key
+            for key in config
+            if key not in keys and key not in skipped and key.split(".")[0] not in skipped
+        ]
     absent = "\0"  # no spelled value is this
     return [
         key
         for key in keys
-        if len({spell(row.config[key]) if key in row.config else absent for row in rows}) > 1
+        if len({spell(config[key]) if key in config else absent for config in configs}) > 1
     ]
 
 

@@ -144,23 +144,21 @@ def hparam_values(trials: list[dict[str, Any]]) -> tuple[list[str], list[dict[st
     """The keys that tell the trials apart (with `method`) and each trial's values, numbers
     where every trial's value is a number, else as the config spells them."""
     from jaxcur.analysis.frames import UNSWEPT
-    from jaxcur.analysis.runs import spell
+    from jaxcur.analysis.runs import differing_keys, spell
 
-    keys = sorted({k for t in trials for k in t["params"]} - {"method"})
-    varying = []
-    for key in keys:
-        if key in UNSWEPT or key.split(".")[0] in UNSWEPT:
-            continue
-        if len({spell(t["params"].get(key)) for t in trials}) > 1:
-            varying.append(key)
+    configs = [trial["params"] for trial in trials]
+    varying = sorted(differing_keys(configs, skip=(*UNSWEPT, "method")))
+
+    def number(value: Any) -> bool:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+    numeric = {key for key in varying if all(number(c.get(key)) for c in configs)}
     values = []
-    for trial in trials:
-        row: dict[str, Any] = {"method": trial["params"]["method"]}
+    for config in configs:
+        row: dict[str, Any] = {"method": config["method"]}
         for key in varying:
-            column = [t["params"].get(key) for t in trials]
-            numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in column)
-            value = trial["params"].get(key)
-            row[key] = float(value) if numeric else spell(value)
+            value = config.get(key)
+            row[key] = float(value) if key in numeric else spell(value)
         values.append(row)
     return varying, values
 

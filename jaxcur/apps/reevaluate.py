@@ -77,7 +77,6 @@ def reevaluate(sweep_dir: Path, config: Fig5Config) -> pd.DataFrame | None:
     import numpy as np
 
     from jaxcur.analysis import stats
-    from jaxcur.analysis.runs import flatten, spell
     from jaxcur.apps.fig5 import Objective, run
     from jaxcur.io import files
 
@@ -107,9 +106,8 @@ def reevaluate(sweep_dir: Path, config: Fig5Config) -> pd.DataFrame | None:
         now = fresh[name]
         diff = stats.difference(now["values"], fresh["defaults"]["values"], paired=True)
         experiment = searched["config"] if searched else defaults
-        params = flatten(dataclasses.asdict(experiment.agent), "agent.")
         row: dict[str, Any] = {"name": name, "trial": searched["trial"] if searched else None}
-        row |= {key: params[key] for key in PARAMS}
+        row |= searched_values(experiment)
         row |= {
             "search_mean": searched["mean"] if searched else np.nan,
             "search_lo": searched["lo"] if searched else np.nan,
@@ -140,7 +138,7 @@ def reevaluate(sweep_dir: Path, config: Fig5Config) -> pd.DataFrame | None:
             if row["name"] != "defaults"
             else ""
         )
-        named = " ".join(f"{key}={spell(row[key])}" for key in PARAMS)
+        named = spelled({key: row[key] for key in PARAMS})
         print(
             f"  {row['name']} ({named}): {search}fresh {row['fresh_mean']:.4g} "
             f"[{row['fresh_lo']:.4g}, {row['fresh_hi']:.4g}]{curse}{versus}"
@@ -149,12 +147,24 @@ def reevaluate(sweep_dir: Path, config: Fig5Config) -> pd.DataFrame | None:
     return table
 
 
-def describe(experiment: ExperimentConfig) -> str:
-    """The searched parameters of a run, as overrides spell them."""
-    from jaxcur.analysis.runs import flatten, spell
+def searched_values(experiment: ExperimentConfig) -> dict[str, Any]:
+    """The values of the parameters a search may set (PARAMS) in a run's config."""
+    from jaxcur.analysis.runs import flatten
 
     params = flatten(dataclasses.asdict(experiment.agent), "agent.")
-    return " ".join(f"{key}={spell(params[key])}" for key in PARAMS)
+    return {key: params[key] for key in PARAMS}
+
+
+def spelled(values: dict[str, Any]) -> str:
+    """'agent.alpha=1.0 agent.gamma=0.9 agent.transition_lr=null', as overrides spell them."""
+    from jaxcur.analysis.runs import spell
+
+    return " ".join(f"{key}={spell(value)}" for key, value in values.items())
+
+
+def describe(experiment: ExperimentConfig) -> str:
+    """The searched parameters of a run, as overrides spell them."""
+    return spelled(searched_values(experiment))
 
 
 def job_config(config: Any) -> Fig5Config:
