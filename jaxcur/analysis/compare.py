@@ -765,14 +765,6 @@ def _cell(row: pd.Series | None, digits: int = 3) -> str:
 RANKED_AFTER = 6  # beyond this many groups, and with no --against, a comparison ranks them
 
 
-def best_group(groups: list[Group]) -> Group:
-    """The group with the lowest mean final value (the first of equals)."""
-    finals = [g for g in groups if "final" in g.finals]
-    if not finals:
-        raise ValueError("no group has a final value to rank by")
-    return min(finals, key=lambda g: float(np.mean(g.finals["final"])))
-
-
 def ranking(table: pd.DataFrame, best: str) -> pd.DataFrame:
     """Every group ranked by its mean final value (`statistics` rows), with its interval, its
     difference to the best group (`best`; it must be the baseline of every difference) and
