@@ -434,7 +434,7 @@ def pairs(groups: list[Group], against: str | None = None) -> list[tuple[Group, 
             f"one of {sorted(methods)}"
         )
     # a method: each group against that method's group of the same parameters (grid point)
-    keys = [k for k in differing_keys(groups) if k != "method"]
+    keys = differing_keys(groups)
 
     def point(group: Group) -> str:
         return json.dumps({k: spell(group.params.get(k)) for k in keys}, sort_keys=True)
@@ -495,14 +495,13 @@ def check_finite(groups: list[Group]) -> None:
         non-finite value.
     """
     for group in groups:
-        for point, values in group.finals.items():
-            bad_seeds = group.seeds[~np.isfinite(values)]
-            if group.curves is None and len(bad_seeds):
-                raise ValueError(
-                    f"{group.label}: a non-finite {point_name(point)} value in run "
-                    f"{group.runs[0]}, seed {bad_seeds[0]}: nothing was compared"
-                )
-        if group.curves is None:
+        if group.curves is None:  # finals only (a sweep's grid points)
+            for point, values in group.finals.items():
+                if len(bad_seeds := group.seeds[~np.isfinite(values)]):
+                    raise ValueError(
+                        f"{group.label}: a non-finite {point_name(point)} value in run "
+                        f"{group.runs[0]}, seed {bad_seeds[0]}: nothing was compared"
+                    )
             continue
         bad = np.argwhere(~np.isfinite(group.curves))
         if len(bad):

@@ -195,20 +195,20 @@ def main(argv: list[str] | None = None) -> int:
     ends = {
         g.label: int(g.steps[-1]) for g in groups if g.steps is not None and g.curves is not None
     }
-    with_curves = [g for g in groups if g.label in ends]
-    if args.steps is None:
-        args.steps = [point(s) for s in DEFAULT_STEPS]
-        for step in [s for s in args.steps if isinstance(s, int)]:
-            if short := [g for g in with_curves if step > ends[g.label]]:
-                print(f"note: step {step} is past the end of {describe(short)}: left out")
-                args.steps.remove(step)
-    else:
-        for step in [s for s in args.steps if isinstance(s, int)]:
-            if short := [g for g in with_curves if step > ends[g.label]]:
-                return fail(
-                    f"--steps {step} is past the end of {describe(short)}; "
-                    "ask for steps within every run, or 'final'"
-                )
+    asked = args.steps is not None  # a step asked for past a run's end is an error
+    args.steps = args.steps if asked else [point(s) for s in DEFAULT_STEPS]
+    for step in [s for s in args.steps if isinstance(s, int)]:
+        short = [g for g in groups if g.label in ends and step > ends[g.label]]
+        if not short:
+            continue
+        where = ", ".join(f"{g.label} ({g.runs[0]}: {ends[g.label]} steps)" for g in short)
+        if asked:
+            return fail(
+                f"--steps {step} is past the end of {where}; ask for steps within every run, "
+                "or 'final'"
+            )
+        print(f"note: step {step} is past the end of {where}: left out")
+        args.steps.remove(step)
     print(
         f"comparing {len(groups)} group(s): "
         + ", ".join(f"{g.label} ({len(g.seeds)} seeds)" for g in groups)
@@ -330,11 +330,6 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     print(f"wrote {', '.join(sorted([*outputs, *figures]))} into {out}")
     return 0
-
-
-def describe(groups: list) -> str:
-    """Groups with curves named with their run and last step, for messages."""
-    return ", ".join(f"{g.label} ({g.runs[0]}: {int(g.steps[-1])} steps)" for g in groups)
 
 
 if __name__ == "__main__":

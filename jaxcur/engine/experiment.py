@@ -238,8 +238,10 @@ def bucket_size(n_local: int) -> int:
     """The seeds a device's program is compiled for when it runs `n_local`: the next power
     of two from MIN_BUCKET up to SEED_GROUP, then the next multiple of SEED_GROUP.
 
-    Batches of nearby sizes (a seed alone, 8 seeds, 24 seeds) so share one program; the
-    padding seeds cost at most 2x the work of a small batch and < 1 group of a large one.
+    Batches of nearby sizes (a seed alone, 8 seeds, 24 seeds) so share one program. The
+    padding costs a batch of fewer than MIN_BUCKET seeds up to MIN_BUCKET seeds' work (a
+    seed alone runs 32: milliseconds a step), up to SEED_GROUP at most 2x, and beyond it less
+    than one group.
     """
     if n_local > SEED_GROUP:
         return -(-n_local // SEED_GROUP) * SEED_GROUP
