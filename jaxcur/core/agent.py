@@ -101,7 +101,7 @@ def select(noise: jnp.ndarray, q: jnp.ndarray, available: jnp.ndarray) -> tuple:
     """Largest Q among the available transitions, ties within TIE_TOLERANCE broken uniformly.
 
     Args:
-      noise: [(N+1) * 6] uniform.
+      noise: [] uniform, the choice among the tied pairs (`sampling.choose`).
       q: [N+1, 6].
       available: [N+1, 6] bool.
 
@@ -153,9 +153,14 @@ def make_agent(n_blocks: int, config: AgentConfig, method: str, dtype: str = "fl
         """Plans with LSPI on the current model and reward and picks a transition.
 
         Args:
-          noise: [(N+1) * 6] uniform, this step's selection draws.
+          noise: [] uniform, this step's selection draw.
           available: [N+1, 6] bool, the available transitions.
         """
+        if jnp.shape(noise) != ():
+            raise ValueError(
+                f"the selection noise is one uniform (shape ()), got shape {jnp.shape(noise)}: "
+                "stream 2 draws one number per choice (SPEC §1)"
+            )
         reward = reward_table(state)
         if not signal.plans:
             q = jnp.zeros_like(reward)

@@ -33,47 +33,30 @@ class Plan(NamedTuple):
 
 
 def solve_dominant(m: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
-    """Solves m x = b by Gaussian elimination without pivoting.
+    """Solves m x = b by Gauss-Jordan elimination without pivoting.
 
     Exact for any m whose rows are strictly diagonally dominant, as I - gamma C_pi is for
     a substochastic C_pi and gamma < 1; no pivoting is then needed for stability.
 
-    Two rolled loops over the pivots (`fori_loop`), each step on whole arrays with the
-    entries it must not touch masked: every entry sees the same operations in the same
-    order as entry-by-entry elimination (`a_ij - (a_ik / a_kk) a_kj`, then back-substitution
-    `(b_i - sum_(j>i) a_ij x_j) / a_ii` in increasing j), so the bits are those of the
-    unrolled form (tests/core/test_lspi.py), while XLA compiles a handful of kernels instead of
-    one per entry (docs/performance.md).
+    Unrolled over the n pivots, each step on the whole augmented matrix [m | b]: the pivot
+    row is divided by its pivot and subtracted from every other row, so after n steps the
+    last column is x and there is no back-substitution. Each step compiles to two kernels
+    (the pivot, then the update of the whole matrix), 2n in all: on CPU a kernel's launch
+    costs more than the arithmetic of a 128-seed group, so this is faster than the rolled
+    elimination and back-substitution it replaced (docs/performance.md). Every entry gets
+    elementwise operations only, so a seed's bits do not depend on its batch.
 
     Args:
       m: [n, n, *batch].
       b: [n, *batch].
     """
     n = m.shape[0]
-    index = jnp.arange(n).reshape((n,) + (1,) * (b.ndim - 1))  # broadcasts against b
-
-    def eliminate(k: jnp.ndarray, carry: tuple) -> tuple:
-        m, b = carry
-        row = jax.lax.dynamic_index_in_dim(m, k, 0, keepdims=False)  # a_k., [n, *batch]
-        inv_pivot = 1.0 / jax.lax.dynamic_index_in_dim(row, k, 0, keepdims=False)
-        factor = jax.lax.dynamic_index_in_dim(m, k, 1, keepdims=False) * inv_pivot
-        below = index > k
-        m = jnp.where(below[:, None] & below[None, :], m - factor[:, None] * row[None, :], m)
-        b_k = jax.lax.dynamic_index_in_dim(b, k, 0, keepdims=False)
-        return m, jnp.where(below, b - factor * b_k, b)
-
-    m, b = jax.lax.fori_loop(0, n, eliminate, (m, b))
-
-    def substitute(r: jnp.ndarray, x: jnp.ndarray) -> jnp.ndarray:
-        i = n - 1 - r
-        row = jax.lax.dynamic_index_in_dim(m, i, 0, keepdims=False)
-        total = jax.lax.dynamic_index_in_dim(b, i, 0, keepdims=False)
-        for j in range(1, n):  # j <= i leaves the total as it is
-            total = jnp.where(j > i, total - row[j] * x[j], total)
-        x_i = total / jax.lax.dynamic_index_in_dim(row, i, 0, keepdims=False)
-        return jnp.where(index == i, x_i, x)
-
-    return jax.lax.fori_loop(0, n, substitute, jnp.zeros_like(b))
+    augmented = jnp.concatenate([m, b[:, None]], axis=1)  # [n, n+1, *batch]
+    for k in range(n):
+        row = augmented[k] / augmented[k, k]  # [n+1, *batch]
+        # columns < k of the other rows are never read again: they need not be exact zeros
+        augmented = (augmented - augmented[:, k][:, None] * row[None]).at[k].set(row)
+    return augmented[:, n]
 
 
 def select_actions(table: jnp.ndarray, policy: jnp.ndarray) -> jnp.ndarray:

@@ -30,12 +30,12 @@ class WorldState(NamedTuple):
 
 
 class WorldNoise(NamedTuple):
-    """The world's random draws for one step, all uniform in [0, 1)."""
+    """The world's random draws for one step, each one uniform in [0, 1) (`sampling.choose`)."""
 
-    target: jnp.ndarray  # [n_blocks], chooses the target stack (by its top block)
-    pick: jnp.ndarray  # [n_blocks], chooses the block to place
+    target: jnp.ndarray  # [], chooses the target stack (by its top block)
+    pick: jnp.ndarray  # [], chooses the block to place
     flip: jnp.ndarray  # [], flips the true model's label, SPEC §1 "True model"
-    fall: jnp.ndarray  # [n_blocks], entry k-1 chooses k, the height a falling stack keeps
+    fall: jnp.ndarray  # [], chooses k, the height a falling stack keeps
 
 
 class Outcome(NamedTuple):
@@ -52,16 +52,14 @@ def init(n_blocks: int) -> WorldState:
 
 
 def noise_size(n_blocks: int) -> int:
-    """How many uniforms one step of the world draws."""
-    return 3 * n_blocks + 1
+    """How many uniforms one step of the world draws: one per choice, whatever N."""
+    del n_blocks
+    return len(WorldNoise._fields)
 
 
 def noise_from_uniform(uniform: jnp.ndarray, n_blocks: int) -> WorldNoise:
     """Splits `noise_size(n_blocks)` uniforms into one step's WorldNoise."""
-    n = n_blocks
-    return WorldNoise(
-        target=uniform[:n], pick=uniform[n : 2 * n], flip=uniform[2 * n], fall=uniform[2 * n + 1 :]
-    )
+    return WorldNoise(*(uniform[i] for i in range(noise_size(n_blocks))))
 
 
 def sample_noise(key: jax.Array, n_blocks: int, dtype: str = "float32") -> WorldNoise:

@@ -24,7 +24,7 @@ from tqdm.auto import tqdm
 from jaxcur.config import ExperimentConfig
 from jaxcur.core import metrics, rls, signals, world
 from jaxcur.core.agent import AgentState, Tables, make_agent, tables
-from jaxcur.core.constants import CURVE_METRICS, N_ACTIONS
+from jaxcur.core.constants import CURVE_METRICS
 from jaxcur.core.params import AgentConfig, AgentParams, agent_params
 from jaxcur.core.world import WorldNoise, WorldState
 from jaxcur.engine import lowering, numerics
@@ -99,17 +99,15 @@ def step_key(key_steps: jax.Array, t: jnp.ndarray) -> jax.Array:
 def step_noise(
     key_t: jax.Array, n_blocks: int, dtype: str, max_height: int | None = None
 ) -> tuple[WorldNoise, jnp.ndarray]:
-    """All of one step's draws from its key: the world's (N blocks), and the agent's
-    selection noise [(H+1)*6], H = `max_height` (default N; SPEC §1).
+    """All of one step's draws from its key (stream `sampling.STREAM`): the world's four
+    (`world.noise_size`) and the agent's selection draw [], one uniform per choice.
 
-    One call to the generator per step: on CPU each call is a rolled threefry loop, so
-    fewer, larger calls are much faster than one per field.
+    One call to the generator per step (`max_height` does not change the draws).
     """
-    n_heights = n_blocks if max_height is None else max_height
+    del max_height
     n_world = world.noise_size(n_blocks)
-    size = n_world + (n_heights + 1) * N_ACTIONS
-    uniform = jax.random.uniform(key_t, (size,), dtype)
-    return world.noise_from_uniform(uniform[:n_world], n_blocks), uniform[n_world:]
+    uniform = jax.random.uniform(key_t, (n_world + 1,), dtype)
+    return world.noise_from_uniform(uniform[:n_world], n_blocks), uniform[n_world]
 
 
 def seed_draws(

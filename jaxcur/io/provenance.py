@@ -53,7 +53,10 @@ def run_metadata(config: ExperimentConfig, wall_time_s: float) -> dict[str, Any]
     """What it takes to know where a result came from."""
     import jax
 
+    from jaxcur.core.constants import STREAM
+
     return {
+        "stream": STREAM,  # the random stream's version (SPEC §1)
         "config": dataclasses.asdict(config),
         "git_commit": git_commit(),
         "packages": package_versions(),

@@ -34,6 +34,7 @@ from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
+from jaxcur.core.constants import STREAM
 from jaxcur.io.files import atomic_path, natural_key, write_atomic, write_json
 
 RUNNING = "RUN.json"  # marker of a run in progress, with its manifest so far
@@ -63,7 +64,8 @@ def identity(kind: str, config: Mapping[str, Any], presentation: Iterable[str] =
       presentation: dotted keys that change only how the run is shown, e.g. "progress".
 
     Returns:
-      {"kind": kind, "config": the config as JSON-normal data (tuples as lists)}.
+      {"kind": kind, "stream": the random stream's version (`constants.STREAM`, SPEC §1),
+      "config": the config as JSON-normal data (tuples as lists)}.
     """
     plain = json.loads(json.dumps(config, default=_jsonable))
     for key in presentation:
@@ -73,7 +75,7 @@ def identity(kind: str, config: Mapping[str, Any], presentation: Iterable[str] =
             node = node.get(part, {}) if isinstance(node, dict) else {}
         if isinstance(node, dict):
             node.pop(last, None)
-    return {"kind": kind, "config": plain}
+    return {"kind": kind, "stream": STREAM, "config": plain}
 
 
 def _jsonable(value: Any) -> Any:
@@ -102,6 +104,11 @@ def describe_difference(saved: Mapping[str, Any], wanted: Mapping[str, Any]) -> 
     """'kind fig5 vs sweep' or 'agent.alpha: 1.0 here, 10.0 asked; seeds: ...' (at most 8)."""
     if saved.get("kind") != wanted.get("kind"):
         return f"it holds a {saved.get('kind')} run, this is a {wanted.get('kind')} run"
+    if saved.get("stream") != wanted.get("stream"):
+        return (
+            f"it holds a run of random stream {saved.get('stream', 1)}, this is stream "
+            f"{wanted.get('stream')} (SPEC §1): its draws, and so its results, differ"
+        )
     keys = differing_keys(saved.get("config"), wanted.get("config"))
     parts = [
         f"{key}: {_lookup(saved['config'], key)!r} there, {_lookup(wanted['config'], key)!r} now"
@@ -294,7 +301,11 @@ def _foreign_message(run_dir: Path) -> str:
 
 
 def same_identity(marker: Mapping[str, Any], ident: Mapping[str, Any]) -> bool:
-    return marker.get("kind") == ident["kind"] and marker.get("config") == ident["config"]
+    return (
+        marker.get("kind") == ident["kind"]
+        and marker.get("stream") == ident.get("stream")
+        and marker.get("config") == ident["config"]
+    )
 
 
 def remove_run_files(run_dir: Path, marker: Mapping[str, Any]) -> list[str]:

@@ -43,8 +43,17 @@ def stacked_draws(
 
 
 def choose(mask: np.ndarray, noise: np.ndarray) -> np.ndarray:
-    """Per row, the candidate with the largest noise (the first on a tie), [seeds]."""
-    return np.argmax(np.where(mask, noise, -1.0), axis=-1)
+    """Per row, the floor(u c)-th of its c candidates in index order (clamped to the last;
+    u * c rounded in u's dtype), as `sampling.choose` (stream 2, SPEC §1), [seeds].
+
+    Args:
+      mask: [seeds, n] bool.
+      noise: [seeds] uniform.
+    """
+    ranks = np.cumsum(mask, axis=-1) - mask  # True entries before each entry
+    count = mask.sum(axis=-1)
+    k = np.minimum((noise * count.astype(noise.dtype)).astype(np.int64), count - 1)
+    return np.argmax(mask & (ranks == k[:, None]), axis=-1)
 
 
 def policy_iteration(
@@ -100,12 +109,12 @@ def run(
 
     Args:
       draws: `experiment.replay_draws`'s keys, each with a leading seeds axis
-        (`stacked_draws`): true_model [seeds, H, 7], target/pick/fall_noise [seeds, T, N],
-        flip_noise [seeds, T], select_noise [seeds, T, (H+1)*6]. H, the placement heights,
-        is the true model's rows (world.max_height, default N; SPEC §1).
+        (`stacked_draws`): true_model [seeds, H, 7], and target/pick/flip/fall/select_noise
+        [seeds, T], one uniform per choice. H, the placement heights, is the true model's
+        rows (world.max_height, default N; SPEC §1).
       method: one of METHODS.
       agent: hyperparameters.
-      n_blocks: N, the blocks of the world; must be the noise's width.
+      n_blocks: N, the blocks of the world; at least H.
 
     Returns:
       state, action, outcome (+1 stable, -1 falling), next_state, distance, margin_error,
@@ -123,10 +132,10 @@ def run(
     select_noise = draws["select_noise"]
     seeds, n = true_model.shape[:2]
     steps = flip_noise.shape[1]
-    if target_noise.shape[2] != n_blocks or n > n_blocks:
+    if n > n_blocks:
         raise ValueError(
-            f"draws for {target_noise.shape[2]} blocks and {n} heights do not fit "
-            f"n_blocks={n_blocks} (heights must be at most n_blocks)"
+            f"draws for {n} heights do not fit n_blocks={n_blocks} "
+            "(heights must be at most n_blocks)"
         )
     observed = agent.reward == "observed"
     rows = np.arange(seeds)

@@ -20,9 +20,15 @@ from jaxcur.core.params import AgentConfig
 INPUTS = np.concatenate([np.eye(N_ACTIONS), np.ones((N_ACTIONS, 1))], axis=1)  # x_a as rows
 
 
-def choose(mask: np.ndarray, noise: np.ndarray) -> int:
-    """The candidate with the largest noise (first on a tie), as `sampling.choose`."""
-    return int(np.argmax(np.where(mask, noise, -1.0)))
+def choose(mask: np.ndarray, noise: np.floating) -> int:
+    """The floor(u c)-th of the c candidates, in index order (clamped to the last), as
+    `sampling.choose` (stream 2, SPEC §1): u * c is rounded in u's own dtype, as there."""
+    candidates = np.flatnonzero(mask)
+    if len(candidates) == 0:
+        return 0
+    u = np.asarray(noise)
+    k = min(int(u * u.dtype.type(len(candidates))), len(candidates) - 1)
+    return int(candidates[k])
 
 
 class BlockWorld:
@@ -44,10 +50,10 @@ class BlockWorld:
         s: int,
         a: int,
         true_model: np.ndarray,
-        target_noise: np.ndarray,
-        pick_noise: np.ndarray,
-        flip_noise: float,
-        fall_noise: np.ndarray,
+        target_noise: np.floating,
+        pick_noise: np.floating,
+        flip_noise: np.floating,
+        fall_noise: np.floating,
     ) -> tuple[bool, int]:
         """Places a block by the SPEC §1 rules; returns (stable, s')."""
         n = self.n_blocks
@@ -295,23 +301,25 @@ def run(
     select_noise: np.ndarray,
     method: str,
     agent: AgentConfig,
+    n_blocks: int = 8,
 ) -> Trajectory:
     """One seed of the experiment, in float64, for as many steps as the draws cover.
 
-    The world holds N blocks (the noise's width) and its towers stop at H, the true
-    model's rows (world.max_height, default N; SPEC §1): the agent works over H heights.
+    The world holds `n_blocks` blocks (N) and its towers stop at H, the true model's rows
+    (world.max_height, default N; SPEC §1): the agent works over H heights.
 
     Args:
       true_model: u, [H, 7].
-      target_noise, pick_noise, fall_noise: [T, N]; flip_noise: [T]; select_noise:
-        [T, (H+1) * 6], each step's draws, as `experiment.replay_draws` returns them.
+      target_noise, pick_noise, flip_noise, fall_noise, select_noise: [T] each, each
+        step's draws, as `experiment.replay_draws` returns them (one uniform per choice).
       method: a key of SIGNALS.
       agent: hyperparameters.
+      n_blocks: N.
     """
     true_model = np.asarray(true_model, np.float64)
     n = true_model.shape[0]
     steps = len(flip_noise)
-    world = BlockWorld(np.shape(target_noise)[1], max_height=n)
+    world = BlockWorld(n_blocks, max_height=n)
     learner = Learner(n, agent)
     signal = SIGNALS[method](learner, agent, true_model)
     policy = np.zeros(n + 1, int)

@@ -244,9 +244,8 @@ class Player:
             image, model = self._look(model, now)
         with now.host:  # step 4: the value system ranks the pairs the scene admits (§III-A)
             available = self._available(model)
-            noise = jax.random.uniform(
-                jax.random.fold_in(jax.random.key(cfg.seed), k), (self.n_states * N_ACTIONS,)
-            )
+            # the selection's one uniform (stream 2, SPEC §1), as the batch engine draws it
+            noise = jax.random.uniform(jax.random.fold_in(jax.random.key(cfg.seed), k), ())
             agent_state, decision = self._act(
                 noise, self.agent_state, jnp.asarray(available), self.params
             )

@@ -44,29 +44,42 @@ def to_stacks(state: world.WorldState) -> set[tuple[int, ...]]:
     return stacks
 
 
+def _draw(candidates: list[int], wanted: list[int]) -> float:
+    """The uniform that makes `sampling.choose` take the first of `wanted` among the
+    candidates (in index order), or the first candidate when none is wanted."""
+    chosen = next((j for j in wanted if j in candidates), None)
+    if chosen is None or not candidates:
+        return 0.0
+    return (candidates.index(chosen) + 0.5) / len(candidates)
+
+
 def noise(
     n: int,
-    target: int | None = None,
+    state: world.WorldState,
+    s: int,
+    target: int | list[int] | None = None,
     pick: list[int] | tuple[int, ...] = (),
     flip: float = 0.5,
     fall: int | None = None,
 ) -> world.WorldNoise:
-    """Hand-made noise: `target` gets the largest target draw, `pick` lists blocks in
-    decreasing pick draw, `fall` (k - 1) the largest fall draw among the first entries."""
-    target_draw = np.full(n, 0.1, np.float32)
-    if target is not None:
-        target_draw[target] = 0.9
-    pick_draw = np.full(n, 0.01, np.float32)
-    for rank, j in enumerate(pick):
-        pick_draw[j] = 0.9 - 0.1 * rank
-    fall_draw = np.full(n, 0.1, np.float32)
-    if fall is not None:
-        fall_draw[fall] = 0.8
+    """Hand-made draws for placing at height `s` in `state` (stream 2: one uniform per
+    choice): the target stack is that of the first block of `target` that tops a stack of
+    height s, the placed block the first of `pick` that is free, `fall` is k - 1."""
+    stack, height = np.asarray(state.stack), np.asarray(state.height)
+    stack_height = np.array([height[stack == stack[j]].max() for j in range(n)])
+    top = height == stack_height
+    targets = [j for j in range(n) if top[j] and stack_height[j] == s and s > 0]
+    wanted = [target] if isinstance(target, int) else list(target or [])
+    u_target = _draw(targets, wanted)
+    chosen = targets[min(int(u_target * len(targets)), len(targets) - 1)] if targets else None
+    target_stack = stack[chosen] if chosen is not None else -1
+    free = [j for j in range(n) if top[j] and stack[j] != target_stack]
+    u_fall = 0.0 if fall is None else (fall + 0.5) / max(s, 1)
     return world.WorldNoise(
-        target=jnp.asarray(target_draw),
-        pick=jnp.asarray(pick_draw),
+        target=jnp.asarray(u_target, jnp.float32),
+        pick=jnp.asarray(_draw(free, list(pick)), jnp.float32),
         flip=jnp.asarray(flip, jnp.float32),
-        fall=jnp.asarray(fall_draw),
+        fall=jnp.asarray(u_fall, jnp.float32),
     )
 
 
@@ -209,7 +222,7 @@ def test_good_max_height_passes(good):
         ([2], {(0, 1), (2,), (3,), (4,)}),
         # A block already alone on the floor stays alone.
         ([3], {(0, 1, 2), (3,), (4,)}),
-        # Block 0 is not a top, so the next largest draw among the tops wins.
+        # Block 0 is not a top (nor is 1), so the next listed top is placed.
         ([0, 1, 4], {(0, 1, 2), (3,), (4,)}),
     ],
 )
@@ -217,7 +230,7 @@ def test_step_floor_placement(maybe_jit, margin, pick, expected):
     n, a = 5, 3
     state = from_stacks([[0, 1, 2], [3], [4]], n)
     new, outcome = maybe_jit(world.step)(
-        noise(n, pick=pick), state, 0, a, model_with_margin(n, 0, a, margin)
+        noise(n, state, 0, pick=pick), state, 0, a, model_with_margin(n, 0, a, margin)
     )
     assert to_stacks(new) == expected
     assert bool(outcome.stable) == (margin > 0)
@@ -233,20 +246,14 @@ def test_step_floor_placement(maybe_jit, margin, pick, expected):
         (1, [4], {(0, 1, 4), (2, 3), (5, 6)}),
         # Picking the top of a height-2 stack leaves its bottom as a floor stack.
         (1, [6], {(0, 1, 6), (2, 3), (4,), (5,)}),
-        # The largest target draw is on block 4, but its stack has height 1, not s = 2.
+        # Block 4 is asked for first, but its stack has height 1, not s = 2.
         ([4, 3], [1], {(0,), (2, 3, 1), (4,), (5, 6)}),
     ],
 )
 def test_step_stable_placement(maybe_jit, target, pick, expected):
     n, s, a = 7, 2, 1
     state = from_stacks([[0, 1], [2, 3], [4], [5, 6]], n)
-    if isinstance(target, list):
-        draws = noise(n, pick=pick)
-        target_draw = np.full(n, 0.1, np.float32)
-        target_draw[target[0]], target_draw[target[1]] = 0.9, 0.8
-        draws = draws._replace(target=jnp.asarray(target_draw))
-    else:
-        draws = noise(n, target=target, pick=pick)
+    draws = noise(n, state, s, target=target, pick=pick)
     new, outcome = maybe_jit(world.step)(draws, state, s, a, model_with_margin(n, s, a, 2.0))
     assert to_stacks(new) == expected
     assert bool(outcome.stable)
@@ -262,11 +269,7 @@ def test_step_falling_keeps_k_blocks(maybe_jit, s, k):
     target = list(range(s))
     stacks = [target, [s, s + 1], *[[j] for j in range(s + 2, n)]]
     state = from_stacks(stacks, n)
-    draws = noise(n, target=s - 1, pick=[s - 1, s + 1], fall=k - 1)
-    # A larger fall draw at an index >= s must be ignored: k is drawn from 1..s only.
-    fall = np.asarray(draws.fall).copy()
-    fall[s:] = 0.95
-    draws = draws._replace(fall=jnp.asarray(fall))
+    draws = noise(n, state, s, target=s - 1, pick=[s - 1, s + 1], fall=k - 1)
     new, outcome = maybe_jit(world.step)(draws, state, s, a, model_with_margin(n, s, a, -2.0))
     expected = {tuple(target[:k]), (s,), (s + 1,)}
     expected |= {(j,) for j in target[k:]} | {(j,) for j in range(s + 2, n)}
@@ -297,7 +300,7 @@ def test_step_label_from_margin_and_flip_noise(maybe_jit, flip, stable):
     n, s, a = 4, 1, 2
     state = from_stacks([[0], [1], [2], [3]], n)
     u = model_with_margin(n, s, a, 0.5)  # flip probability 0.25
-    draws = noise(n, target=0, pick=[1], flip=flip, fall=0)
+    draws = noise(n, state, s, target=0, pick=[1], flip=flip, fall=0)
     new, outcome = maybe_jit(world.step)(draws, state, s, a, u)
     assert bool(outcome.stable) == stable
     assert int(outcome.next_state) == (2 if stable else 1)
@@ -312,7 +315,7 @@ def _replay(ref: replay.BlockWorld, draws: world.WorldNoise, s, a, u) -> tuple[b
         np.asarray(u, np.float64),
         np.asarray(draws.target),
         np.asarray(draws.pick),
-        float(draws.flip),
+        np.asarray(draws.flip),
         np.asarray(draws.fall),
     )
 

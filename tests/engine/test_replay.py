@@ -58,7 +58,7 @@ def test_jax_run_replays_reference(variant: str) -> None:
         draws = [replay_draws(key, n_blocks, config.steps, "float64", max_height) for key in keys]
     falls = 0
     for i, seed_draws in enumerate(draws):
-        ref = replay.run(**seed_draws, method=method, agent=agent)
+        ref = replay.run(**seed_draws, method=method, agent=agent, n_blocks=n_blocks)
         for name in TRAJECTORY:
             np.testing.assert_array_equal(getattr(result.records, name)[i], getattr(ref, name))
         for name in ("distance", "margin_error"):

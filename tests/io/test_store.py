@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from jaxcur.core.constants import STREAM
 from jaxcur.io import store
 from jaxcur.io.files import write_atomic
 
@@ -35,7 +36,7 @@ def finished(run_dir: Path, identity: dict | None = None) -> Path:
 def test_identity_leaves_out_presentation_keys_and_normalises_tuples() -> None:
     a = store.identity("sweep", {"methods": ("a", "b"), "progress": True}, ("progress",))
     b = store.identity("sweep", {"methods": ["a", "b"], "progress": False}, ("progress",))
-    assert a == b == {"kind": "sweep", "config": {"methods": ["a", "b"]}}
+    assert a == b == {"kind": "sweep", "stream": STREAM, "config": {"methods": ["a", "b"]}}
     nested = store.identity("play", {"robot": {"kind": "sim", "noise": 1}}, ("robot.noise",))
     assert nested["config"] == {"robot": {"kind": "sim"}}
 
@@ -69,6 +70,21 @@ def test_the_same_finished_run_is_skipped_and_another_refused_without_a_write(
     with pytest.raises(store.RunRefusedError, match="it holds a fig5 run, this is a sweep run"):
         store.begin(run_dir, store.identity("sweep", CONFIG))
     assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == before
+
+
+def test_a_run_of_another_random_stream_is_never_taken_for_this_one(tmp_path: Path) -> None:
+    """A finished run made under an older stream (its marker says so, or says nothing: stream
+    1 had no version) is refused, naming both streams, and left as it is."""
+    for old in ({"stream": STREAM - 1}, {}):
+        run_dir = finished(tmp_path / f"run{len(old)}", ident() | old)
+        if not old:  # written before the stream had a version: no key at all
+            marker = json.loads((run_dir / store.DONE).read_text())
+            marker.pop("stream")
+            (run_dir / store.DONE).write_text(json.dumps(marker))
+        before = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+        with pytest.raises(store.RunRefusedError, match=f"random stream {STREAM - 1}, this is "):
+            store.begin(run_dir, ident())
+        assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == before
 
 
 def test_a_killed_run_is_cleared_by_its_manifest_and_temporary_names(tmp_path: Path) -> None:

@@ -41,12 +41,16 @@ def seed_draws(stacked: dict[str, np.ndarray], i: int) -> dict[str, np.ndarray]:
 
 
 def assert_replays(
-    out: dict[str, np.ndarray], stacked: dict[str, np.ndarray], method: str, agent: AgentConfig
+    out: dict[str, np.ndarray],
+    stacked: dict[str, np.ndarray],
+    method: str,
+    agent: AgentConfig,
+    n_blocks: int = 8,
 ) -> None:
     """Every seed of `out` is `replay.run` on that seed's draws."""
     falls = 0
     for i in range(len(stacked["true_model"])):
-        ref = replay.run(**seed_draws(stacked, i), method=method, agent=agent)
+        ref = replay.run(**seed_draws(stacked, i), method=method, agent=agent, n_blocks=n_blocks)
         for name in TRAJECTORY:
             np.testing.assert_array_equal(out[name][i], getattr(ref, name), err_msg=name)
         for name in ("distance", "margin_error"):
@@ -89,7 +93,7 @@ def test_towers_capped_below_n_blocks() -> None:
     stacked = {name: np.stack([d[name] for d in one_by_one]) for name in one_by_one[0]}
     out = numpy_batch.run(stacked, "curiosity", AgentConfig(), n_blocks=5)
     assert out["state"].max() < 3 and out["next_state"].max() == 3
-    assert_replays(out, stacked, "curiosity", AgentConfig())
+    assert_replays(out, stacked, "curiosity", AgentConfig(), n_blocks=5)
 
 
 @pytest.mark.parametrize("max_iter", [1, 2, 3, 50])

@@ -77,7 +77,7 @@ def test_a_short_run_logs_every_interaction(tmp_path):
 
 
 def test_memory_tracks_the_true_heights_during_play(tmp_path):
-    config = PlayConfig(interactions=12, seed=2)
+    config = PlayConfig(interactions=12, seed=1)
     player = started(config, tmp_path)
     rig = player.rig
     states = set()
