@@ -9,10 +9,12 @@ batch size never change a seed's result.
 from __future__ import annotations
 
 import dataclasses
+import logging
+import time
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from functools import partial
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import jax
 import jax.numpy as jnp
@@ -34,6 +36,7 @@ SEED_GROUP = 128  # seeds a device advances together (see `batched`)
 MIN_BUCKET = 32  # the fewest seeds a device's program is compiled for (see `bucket_size`)
 MAX_PROGRAMS = 32  # batched programs `programs` keeps per process
 
+log = logging.getLogger(__name__)
 _PROGRAMS: OrderedDict[tuple, tuple[Callable, Callable]] = OrderedDict()
 # the AgentConfig fields that are data (AgentParams), not part of a program: their defaults
 NUMERIC_DEFAULTS = {name: getattr(AgentConfig(), name) for name in AgentParams._fields}
@@ -315,6 +318,9 @@ def run_batch(
         slots, where = trace_slots(rows, len(padded) // n_devices, n_devices)
         init, advance = programs(config, method, chunk, slots.shape[1] if traced else 0)
         carry, initial, first = init(seed_keys(config.seed, padded), params, config.steps)
+        # compiled (or loaded) here, before the progress bar starts, so that its estimate
+        # counts steps only, and the log says which of the two it was
+        advance = compiled(advance, (carry, params, slots), method, len(padded), chunk)
         alpha = np.asarray(params.alpha)[: len(ids)]
         initial = np.asarray(initial)[: len(ids)]
         named = {name: initial[:, i : i + 1] for i, name in enumerate(CURVE_METRICS)}
@@ -347,6 +353,54 @@ def run_batch(
             step_tables,
         )
         return BatchResult(initial=initial, records=records, tables=step_tables, traced=traced)
+
+
+_COMPILED: OrderedDict[tuple, Callable] = OrderedDict()  # (program, shapes) -> executable
+_CACHE_HITS = [0]  # persistent compile-cache hits seen by this process (`compiled`)
+
+
+def _count_cache_hits(event: str, **kwargs: Any) -> None:
+    if event == "/jax/compilation_cache/cache_hits":
+        _CACHE_HITS[0] += 1
+
+
+def compiled(program: Callable, args: tuple, method: str, n_seeds: int, chunk: int) -> Callable:
+    """The executable of the jitted `program` for `args`' shapes: built once per process,
+    logging first what is being compiled, then whether XLA compiled it or it was loaded from
+    the persistent compile cache (`jaxcur.engine.compile_cache`), and how long that took.
+
+    Args:
+      program: a jitted function (`programs`'s advance).
+      args: the arguments it will be called with (their shapes, dtypes and shardings).
+      method, n_seeds, chunk: for the message (the padded seeds, the steps a call).
+    """
+    shapes = jax.tree.map(lambda x: (x.shape, str(x.dtype), str(getattr(x, "sharding", ""))), args)
+    key = (program, jax.tree.structure(args), tuple(jax.tree.leaves(shapes)))
+    if key in _COMPILED:
+        _COMPILED.move_to_end(key)
+        return _COMPILED[key]
+    if not _CACHE_HITS[1:]:  # register the listener once
+        jax.monitoring.register_event_listener(_count_cache_hits)
+        _CACHE_HITS.append(1)
+    n_devices = len(seed_devices())
+    log.info(
+        "%s: compiling the step for %d seeds (%d a device) x %d steps a chunk",
+        method,
+        n_seeds,
+        n_seeds // n_devices,
+        chunk,
+    )
+    hits, start = _CACHE_HITS[0], time.perf_counter()
+    executable = cast("jax.stages.Wrapped", program).lower(*args).compile()
+    took = time.perf_counter() - start
+    if _CACHE_HITS[0] > hits:
+        log.info("%s: step loaded from the compile cache in %.1f s", method, took)
+    else:
+        log.info("%s: step compiled in %.1f s (cached for later runs)", method, took)
+    _COMPILED[key] = executable
+    while len(_COMPILED) > 4 * MAX_PROGRAMS:
+        _COMPILED.popitem(last=False)
+    return executable
 
 
 def programs(

@@ -135,6 +135,38 @@ def test_each_chunk_shape_compiles_once(caplog: pytest.LogCaptureFixture) -> Non
     assert result.records.state.shape == (3, 50)
 
 
+def test_the_job_says_what_it_compiles_and_when_it_was_loaded(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """Before a program's first chunk the log names it, then says whether XLA compiled it or
+    it came from the persistent compile cache (on in the tests: conftest.py); a program
+    already built in this process says nothing."""
+    from jaxcur.engine import experiment
+
+    config = _float32_config(world=WorldConfig(n_blocks=3), seeds=2, steps=6, chunk=6)
+
+    def messages() -> list[str]:
+        with caplog.at_level(logging.INFO, logger="jaxcur.engine.experiment"):
+            caplog.clear()
+            run_batch(config, "random", progress=False)
+        return [r.getMessage() for r in caplog.records if r.name == "jaxcur.engine.experiment"]
+
+    def forget() -> None:  # as a new process would: no program, no executable in memory
+        experiment._PROGRAMS.clear()
+        experiment._COMPILED.clear()
+
+    forget()
+    first = messages()
+    n = 32 * len(experiment.seed_devices())  # 2 seeds padded to a bucket of 32 a device
+    assert first[0] == f"random: compiling the step for {n} seeds (32 a device) x 6 steps a chunk"
+    assert len(first) == 2 and first[1].startswith("random: step ")  # compiled, or loaded
+    forget()
+    again = messages()
+    assert again[0] == first[0]
+    assert again[1].startswith("random: step loaded from the compile cache in ")
+    assert messages() == []  # built in this process: nothing to say
+
+
 def test_a_batch_of_a_program_already_built_compiles_nothing(
     caplog: pytest.LogCaptureFixture,
 ) -> None:
