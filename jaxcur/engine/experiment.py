@@ -138,9 +138,14 @@ def replay_draws(
     return {name: np.asarray(value) for name, value in draws.items()}
 
 
-def evaluate(agent: AgentState, true_model: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
-    """(distance, margin_error) of the current predictors."""
-    w = jax.vmap(rls.weights)(agent.predictors)
+def evaluate(
+    agent: AgentState, true_model: jnp.ndarray, alpha: jnp.ndarray
+) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """(distance, margin_error) of the current predictors, their weights in closed form from
+    the counts (`rls.weights_from_counts`)."""
+    n_heights = true_model.shape[0]
+    counts, b = agent.model.counts[:n_heights], agent.predictors.b
+    w = rls.weights_from_counts(counts, b, alpha, str(b.dtype))
     return metrics.distance(w, true_model), metrics.margin_error(w, true_model)
 
 
@@ -179,7 +184,7 @@ def make_run(config: ExperimentConfig, method: str) -> Run:
         s, a = decision.state, decision.action
         world_state, outcome = world.step(noise, carry.world, s, a, carry.true_model)
         agent_state = agent.observe(agent_state, s, a, outcome.stable, outcome.next_state, params)
-        distance, margin_error = evaluate(agent_state, carry.true_model)
+        distance, margin_error = evaluate(agent_state, carry.true_model, params.alpha)
         record = StepRecord(
             state=s,
             action=a,
@@ -213,7 +218,7 @@ def make_run(config: ExperimentConfig, method: str) -> Run:
         differ in the last bit.
         """
         carry = init(key, params)
-        initial = jnp.stack(evaluate(carry.agent, carry.true_model))
+        initial = jnp.stack(evaluate(carry.agent, carry.true_model, params.alpha))
         return initial, advance(carry, params, config.steps)[1]
 
     return Run(init=init, step=step, advance=advance, run=run, tables=agent_tables)
@@ -518,7 +523,9 @@ def batched(experiment: Run, chunk: int, n_slots: int = 0) -> tuple[Callable, Ca
 
     def init(keys: jax.Array, params: AgentParams, end: jnp.ndarray) -> tuple[Carry, Any, Any]:
         carry = jax.vmap(experiment.init, in_axes=(0, 0, None))(keys, params, end)
-        initial = jax.vmap(lambda c: jnp.stack(evaluate(c.agent, c.true_model)))(carry)
+        initial = jax.vmap(lambda c, p: jnp.stack(evaluate(c.agent, c.true_model, p.alpha)))(
+            carry, params
+        )
         first = jax.vmap(experiment.tables)(carry.agent) if n_slots else None
         return carry, initial, first
 

@@ -247,3 +247,59 @@ def test_optimistic(maybe_jit, seed):
     np.testing.assert_array_equal(table[:n], (counts[:n] == 0).astype(np.float32))
     np.testing.assert_array_equal(table[n], np.zeros(6))
     assert table[:n].any() and not table[:n].all()
+
+
+def _explicit(counts: np.ndarray, alpha: float) -> np.ndarray:
+    """A = alpha I + sum_a n_a x_a x_a^T, x_a = e_a + e_bias, per height, in float64."""
+    x = np.concatenate([np.eye(6), np.ones((6, 1))], axis=1)
+    return alpha * np.eye(7) + np.einsum("ha,ai,aj->hij", counts, x, x)
+
+
+@pytest.mark.parametrize("alpha", [1.0, 0.01, 7.3, 1e-3])
+def test_inverse_and_weights_from_counts_are_the_explicit_solve(alpha: float) -> None:
+    rng = np.random.default_rng(int(alpha * 100) + 1)
+    counts = rng.integers(0, 60, (9, 6))
+    counts[0] = 0  # the prior
+    counts[1, :3] = 0  # some actions never tried
+    labels = rng.integers(-1, 2, (9, 6)) * np.minimum(counts, 1) * rng.integers(0, 5, (9, 6))
+    b = np.concatenate([labels, labels.sum(axis=1, keepdims=True)], axis=1).astype(float)
+    a_mat = _explicit(counts, alpha)
+    with jax.enable_x64(True):
+        a_inv = np.asarray(rls.inverse_from_counts(jnp.asarray(counts), alpha, "float64"))
+        w = np.asarray(
+            rls.weights_from_counts(jnp.asarray(counts), jnp.asarray(b), alpha, "float64")
+        )
+    np.testing.assert_allclose(
+        np.einsum("hij,hjk->hik", a_mat, a_inv), np.broadcast_to(np.eye(7), a_mat.shape), atol=1e-9
+    )
+    np.testing.assert_allclose(
+        w, np.linalg.solve(a_mat, b[..., None])[..., 0], rtol=1e-9, atol=1e-9
+    )
+    np.testing.assert_array_equal(a_inv, np.swapaxes(a_inv, -1, -2))  # symmetric bit for bit
+
+
+def test_closed_forms_give_each_height_its_bits_alone_and_in_a_batch() -> None:
+    rng = np.random.default_rng(3)
+    counts = jnp.asarray(rng.integers(0, 40, (64, 6)))
+    b = jnp.asarray(rng.normal(size=(64, 7)), jnp.float32)
+    inverse = jax.jit(rls.inverse_from_counts)
+    weights = jax.jit(rls.weights_from_counts)
+    together, w_together = np.asarray(inverse(counts, 0.5)), np.asarray(weights(counts, b, 0.5))
+    for i in (0, 17, 63):
+        np.testing.assert_array_equal(together[i], inverse(counts[i], 0.5))
+        np.testing.assert_array_equal(w_together[i], weights(counts[i], b[i], 0.5))
+
+
+def test_inverse_from_counts_is_the_sherman_morrison_inverse_of_the_same_data() -> None:
+    """The closed form and a chain of Sherman-Morrison updates on the same inputs agree."""
+    predictor = rls.rls(1.0, 7, "float64")
+    rng = np.random.default_rng(4)
+    with jax.enable_x64(True):
+        state = predictor.init()
+        counts = np.zeros(6, int)
+        for a in rng.integers(0, 6, 200):
+            x = jnp.asarray(np.append(np.eye(6)[a], 1.0))
+            state = predictor.update(state, x, jnp.asarray(1.0))
+            counts[a] += 1
+        closed = np.asarray(rls.inverse_from_counts(jnp.asarray(counts), 1.0, "float64"))
+    np.testing.assert_allclose(closed, np.asarray(state.a_inv), rtol=1e-10, atol=1e-12)
