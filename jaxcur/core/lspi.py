@@ -151,11 +151,13 @@ def _policy_iteration(
     def body(carry: tuple) -> tuple:
         policy, q, improved, iterations = carry
         going = active(carry)
-        q_next = _evaluate_live(probs, reward, improved, gamma)
-        improved_next = improve(q_next, improved)
+        # improve reads the Q the carry keeps (a converged seed's improvement is dropped),
+        # so the evaluation's kernel is not fused twice, once into each of its two uses
+        q = jnp.where(going, _evaluate_live(probs, reward, improved, gamma), q)
+        improved_next = improve(q, improved)
         return (
             jnp.where(going, improved, policy),
-            jnp.where(going, q_next, q),
+            q,
             jnp.where(going, improved_next, improved),
             iterations + going.astype(jnp.int32),
         )
