@@ -184,19 +184,19 @@ def make_agent(n_blocks: int, config: AgentConfig, method: str, dtype: str = "fl
         """Updates the predictor of height s with (x_a, y) and the model with (s, a, s')."""
         x = features(a, dtype)
         y = jnp.where(stable, 1.0, -1.0).astype(dtype)
+        predictor = rls.rls(params.alpha, FEATURE_DIM, dtype)
         # Selects, not gathers and scatters: those run serially under vmap on CPU.
         own = jax.tree.map(lambda leaf: pick(leaf, s), state.predictors)
-        model = transition.update(state.model, s, a, s_next, params.transition_lr)
-        # every A_s^-1 afresh from the counts (`rls.inverse_from_counts`, exact up to a few
-        # roundings): one elementwise pass, no Sherman-Morrison update to write back
-        a_inv = rls.inverse_from_counts(model.counts[:n_blocks], params.alpha, dtype)
-        b = state.predictors.b + jnp.where((jnp.arange(n_blocks) == s)[:, None], y * x, 0.0)
-        predictors = RLSState(a_inv=a_inv, b=b)
-        updated = jax.tree.map(lambda leaf: pick(leaf, s), predictors)
+        updated = predictor.update(own, x, y)
+        predictors = jax.tree.map(
+            lambda new, old: jnp.stack([jnp.where(s == h, new, old[h]) for h in range(n_blocks)]),
+            updated,
+            state.predictors,
+        )
         seen = signals.Transition(x, y, s, a, s_next, own, updated, state.model.counts)
         return state._replace(
             predictors=predictors,
-            model=model,
+            model=transition.update(state.model, s, a, s_next, params.transition_lr),
             signal=signal.update(state.signal, seen),
         )
 

@@ -51,53 +51,16 @@ def rls(alpha: jnp.ndarray | float, dim: int, dtype: str = "float32") -> Predict
     return Predictor(init=init, update=update)
 
 
-def inverse_from_counts(
-    counts: jnp.ndarray, alpha: jnp.ndarray | float, dtype: str = "float32"
-) -> jnp.ndarray:
-    """A^-1 in closed form from the counts, for inputs x_a = e_a + e_bias (SPEC §2 allows
-    any exact method): A = alpha I + sum_a n_a x_a x_a^T is an arrowhead matrix,
-    [[D, n], [n^T, c]] with D = diag(d), d_a = alpha + n_a, c = alpha + sum_a n_a. With
-    g_a = n_a / d_a its Schur complement is sigma = alpha (1 + sum_a g_a), and
-
-        A^-1[a, b] = delta_ab / d_a + g_a g_b / sigma,  A^-1[a, bias] = -g_a / sigma,
-        A^-1[bias, bias] = 1 / sigma.
-
-    Every entry is a fresh function of integer counts, a few roundings from exact: no error
-    accumulates over the updates, as it does in Sherman-Morrison's (`rls.update`).
-
-    Args:
-      counts: n[..., a], [..., 6] (any leading axes, e.g. [H, 6] for every height).
-      alpha: the prior, broadcastable to counts.shape[:-1].
-      dtype: the float dtype of the result.
-
-    Returns:
-      [..., 7, 7].
-    """
-    n = counts.shape[-1]
-    counts = counts.astype(dtype)
-    alpha = jnp.asarray(alpha, dtype)[..., None]
-    d = alpha + counts
-    g = counts / d
-    total = g[..., 0]
-    for a in range(1, n):  # in a fixed order: the same bits in any batch
-        total = total + g[..., a]
-    inv_sigma = (1.0 / (alpha[..., 0] * (1.0 + total)))[..., None]  # [..., 1]
-    # (g_a g_b) / sigma: g_a g_b = g_b g_a exactly, so A^-1 is symmetric bit for bit
-    top = (g[..., :, None] * g[..., None, :]) * inv_sigma[..., None]  # [..., 6, 6]
-    top = top + jnp.eye(n, dtype=dtype) * (1.0 / d)[..., None]
-    edge = -g * inv_sigma  # [..., 6]
-    upper = jnp.concatenate([top, edge[..., :, None]], axis=-1)  # [..., 6, 7]
-    lower = jnp.concatenate([edge, inv_sigma], axis=-1)[..., None, :]  # [..., 1, 7]
-    return jnp.concatenate([upper, lower], axis=-2)
-
-
 def weights_from_counts(
     counts: jnp.ndarray, b: jnp.ndarray, alpha: jnp.ndarray | float, dtype: str = "float32"
 ) -> jnp.ndarray:
-    """w = A^-1 b in closed form (`inverse_from_counts`), without forming A^-1.
+    """w = A^-1 b in closed form from the counts, without A^-1 (SPEC §2 allows any exact
+    method), for inputs x_a = e_a + e_bias.
 
-    b = sum y x_a holds the label sums beta_a in its first six entries (and their total in
-    the bias entry). With d_a = alpha + n_a, g_a = n_a / d_a and z_a = beta_a / d_a:
+    A = alpha I + sum_a n_a x_a x_a^T is an arrowhead matrix [[D, n], [n^T, c]], D = diag(d),
+    d_a = alpha + n_a, c = alpha + sum_a n_a; with g_a = n_a / d_a its Schur complement is
+    alpha (1 + sum_a g_a). b = sum y x_a holds the label sums beta_a in its first six entries
+    (their total in the bias entry), and with z_a = beta_a / d_a:
 
         w_bias = sum_a z_a / (1 + sum_a g_a),  w_a = z_a - g_a w_bias.
 

@@ -1,6 +1,8 @@
 """RLS against closed-form ridge regression, the confidence and learning progress of Eq. (2)
 and Eq. (4), and the reward tables built from them (SPEC §2)."""
 
+from fractions import Fraction
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -255,51 +257,66 @@ def _explicit(counts: np.ndarray, alpha: float) -> np.ndarray:
     return alpha * np.eye(7) + np.einsum("ha,ai,aj->hij", counts, x, x)
 
 
-@pytest.mark.parametrize("alpha", [1.0, 0.01, 7.3, 1e-3])
-def test_inverse_and_weights_from_counts_are_the_explicit_solve(alpha: float) -> None:
+@pytest.mark.parametrize("alpha", [1.0, 0.01, 7.3, 1e-3, 1e-30])
+def test_weights_from_counts_are_the_explicit_solve(alpha: float) -> None:
+    """Against A^-1 b from the explicit matrix, in float64 (exact rationals where alpha is
+    so small that A is too ill-conditioned for LAPACK: w stays well-defined)."""
     rng = np.random.default_rng(int(alpha * 100) + 1)
     counts = rng.integers(0, 60, (9, 6))
     counts[0] = 0  # the prior
     counts[1, :3] = 0  # some actions never tried
     labels = rng.integers(-1, 2, (9, 6)) * np.minimum(counts, 1) * rng.integers(0, 5, (9, 6))
     b = np.concatenate([labels, labels.sum(axis=1, keepdims=True)], axis=1).astype(float)
-    a_mat = _explicit(counts, alpha)
     with jax.enable_x64(True):
-        a_inv = np.asarray(rls.inverse_from_counts(jnp.asarray(counts), alpha, "float64"))
-        w = np.asarray(
-            rls.weights_from_counts(jnp.asarray(counts), jnp.asarray(b), alpha, "float64")
-        )
-    np.testing.assert_allclose(
-        np.einsum("hij,hjk->hik", a_mat, a_inv), np.broadcast_to(np.eye(7), a_mat.shape), atol=1e-9
-    )
-    np.testing.assert_allclose(
-        w, np.linalg.solve(a_mat, b[..., None])[..., 0], rtol=1e-9, atol=1e-9
-    )
-    np.testing.assert_array_equal(a_inv, np.swapaxes(a_inv, -1, -2))  # symmetric bit for bit
+        b_jax = jnp.asarray(b)
+        w = np.asarray(rls.weights_from_counts(jnp.asarray(counts), b_jax, alpha, "float64"))
+    if alpha >= 1e-3:
+        solved = np.linalg.solve(_explicit(counts, alpha), b[..., None])[..., 0]
+        np.testing.assert_allclose(w, solved, rtol=1e-9, atol=1e-9)
+        return
+    for h in range(len(counts)):
+        exact = _solve_exact(counts[h], labels[h], Fraction(alpha))
+        np.testing.assert_allclose(w[h], [float(x) for x in exact], rtol=1e-12, atol=1e-300)
 
 
-def test_closed_forms_give_each_height_its_bits_alone_and_in_a_batch() -> None:
+def _solve_exact(counts: np.ndarray, labels: np.ndarray, alpha: Fraction) -> list[Fraction]:
+    """A^-1 b by Gauss-Jordan in rational arithmetic (A is positive definite)."""
+    m = [[alpha if i == j else Fraction(0) for j in range(7)] for i in range(7)]
+    for a in range(6):
+        for i in (a, 6):
+            for j in (a, 6):
+                m[i][j] += int(counts[a])
+    rhs = [Fraction(int(v)) for v in labels] + [Fraction(int(labels.sum()))]
+    m = [[*row, rhs[i]] for i, row in enumerate(m)]
+    for k in range(7):
+        m[k] = [v / m[k][k] for v in m[k]]
+        for i in range(7):
+            if i != k and m[i][k] != 0:
+                factor = m[i][k]
+                m[i] = [v - factor * p for v, p in zip(m[i], m[k], strict=True)]
+    return [m[i][7] for i in range(7)]
+
+
+def test_weights_from_counts_give_each_height_its_bits_alone_and_in_a_batch() -> None:
     rng = np.random.default_rng(3)
     counts = jnp.asarray(rng.integers(0, 40, (64, 6)))
     b = jnp.asarray(rng.normal(size=(64, 7)), jnp.float32)
-    inverse = jax.jit(rls.inverse_from_counts)
     weights = jax.jit(rls.weights_from_counts)
-    together, w_together = np.asarray(inverse(counts, 0.5)), np.asarray(weights(counts, b, 0.5))
+    together = np.asarray(weights(counts, b, 0.5))
     for i in (0, 17, 63):
-        np.testing.assert_array_equal(together[i], inverse(counts[i], 0.5))
-        np.testing.assert_array_equal(w_together[i], weights(counts[i], b[i], 0.5))
+        np.testing.assert_array_equal(together[i], weights(counts[i], b[i], 0.5))
 
 
-def test_inverse_from_counts_is_the_sherman_morrison_inverse_of_the_same_data() -> None:
-    """The closed form and a chain of Sherman-Morrison updates on the same inputs agree."""
+def test_weights_from_counts_are_those_of_the_sherman_morrison_predictor() -> None:
+    """The closed form and the engine's RLS predictor (`rls.rls`) agree on the same data."""
     predictor = rls.rls(1.0, 7, "float64")
     rng = np.random.default_rng(4)
     with jax.enable_x64(True):
         state = predictor.init()
         counts = np.zeros(6, int)
-        for a in rng.integers(0, 6, 200):
+        for a, y in zip(rng.integers(0, 6, 200), rng.choice([-1.0, 1.0], 200), strict=True):
             x = jnp.asarray(np.append(np.eye(6)[a], 1.0))
-            state = predictor.update(state, x, jnp.asarray(1.0))
+            state = predictor.update(state, x, jnp.asarray(y))
             counts[a] += 1
-        closed = np.asarray(rls.inverse_from_counts(jnp.asarray(counts), 1.0, "float64"))
-    np.testing.assert_allclose(closed, np.asarray(state.a_inv), rtol=1e-10, atol=1e-12)
+        closed = np.asarray(rls.weights_from_counts(jnp.asarray(counts), state.b, 1.0, "float64"))
+    np.testing.assert_allclose(closed, np.asarray(rls.weights(state)), rtol=1e-10, atol=1e-12)

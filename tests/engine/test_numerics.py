@@ -4,7 +4,6 @@ config's alpha and n_blocks bounds."""
 from __future__ import annotations
 
 import re
-from fractions import Fraction
 
 import jax
 import jax.numpy as jnp
@@ -176,53 +175,14 @@ def test_float32_run_with_a_tiny_alpha_stops_at_the_first_bad_chunk() -> None:
     assert step % 100 == 0 and step < 600, message  # a chunk end, before the run's end
 
 
-def test_float64_run_with_a_tiny_alpha_keeps_its_precision() -> None:
-    """alpha=1e-46 passes float64's config range. A^-1, rebuilt from the counts every step
-    (`rls.inverse_from_counts`), accumulates no error, so the run passes the check, and its
-    weights (`rls.weights_from_counts`) are those of exact rational arithmetic. (Under the
-    Sherman-Morrison update, before 2026-12-23, this run stopped at its first chunk.)"""
-    alpha = 1e-46
-    result = _run(alpha, "float64", steps=20, chunk=10)
-    assert np.isfinite(result.records.distance).all()
-    counts = np.zeros((8, 6), int)
-    labels = np.zeros((8, 6), int)
-    for s, a, y in zip(
-        result.records.state[0], result.records.action[0], result.records.outcome[0], strict=True
-    ):
-        counts[s, a] += 1
-        labels[s, a] += int(y)
-    b = np.concatenate([labels, labels.sum(axis=1, keepdims=True)], axis=1)
-    with jax.enable_x64(True):
-        w = np.asarray(
-            rls.weights_from_counts(
-                jnp.asarray(counts), jnp.asarray(b, jnp.float64), alpha, "float64"
-            )
-        )
-    exact_alpha = Fraction(alpha)
-    for h in np.flatnonzero(counts.sum(axis=1)):
-        a_mat = [[Fraction(0)] * 7 for _ in range(7)]
-        for i in range(7):
-            a_mat[i][i] += exact_alpha
-        for a in range(6):
-            for i in (a, 6):
-                for j in (a, 6):
-                    a_mat[i][j] += int(counts[h, a])
-        exact = _solve_exact(a_mat, [Fraction(int(v)) for v in b[h]])
-        np.testing.assert_allclose(w[h], [float(x) for x in exact], rtol=1e-12, atol=1e-300)
-
-
-def _solve_exact(m: list[list[Fraction]], rhs: list[Fraction]) -> list[Fraction]:
-    """Gauss-Jordan in rational arithmetic (m is positive definite: no pivoting needed)."""
-    n = len(rhs)
-    m = [[*row, rhs[i]] for i, row in enumerate(m)]
-    for k in range(n):
-        pivot = m[k][k]
-        m[k] = [v / pivot for v in m[k]]
-        for i in range(n):
-            if i != k and m[i][k] != 0:
-                factor = m[i][k]
-                m[i] = [v - factor * p for v, p in zip(m[i], m[k], strict=True)]
-    return [m[i][n] for i in range(n)]
+def test_float64_run_with_an_alpha_below_its_precision_stops() -> None:
+    """1e-46 passes float64's config range (it is representable) but not the runtime check."""
+    config = ExperimentConfig(agent=AgentConfig(alpha=1e-46), dtype="float64")
+    with pytest.raises(NumericsError) as error:
+        _run(config.agent.alpha, "float64", steps=20, chunk=10)
+    message = str(error.value)
+    assert "agent.alpha=1e-46, dtype=float64" in message
+    assert _stopped_at(message) == 10
 
 
 @pytest.mark.parametrize("alpha", [1e-46, 1e39, 1e-30, 1e20])
