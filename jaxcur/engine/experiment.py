@@ -403,7 +403,7 @@ def compiled(program: Callable, args: tuple, method: str, n_seeds: int, chunk: i
     else:
         log.info("%s: step compiled in %.1f s (cached for later runs)", method, took)
     _COMPILED[key] = executable
-    while len(_COMPILED) > 4 * MAX_PROGRAMS:
+    while len(_COMPILED) > MAX_PROGRAMS:
         _COMPILED.popitem(last=False)
     return executable
 
