@@ -361,12 +361,25 @@ def run_batch(
 
 
 _COMPILED: OrderedDict[tuple, Callable] = OrderedDict()  # (program, shapes) -> executable
-_CACHE_HITS = [0]  # persistent compile-cache hits seen by this process (`compiled`)
 
 
-def _count_cache_hits(event: str, **kwargs: Any) -> None:
-    if event == "/jax/compilation_cache/cache_hits":
-        _CACHE_HITS[0] += 1
+class _CacheHits:
+    """Counts JAX's persistent compile-cache hits in this process (a monitoring listener,
+    registered on first use by `compiled`)."""
+
+    count = 0
+    listening = False
+
+    @classmethod
+    def listen(cls) -> None:
+        if not cls.listening:
+            jax.monitoring.register_event_listener(cls.record)
+            cls.listening = True
+
+    @classmethod
+    def record(cls, event: str, **kwargs: Any) -> None:
+        if event == "/jax/compilation_cache/cache_hits":
+            cls.count += 1
 
 
 def compiled(program: Callable, args: tuple, method: str, n_seeds: int, chunk: int) -> Callable:
@@ -384,9 +397,7 @@ def compiled(program: Callable, args: tuple, method: str, n_seeds: int, chunk: i
     if key in _COMPILED:
         _COMPILED.move_to_end(key)
         return _COMPILED[key]
-    if not _CACHE_HITS[1:]:  # register the listener once
-        jax.monitoring.register_event_listener(_count_cache_hits)
-        _CACHE_HITS.append(1)
+    _CacheHits.listen()
     n_devices = len(seed_devices())
     log.info(
         "%s: compiling the step for %d seeds (%d a device) x %d steps a chunk",
@@ -395,10 +406,10 @@ def compiled(program: Callable, args: tuple, method: str, n_seeds: int, chunk: i
         n_seeds // n_devices,
         chunk,
     )
-    hits, start = _CACHE_HITS[0], time.perf_counter()
+    hits, start = _CacheHits.count, time.perf_counter()
     executable = cast("jax.stages.Wrapped", program).lower(*args).compile()
     took = time.perf_counter() - start
-    if _CACHE_HITS[0] > hits:
+    if _CacheHits.count > hits:
         log.info("%s: step loaded from the compile cache in %.1f s", method, took)
     else:
         log.info("%s: step compiled in %.1f s (cached for later runs)", method, took)
