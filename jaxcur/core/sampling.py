@@ -22,8 +22,8 @@ def choose(mask: jnp.ndarray, noise: jnp.ndarray) -> jnp.ndarray:
     past it).
 
     With u uniform on [0, 1), each candidate is taken with probability 1/c (up to the
-    1/2^24 granularity of a float32 uniform). Integer counts and compares only: exact, and
-    the same for a seed alone or in any batch.
+    1/2^24 granularity of a float32 uniform). The ranks and the count are sums of 0s and 1s,
+    exact in any order, so the choice is the same for a seed alone or in any batch.
 
     Args:
       mask: [n, *batch] bool, at least one True along axis 0.

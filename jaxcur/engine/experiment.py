@@ -99,15 +99,11 @@ def step_key(key_steps: jax.Array, t: jnp.ndarray) -> jax.Array:
     return jax.random.fold_in(key_steps, t)
 
 
-def step_noise(
-    key_t: jax.Array, n_blocks: int, dtype: str, max_height: int | None = None
-) -> tuple[WorldNoise, jnp.ndarray]:
+def step_noise(key_t: jax.Array, n_blocks: int, dtype: str) -> tuple[WorldNoise, jnp.ndarray]:
     """All of one step's draws from its key (stream `sampling.STREAM`): the world's four
-    (`world.noise_size`) and the agent's selection draw [], one uniform per choice.
-
-    One call to the generator per step (`max_height` does not change the draws).
+    (`world.noise_size`) and the agent's selection draw [], one uniform per choice, in one
+    call to the generator. The height cap does not change them.
     """
-    del max_height
     n_world = world.noise_size(n_blocks)
     uniform = jax.random.uniform(key_t, (n_world + 1,), dtype)
     return world.noise_from_uniform(uniform[:n_world], n_blocks), uniform[n_world]
@@ -120,9 +116,9 @@ def seed_draws(
     `max_height`, default N); pure, so it can be vmapped over seeds."""
     n_heights = n_blocks if max_height is None else max_height
     key_model, key_steps = split_seed_key(key)
-    noise, select_noise = jax.vmap(
-        lambda t: step_noise(step_key(key_steps, t), n_blocks, dtype, max_height)
-    )(jnp.arange(steps))
+    noise, select_noise = jax.vmap(lambda t: step_noise(step_key(key_steps, t), n_blocks, dtype))(
+        jnp.arange(steps)
+    )
     draws = {f"{name}_noise": value for name, value in noise._asdict().items()}
     return draws | {
         "select_noise": select_noise,
@@ -178,7 +174,7 @@ def make_run(config: ExperimentConfig, method: str) -> Run:
         )
 
     def step(carry: Carry, key_t: jax.Array, params: AgentParams) -> tuple[Carry, StepRecord]:
-        noise, select_noise = step_noise(key_t, n_blocks, dtype, max_height)
+        noise, select_noise = step_noise(key_t, n_blocks, dtype)
         available = world.available_transitions(carry.world, max_height)
         agent_state, decision = agent.act(select_noise, carry.agent, available, params)
         s, a = decision.state, decision.action
