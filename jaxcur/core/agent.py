@@ -17,16 +17,16 @@ from jaxcur.core import lspi, rewards, rls, signals, transition, world
 from jaxcur.core.constants import N_ACTIONS, TIE_TOLERANCE
 from jaxcur.core.ops import pick
 from jaxcur.core.params import AgentConfig, AgentParams
-from jaxcur.core.rls import RLSState
+from jaxcur.core.rls import RLSCounts
 from jaxcur.core.sampling import choose
 from jaxcur.core.transition import TransitionModel
-from jaxcur.core.world import FEATURE_DIM, features
+from jaxcur.core.world import features
 
 
 class AgentState(NamedTuple):
     """Everything the agent has learned."""
 
-    predictors: RLSState  # a_inv [N, 7, 7], b [N, 7]: one RLS predictor per placement height
+    predictors: RLSCounts  # counts [N, 6], b [N, 7], alpha [N]: one predictor per height
     model: TransitionModel  # probs [N+1, 6, N+1], counts [N+1, 6]
     policy: jnp.ndarray  # [N+1] int32, the last LSPI policy (warm start)
     signal: Any  # the signal's own state (a NamedTuple; `jaxcur.core.signals`)
@@ -132,7 +132,7 @@ def make_agent(n_blocks: int, config: AgentConfig, method: str, dtype: str = "fl
 
     def init(params: AgentParams, true_model: jnp.ndarray | None = None) -> AgentState:
         """The agent before any data; `true_model` (simulation only) is for oracle signals."""
-        predictor = rls.rls(params.alpha, FEATURE_DIM, dtype).init()
+        predictor = rls.rls_counts(params.alpha, dtype).init()
         predictors = jax.tree.map(lambda leaf: jnp.stack([leaf] * n_blocks), predictor)
         context = signals.Context(n_blocks, dtype, params.alpha, true_model)
         return AgentState(
@@ -184,15 +184,14 @@ def make_agent(n_blocks: int, config: AgentConfig, method: str, dtype: str = "fl
         """Updates the predictor of height s with (x_a, y) and the model with (s, a, s')."""
         x = features(a, dtype)
         y = jnp.where(stable, 1.0, -1.0).astype(dtype)
-        predictor = rls.rls(params.alpha, FEATURE_DIM, dtype)
+        predictor = rls.rls_counts(params.alpha, dtype)
         # Selects, not gathers and scatters: those run serially under vmap on CPU.
         own = jax.tree.map(lambda leaf: pick(leaf, s), state.predictors)
         updated = predictor.update(own, x, y)
-        predictors = jax.tree.map(
-            lambda new, old: jnp.stack([jnp.where(s == h, new, old[h]) for h in range(n_blocks)]),
-            updated,
-            state.predictors,
-        )
+        # Height s gets x_a and y x_a added, every other height zeros: the same sums, and
+        # one elementwise update of the stack instead of a select per height.
+        at_s = (jnp.arange(n_blocks) == s).astype(dtype)[:, None]
+        predictors = predictor.update(state.predictors, at_s * x, y)
         seen = signals.Transition(x, y, s, a, s_next, own, updated, state.model.counts)
         return state._replace(
             predictors=predictors,

@@ -6,8 +6,7 @@ import jax.numpy as jnp
 from jax.typing import DTypeLike
 
 from jaxcur.core import rls
-from jaxcur.core.constants import N_ACTIONS
-from jaxcur.core.rls import RLSState
+from jaxcur.core.rls import RLSCounts
 
 
 def with_absorbing_row(table: jnp.ndarray) -> jnp.ndarray:
@@ -15,11 +14,11 @@ def with_absorbing_row(table: jnp.ndarray) -> jnp.ndarray:
     return jnp.concatenate([table, jnp.zeros_like(table[:1])], axis=0)
 
 
-def expected_progress(predictors: RLSState) -> jnp.ndarray:
-    """R[s, a] = LP(s, a) of Eq. (4) for every pair, recomputed from the current A_s^-1.
+def expected_progress(predictors: RLSCounts) -> jnp.ndarray:
+    """R[s, a] = LP(s, a) of Eq. (4) for every pair, recomputed from the current predictors.
 
     Args:
-      predictors: one RLS predictor per placement height, a_inv [N, 7, 7].
+      predictors: one RLS predictor per placement height, counts [N, 6].
 
     Returns:
       [N+1, 6].
@@ -27,14 +26,10 @@ def expected_progress(predictors: RLSState) -> jnp.ndarray:
     return with_absorbing_row(rls.progress_from_variance(variances(predictors)))
 
 
-def variances(predictors: RLSState) -> jnp.ndarray:
-    """v[s, a] = x_a^T A_s^-1 x_a for every placement height and action, [N, 6].
-
-    With x_a = e_a + e_bias it is read off A^-1 directly: A[a, a] + 2 A[a, 6] + A[6, 6].
-    """
-    a_inv = predictors.a_inv
-    diagonal = jnp.diagonal(a_inv, axis1=-2, axis2=-1)
-    return diagonal[:, :N_ACTIONS] + 2.0 * a_inv[:, :N_ACTIONS, N_ACTIONS] + diagonal[:, N_ACTIONS:]
+def variances(predictors: RLSCounts) -> jnp.ndarray:
+    """v[s, a] = x_a^T A_s^-1 x_a for every placement height and action, [N, 6], in closed
+    form from the counts (`rls.variances`)."""
+    return rls.variances(predictors)
 
 
 def optimistic(counts: jnp.ndarray, dtype: DTypeLike = "float32") -> jnp.ndarray:

@@ -134,14 +134,10 @@ def replay_draws(
     return {name: np.asarray(value) for name, value in draws.items()}
 
 
-def evaluate(
-    agent: AgentState, true_model: jnp.ndarray, alpha: jnp.ndarray
-) -> tuple[jnp.ndarray, jnp.ndarray]:
+def evaluate(agent: AgentState, true_model: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
     """(distance, margin_error) of the current predictors, their weights in closed form from
-    the counts (`rls.weights_from_counts`)."""
-    n_heights = true_model.shape[0]
-    counts, b = agent.model.counts[:n_heights], agent.predictors.b
-    w = rls.weights_from_counts(counts, b, alpha, str(b.dtype))
+    the counts (`rls.weights`)."""
+    w = rls.weights(agent.predictors)
     return metrics.distance(w, true_model), metrics.margin_error(w, true_model)
 
 
@@ -180,7 +176,7 @@ def make_run(config: ExperimentConfig, method: str) -> Run:
         s, a = decision.state, decision.action
         world_state, outcome = world.step(noise, carry.world, s, a, carry.true_model)
         agent_state = agent.observe(agent_state, s, a, outcome.stable, outcome.next_state, params)
-        distance, margin_error = evaluate(agent_state, carry.true_model, params.alpha)
+        distance, margin_error = evaluate(agent_state, carry.true_model)
         record = StepRecord(
             state=s,
             action=a,
@@ -214,7 +210,7 @@ def make_run(config: ExperimentConfig, method: str) -> Run:
         differ in the last bit.
         """
         carry = init(key, params)
-        initial = jnp.stack(evaluate(carry.agent, carry.true_model, params.alpha))
+        initial = jnp.stack(evaluate(carry.agent, carry.true_model))
         return initial, advance(carry, params, config.steps)[1]
 
     return Run(init=init, step=step, advance=advance, run=run, tables=agent_tables)
@@ -511,9 +507,8 @@ def check_chunk(
     numerics.check_reward(method, np.asarray(carry.bad_reward)[:n], seed_ids)
     named = {name: np.asarray(getattr(records, name)[:n, :n_steps]) for name in CURVE_METRICS}
     numerics.check_finite(method, named, alpha, dtype, seed_ids, first_step=steps_before + 1)
-    a_inv, counts = jax.device_get((carry.agent.predictors.a_inv, carry.agent.model.counts))
-    step = steps_before + n_steps
-    numerics.check_precision(method, a_inv[:n], counts[:n], alpha, dtype, step, seed_ids)
+    counts = np.asarray(carry.agent.predictors.counts)[:n]
+    numerics.check_counts(method, counts, dtype, steps_before + n_steps, seed_ids)
 
 
 def batched(experiment: Run, chunk: int, n_slots: int = 0) -> tuple[Callable, Callable]:
@@ -530,7 +525,7 @@ def batched(experiment: Run, chunk: int, n_slots: int = 0) -> tuple[Callable, Ca
 
     def init(keys: jax.Array, params: AgentParams, end: jnp.ndarray) -> tuple[Carry, Any, Any]:
         carry = jax.vmap(experiment.init, in_axes=(0, 0, None))(keys, params, end)
-        initial = jax.vmap(lambda c, p: jnp.stack(evaluate(c.agent, c.true_model, p.alpha)))(
+        initial = jax.vmap(lambda c, p: jnp.stack(evaluate(c.agent, c.true_model)))(
             carry, params
         )
         first = jax.vmap(experiment.tables)(carry.agent) if n_slots else None

@@ -2,7 +2,9 @@
 
 What a NumPy user would write instead of the one-seed reference (`jaxcur.reference.replay`): the
 block world of SPEC §1 (paper §IV-A) as per-block stack/height arrays, one RLS predictor per
-placement height with A^-1 kept by Sherman-Morrison (SPEC §2, paper §III-C), the learning
+placement height in the closed forms of its counts (SPEC §2, paper §III-C: `A_s` is an
+arrowhead matrix, as `jaxcur.core.rls.RLSCounts`; the one-seed reference keeps A^-1 by
+Sherman-Morrison instead, so the two check each other), the learning
 progress of Eq. (4) (`agent.reward` observed or expected), the transition model of Eq. (1),
 and LSPI with tabular features, i.e. policy iteration with one batched `np.linalg.solve`
 of the state-value system per sweep, swept until every seed has converged or hit
@@ -145,8 +147,9 @@ def run(
     # the world (SPEC §1): each block's stack (named by its bottom block) and height
     stack = np.tile(blocks, (seeds, 1))
     height = np.ones((seeds, n_blocks), np.int64)
-    # the learner (SPEC §2): A^-1 and b per height, the transition model and its counts
-    a_inv = np.tile(np.eye(FEATURE_DIM) / agent.alpha, (seeds, n, 1, 1))
+    # the learner (SPEC §2): b per height, the transition model and its counts (A_s is
+    # alpha I + sum_a n[s, a] x_a x_a^T, in closed form from the counts)
+    alpha = agent.alpha
     b = np.zeros((seeds, n, FEATURE_DIM))
     probs = np.full((seeds, n + 1, N_ACTIONS, n + 1), 1.0 / (n + 1))
     counts = np.zeros((seeds, n + 1, N_ACTIONS), np.int64)
@@ -162,11 +165,11 @@ def run(
         distance = ((w - true_model) ** 2).sum(axis=(1, 2))
         return distance, ((w @ INPUTS.T - margin_target) ** 2).sum(axis=(1, 2))
 
-    def variances() -> np.ndarray:
-        """v = x_a^T A_s^-1 x_a for every height and action, [seeds, H, 6]."""
-        diag = np.diagonal(a_inv, axis1=2, axis2=3)[..., :N_ACTIONS]
-        cross = a_inv[..., :N_ACTIONS, N_ACTIONS] + a_inv[..., N_ACTIONS, :N_ACTIONS]
-        return diag + cross + a_inv[..., N_ACTIONS, N_ACTIONS, None]
+    def variances(tries: np.ndarray) -> np.ndarray:
+        """v = x_a^T A^-1 x_a for the counts n_a [..., 6] of each predictor, [..., 6]:
+        (1 + (alpha / d_a) / (1 + sum g)) / d_a, d = alpha + n, g = n / d."""
+        d = alpha + tries
+        return (1.0 + (alpha / d) / (1.0 + (tries / d).sum(axis=-1, keepdims=True))) / d
 
     out: dict[str, np.ndarray] = {
         key: np.zeros((seeds, steps), np.int64)
@@ -189,7 +192,7 @@ def run(
             if method == "optimistic":
                 reward[:, :n] = counts[:, :n] == 0
             elif not observed:
-                v = variances()
+                v = variances(counts[:, :n])
                 reward[:, :n] = np.sqrt(v) - np.sqrt(v / (1.0 + v))
             q, policy = policy_iteration(probs, reward, agent.gamma, policy, agent.lspi_max_iter)
         best = np.where(available[..., None], q, -np.inf).max(axis=(1, 2))
@@ -214,16 +217,17 @@ def run(
         y = np.where(stable, 1.0, -1.0)
 
         # the learner: observed progress first (before the update), then RLS and Eq. (1)
-        p = a_inv[rows, s]  # [seeds, 7, 7]
-        p_x = p[rows, :, a] + p[:, :, N_ACTIONS]  # A^-1 x_a
-        v_sa = p_x[rows, a] + p_x[:, N_ACTIONS]  # x^T A^-1 x
         if method == "curiosity" and observed:
+            v_sa = variances(counts[rows, s])[rows, a]  # x^T A^-1 x before the update
             reward[rows, s, a] = np.sqrt(v_sa) - np.sqrt(v_sa / (1.0 + v_sa))
-        p = p - p_x[:, :, None] * p_x[:, None, :] / (1.0 + v_sa)[:, None, None]
         b_s = b[rows, s] + y[:, None] * INPUTS[a]
-        a_inv[rows, s], b[rows, s] = p, b_s
-        w[rows, s] = (p @ b_s[..., None])[..., 0]
+        b[rows, s] = b_s
         counts[rows, s, a] += 1
+        # w_s = A_s^-1 b_s in closed form: w_bias = sum z / (1 + sum g), w_a = z_a - g_a w_bias
+        d = alpha + counts[rows, s]  # [seeds, 6]
+        g, z = counts[rows, s] / d, b_s[:, :N_ACTIONS] / d
+        bias = z.sum(axis=1) / (1.0 + g.sum(axis=1))
+        w[rows, s] = np.concatenate([z - g * bias[:, None], bias[:, None]], axis=1)
         mu = (
             np.full(seeds, agent.transition_lr)
             if agent.transition_lr is not None

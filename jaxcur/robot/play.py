@@ -537,16 +537,10 @@ class Player:
         )
 
     def _check_numerics(self, agent_state: AgentState, step: int) -> None:
-        """Stops before logging a step whose RLS inverse lost precision
-        (`jaxcur.engine.numerics`)."""
-        numerics.check_precision(
-            f"play {self.config.method}",
-            np.asarray(agent_state.predictors.a_inv)[None],
-            np.asarray(agent_state.model.counts)[None],
-            self.config.agent.alpha,
-            DTYPE,
-            step,
-        )
+        """Stops before logging a step whose predictor counts are past what the dtype holds
+        exactly (`jaxcur.engine.numerics.check_counts`)."""
+        counts = np.asarray(agent_state.predictors.counts)[None]
+        numerics.check_counts(f"play {self.config.method}", counts, DTYPE, step)
 
     def _save(self) -> None:
         """Log first, then the checkpoint: a crash between the two is undone on resume."""

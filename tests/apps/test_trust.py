@@ -231,19 +231,21 @@ def test_alpha_outside_the_dtype_is_refused_before_any_work(
     assert list(tmp_path.iterdir()) == []
 
 
-def test_float32_precision_loss_stops_the_run_naming_the_setting(tmp_path: Path) -> None:
+def test_a_signal_that_turns_nan_stops_the_run_naming_it(tmp_path: Path) -> None:
     done = script(
         "fig5",
-        "seeds=20",
-        "steps=2000",
-        "methods=[curiosity]",
-        "agent.alpha=1e-6",
+        "seeds=4",
+        "steps=60",
+        "chunk=20",
+        "methods=[broken]",
+        "plugins=[tests.plugins.broken]",
         "trace_seeds=[]",
         "progress=false",
         f"hydra.run.dir={tmp_path}",
     )
     assert done.returncode == 2, done.stderr
-    assert "agent.alpha=1e-06" in done.stderr and "dtype=float64" in done.stderr
+    assert "the reward table of signal 'broken' held a non-finite value" in done.stderr
+    assert "step 2" in done.stderr  # planned on at step 2, after the first try
     assert store.read_marker(tmp_path)[0] == "running"  # never marked finished
     assert not (tmp_path / "metrics.parquet").exists()
 

@@ -1,5 +1,7 @@
 """RLS against closed-form ridge regression, the confidence and learning progress of Eq. (2)
-and Eq. (4), and the reward tables built from them (SPEC §2)."""
+and Eq. (4), and the reward tables built from them (SPEC §2): the Sherman-Morrison predictor
+for any inputs (`rls.rls`), and the closed forms of the agent's action inputs
+(`rls.rls_counts`) against it, against LAPACK and against exact rationals."""
 
 from fractions import Fraction
 
@@ -185,10 +187,143 @@ def test_a_inv_stays_spd_after_many_updates_float32():
     np.testing.assert_allclose(a_inv, exact, atol=1e-4)
 
 
-def predictors_for(seed: int, n: int) -> rls.RLSState:
-    """n float32 predictors after a few random tries each, stacked."""
-    states = [random_state(seed * 100 + s, count=s, dtype="float32") for s in range(n)]
-    return jax.tree.map(lambda *leaves: jnp.stack(leaves), *states)
+def counts_state(
+    counts: np.ndarray, labels: np.ndarray, alpha: float, dtype: str = "float32"
+) -> rls.RLSCounts:
+    """An `RLSCounts` (stackable) from counts n [..., 6] and label sums [..., 6]."""
+    b = np.concatenate([labels, labels.sum(axis=-1, keepdims=True)], axis=-1)
+    return rls.RLSCounts(
+        counts=jnp.asarray(counts, dtype),
+        b=jnp.asarray(b, dtype),
+        alpha=jnp.full(np.shape(counts)[:-1], alpha, dtype),
+    )
+
+
+def predictors_for(seed: int, n: int) -> rls.RLSCounts:
+    """n float32 predictors after a few random tries each (height s: s tries), stacked."""
+    rng = np.random.default_rng(seed)
+    counts = np.zeros((n, 6), int)
+    for s in range(n):
+        np.add.at(counts[s], rng.integers(0, 6, s), 1)
+    labels = counts * rng.choice([-1, 1], (n, 6))
+    return counts_state(counts, labels, float(rng.uniform(0.3, 3.0)))
+
+
+def random_counts(seed: int, heights: int = 9) -> tuple[np.ndarray, np.ndarray]:
+    """Counts [heights, 6] (height 0 untried, some actions of height 1 untried) and label
+    sums that each lie between -n and n."""
+    rng = np.random.default_rng(seed)
+    counts = rng.integers(0, 60, (heights, 6))
+    counts[0] = 0
+    counts[1, :3] = 0
+    labels = rng.integers(-counts, counts + 1)
+    return counts, labels
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_counts_predictor_is_the_sherman_morrison_predictor(seed: int) -> None:
+    """The same samples into both predictors, float64: the same weights, variances, A^-1 x_a
+    and A^-1."""
+    rng = np.random.default_rng(seed)
+    alpha = float(rng.uniform(0.1, 5.0))
+    with jax.enable_x64(True):
+        general, counted = rls.rls(alpha, DIM, "float64"), rls.rls_counts(alpha, "float64")
+        a_state, c_state = general.init(), counted.init()
+        for a, y in zip(rng.integers(0, 6, 150), rng.choice([-1.0, 1.0], 150), strict=True):
+            x = world.features(jnp.asarray(a), "float64")
+            a_state = general.update(a_state, x, jnp.asarray(y))
+            c_state = counted.update(c_state, x, jnp.asarray(y))
+        np.testing.assert_allclose(rls.weights(c_state), rls.weights(a_state), rtol=1e-10)
+        np.testing.assert_allclose(c_state.a_inv, a_state.a_inv, rtol=1e-10, atol=1e-13)
+        np.testing.assert_allclose(c_state.b, a_state.b, rtol=0)
+        v = [rls.variance(a_state, jnp.asarray(x)) for x in INPUTS]
+        np.testing.assert_allclose(rls.variances(c_state), v, rtol=1e-10)
+        gains = [np.asarray(a_state.a_inv) @ x for x in INPUTS]
+        np.testing.assert_allclose(rls.gains(c_state), gains, rtol=1e-10, atol=1e-13)
+        for x in INPUTS:
+            x = jnp.asarray(x)
+            np.testing.assert_allclose(
+                rls.learning_progress(c_state, x), rls.learning_progress(a_state, x), rtol=1e-10
+            )
+
+
+@pytest.mark.parametrize("alpha", [1.0, 0.01, 7.3, 1e-3])
+def test_closed_forms_are_lapacks_inverse(alpha: float) -> None:
+    counts, labels = random_counts(int(alpha * 100) + 5)
+    with jax.enable_x64(True):
+        state = counts_state(counts, labels, alpha, "float64")
+        a_inv = np.linalg.inv(_explicit(counts, alpha))  # [9, 7, 7]
+        np.testing.assert_allclose(rls.inverse(state), a_inv, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(state.a_inv, a_inv, rtol=1e-9, atol=1e-12)
+        gains = np.einsum("hij,aj->hai", a_inv, INPUTS)
+        np.testing.assert_allclose(rls.gains(state), gains, rtol=1e-9, atol=1e-12)
+        v = np.einsum("ai,hai->ha", INPUTS, gains)
+        np.testing.assert_allclose(rls.variances(state), v, rtol=1e-9)
+
+
+@pytest.mark.parametrize("alpha", [1e-12, 1e-6, 1e-3])
+def test_closed_forms_keep_float32_precision_at_a_tiny_alpha(alpha: float) -> None:
+    """In float32 at a tiny alpha every closed form is within a few ulps of the exact
+    rational value, where v read off the float32 A^-1 (entries of order 1/alpha) cancels."""
+    counts, labels = random_counts(11, heights=4)
+    state = counts_state(counts, labels, alpha, "float32")
+    v, gains = np.asarray(rls.variances(state)), np.asarray(rls.gains(state))
+    w = np.asarray(rls.weights(state))
+    lost = []
+    a_inv32 = np.asarray(state.a_inv)
+    for h in range(len(counts)):
+        exact_inverse = _inverse_exact(counts[h], Fraction(alpha))
+        exact_w = _solve_exact(counts[h], labels[h], Fraction(alpha))
+        np.testing.assert_allclose(w[h], [float(x) for x in exact_w], rtol=1e-5, atol=1e-6)
+        for a in range(6):
+            column = [exact_inverse[i][a] + exact_inverse[i][6] for i in range(7)]
+            exact_v = column[a] + column[6]
+            np.testing.assert_allclose(v[h, a], float(exact_v), rtol=1e-6)
+            np.testing.assert_allclose(gains[h, a], [float(c) for c in column], rtol=1e-5)
+            read_off = float(INPUTS[a] @ a_inv32[h].astype(np.float64) @ INPUTS[a])
+            lost.append(abs(read_off - float(exact_v)) / float(exact_v))
+    if alpha <= 1e-6:  # the form the closed one replaces: far off in float32
+        assert max(lost) > 0.1
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_counts_predictor_float32_after_many_tries(seed: int) -> None:
+    """10^5 tries: float32 LP within 1e-5 of the float64 value for every action."""
+    rng = np.random.default_rng(seed)
+    counts = np.bincount(rng.integers(0, 6, 100_000), minlength=6)
+    state32 = counts_state(counts, counts * 0, 1.0, "float32")
+    with jax.enable_x64(True):
+        state64 = counts_state(counts, counts * 0, 1.0, "float64")
+        for x in INPUTS:
+            exact = float(rls.learning_progress(state64, jnp.asarray(x)))
+            got = rls.learning_progress(state32, jnp.asarray(x, jnp.float32))
+            np.testing.assert_allclose(got, exact, rtol=1e-5)
+
+
+def test_closed_forms_give_each_predictor_its_bits_alone_and_in_a_batch() -> None:
+    counts, labels = random_counts(3, heights=64)
+    stacked = counts_state(counts, labels, 0.5)
+    functions = [rls.variances, rls.gains, rls.weights, rls.inverse]
+    together = [np.asarray(jax.jit(f)(stacked)) for f in functions]
+    for i in (0, 17, 63):
+        # alone = a batch of one, as the engine runs every seed (an unbatched [7, 7] may be
+        # vectorized another way along its last axis)
+        alone = jax.tree.map(lambda leaf, i=i: leaf[i : i + 1], stacked)
+        for f, batch in zip(functions, together, strict=True):
+            np.testing.assert_array_equal(batch[i], jax.jit(f)(alone)[0])
+
+
+def test_counts_predictor_update_adds_the_sample() -> None:
+    predictor = rls.rls_counts(2.0)
+    state = predictor.init()
+    np.testing.assert_array_equal(state.counts, np.zeros(6))
+    np.testing.assert_array_equal(state.b, np.zeros(7))
+    state = predictor.update(state, world.features(jnp.asarray(4)), jnp.float32(-1.0))
+    state = predictor.update(state, world.features(jnp.asarray(4)), jnp.float32(1.0))
+    state = predictor.update(state, world.features(jnp.asarray(1)), jnp.float32(-1.0))
+    np.testing.assert_array_equal(state.counts, [0, 1, 0, 0, 2, 0])
+    np.testing.assert_array_equal(state.b, [0, -1, 0, 0, 0, 0, -1])
+    assert float(state.alpha) == 2.0
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -214,7 +349,7 @@ def test_trying_one_action_lowers_the_others_at_that_height(seed, s, a):
     n = 4
     predictors = predictors_for(seed, n)
     before = np.asarray(rewards.expected_progress(predictors))
-    update = rls.rls(1.0, DIM).update
+    update = rls.rls_counts(1.0).update
     tried = update(
         jax.tree.map(lambda leaf: leaf[s], predictors),
         world.features(jnp.asarray(a)),
@@ -231,7 +366,7 @@ def test_trying_one_action_lowers_the_others_at_that_height(seed, s, a):
 def test_expected_progress_at_init():
     # A^-1 = I / alpha gives v = 2 / alpha for every action input.
     n, alpha = 3, 2.0
-    predictor = rls.rls(alpha, DIM)
+    predictor = rls.rls_counts(alpha)
     predictors = jax.tree.map(lambda leaf: jnp.stack([leaf] * n), predictor.init())
     v = 2.0 / alpha
     table = rewards.expected_progress(predictors)
@@ -279,22 +414,41 @@ def test_weights_from_counts_are_the_explicit_solve(alpha: float) -> None:
         np.testing.assert_allclose(w[h], [float(x) for x in exact], rtol=1e-12, atol=1e-300)
 
 
-def _solve_exact(counts: np.ndarray, labels: np.ndarray, alpha: Fraction) -> list[Fraction]:
-    """A^-1 b by Gauss-Jordan in rational arithmetic (A is positive definite)."""
+def _matrix_exact(counts: np.ndarray, alpha: Fraction) -> list[list[Fraction]]:
+    """A = alpha I + sum_a n_a x_a x_a^T in rational arithmetic."""
     m = [[alpha if i == j else Fraction(0) for j in range(7)] for i in range(7)]
     for a in range(6):
         for i in (a, 6):
             for j in (a, 6):
                 m[i][j] += int(counts[a])
-    rhs = [Fraction(int(v)) for v in labels] + [Fraction(int(labels.sum()))]
-    m = [[*row, rhs[i]] for i, row in enumerate(m)]
+    return m
+
+
+def _inverse_exact(counts: np.ndarray, alpha: Fraction) -> list[list[Fraction]]:
+    """A^-1 in rational arithmetic, by Gauss-Jordan on [A | I]."""
+    m = [
+        [*row, *(Fraction(int(i == j)) for j in range(7))]
+        for i, row in enumerate(_matrix_exact(counts, alpha))
+    ]
+    return [row[7:] for row in _gauss_jordan(m)]
+
+
+def _gauss_jordan(m: list[list[Fraction]]) -> list[list[Fraction]]:
     for k in range(7):
         m[k] = [v / m[k][k] for v in m[k]]
         for i in range(7):
             if i != k and m[i][k] != 0:
                 factor = m[i][k]
                 m[i] = [v - factor * p for v, p in zip(m[i], m[k], strict=True)]
-    return [m[i][7] for i in range(7)]
+    return m
+
+
+def _solve_exact(counts: np.ndarray, labels: np.ndarray, alpha: Fraction) -> list[Fraction]:
+    """A^-1 b by Gauss-Jordan in rational arithmetic (A is positive definite)."""
+    m = _matrix_exact(counts, alpha)
+    rhs = [Fraction(int(v)) for v in labels] + [Fraction(int(labels.sum()))]
+    m = [[*row, rhs[i]] for i, row in enumerate(m)]
+    return [row[7] for row in _gauss_jordan(m)]
 
 
 def test_weights_from_counts_give_each_height_its_bits_alone_and_in_a_batch() -> None:

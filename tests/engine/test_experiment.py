@@ -242,8 +242,13 @@ def test_traced_seed_keeps_its_run_and_records_its_tables() -> None:
     np.testing.assert_array_equal(p_stable[0], 0.5)
     s, a = batch.records.state[4, 0], batch.records.action[4, 0]
     assert progress[1, s, a] < progress[0, s, a]  # trying a pair lowers its progress
+    # a try changes only its own height's progress (step 0's table comes from the init
+    # program, which may round the same closed form an ulp apart; later steps from one)
     others = np.delete(np.arange(n), s)
-    np.testing.assert_array_equal(progress[1, others], progress[0, others])
+    np.testing.assert_allclose(progress[1, others], progress[0, others], rtol=1e-6)
+    for t in range(1, 150):
+        others = np.delete(np.arange(n + 1), batch.records.state[4, t])
+        np.testing.assert_array_equal(progress[t + 1, others], progress[t, others])
     assert (p_stable >= 0).all() and (p_stable <= 1).all()
     # the reward planned on (observed LP, the default): at the prior LP until a pair is
     # tried, and each step changes at most the pair tried (SPEC §2; the paper's Fig. 7 left)

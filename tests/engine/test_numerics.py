@@ -1,9 +1,9 @@
-"""Numerics are checked, not hoped for: the RLS reconstruction, the runtime checks and the
-config's alpha and n_blocks bounds."""
+"""Numerics are checked, not hoped for: the predictors' counts, the runtime checks, the
+precision at a tiny alpha and the config's alpha and n_blocks bounds."""
 
 from __future__ import annotations
 
-import re
+from fractions import Fraction
 
 import jax
 import jax.numpy as jnp
@@ -20,64 +20,11 @@ from jaxcur.engine.experiment import make_run, run_batch, seed_keys
 from jaxcur.engine.numerics import NumericsError
 
 
-def _plain_rls_matrix(states: np.ndarray, actions: np.ndarray, n_blocks: int, alpha: float):
-    """A_s accumulated explicitly, one sample at a time (the integer sums first, so that
-    both sides round alike)."""
-    gram = np.zeros((n_blocks, 7, 7))
-    for s, action in zip(states, actions, strict=True):
-        x = np.zeros(7)
-        x[action], x[6] = 1.0, 1.0
-        gram[s] += np.outer(x, x)
-    return alpha * np.eye(7) + gram
-
-
-def test_features_are_the_worlds() -> None:
-    expected = np.stack([np.asarray(world.features(a, "float32")) for a in range(6)])
-    np.testing.assert_array_equal(numerics.features(), expected)
-
-
-@pytest.mark.parametrize("alpha", [1e-6, 0.3, 1.0, 100.0])
-def test_matrix_from_counts_equals_explicit_accumulation(alpha: float) -> None:
-    rng = np.random.default_rng(0)
-    n_blocks = 5
-    for _ in range(5):
-        steps = rng.integers(0, 300)
-        states = rng.integers(0, n_blocks, steps)
-        actions = rng.integers(0, 6, steps)
-        counts = np.zeros((n_blocks + 1, 6), np.int32)
-        np.add.at(counts, (states, actions), 1)
-        explicit = _plain_rls_matrix(states, actions, n_blocks, alpha)
-        np.testing.assert_array_equal(numerics.rls_matrix(counts, alpha), explicit)
-
-
-def test_residual_is_that_of_the_rebuilt_matrix() -> None:
-    rng = np.random.default_rng(2)
-    counts = rng.integers(0, 1000, (4, 6, 6))
-    alpha = np.array([1e-6, 0.1, 1.0, 1e4])
-    a_inv = rng.standard_normal((4, 5, 7, 7)).astype(np.float32)
-    product = numerics.rls_matrix(counts, alpha) @ a_inv.astype(np.float64)
-    expected = np.abs(product - np.eye(7)).max(axis=(-2, -1))
-    np.testing.assert_allclose(numerics.inverse_residual(a_inv, counts, alpha), expected, 1e-12)
-
-
-def test_residual_of_the_true_inverse_is_rounding_and_of_a_wrong_one_is_not() -> None:
-    rng = np.random.default_rng(1)
-    counts = rng.integers(0, 50, (3, 5, 6))  # 3 seeds, N = 4
-    alpha = np.array([0.1, 1.0, 10.0])
-    a_inv = np.linalg.inv(numerics.rls_matrix(counts, alpha))
-    assert numerics.inverse_residual(a_inv, counts, alpha).max() < 1e-12
-    counts[1, 2, 3] += 1  # one update the inverse never saw
-    residual = numerics.inverse_residual(a_inv, counts, alpha)
-    assert residual[1, 2] > 0.01
-    assert np.delete(residual.reshape(-1), 1 * 4 + 2).max() < 1e-12
-    a_inv[0, 0, 0, 0] = np.nan
-    assert numerics.inverse_residual(a_inv, counts, alpha)[0, 0] == np.inf
-
-
 @pytest.mark.parametrize("method", ["random", "optimistic", "curiosity"])
-def test_counts_are_the_predictor_updates_of_every_method(method: str) -> None:
-    """In float64 the kept inverse is the inverse of A rebuilt from the counts, to rounding:
-    one update not counted (or counted and not made) would leave a residual of order 1."""
+def test_predictor_counts_are_the_transition_counts_of_every_method(method: str) -> None:
+    """Every step counts (s, a) once in the predictors and once in the transition model, and
+    its label into b: the two counts agree, the label sums are bounded by them, and each
+    action's sum is in its height's bias entry."""
     config = ExperimentConfig(
         world=WorldConfig(n_blocks=4), methods=(method,), seeds=3, steps=200, dtype="float64"
     )
@@ -88,23 +35,29 @@ def test_counts_are_the_predictor_updates_of_every_method(method: str) -> None:
         carry, _ = jax.vmap(experiment.advance, in_axes=(0, None, None))(carry, params, 200)
     counts = np.asarray(carry.agent.model.counts)
     assert counts.sum() == 3 * 200 and (counts[:, -1] == 0).all()
-    residual = numerics.inverse_residual(np.asarray(carry.agent.predictors.a_inv), counts, 1.0)
-    assert residual.max() < 1e-10
+    predictors = carry.agent.predictors
+    np.testing.assert_array_equal(np.asarray(predictors.counts), counts[:, :-1])
+    b = np.asarray(predictors.b)
+    assert (np.abs(b[..., :6]) <= counts[:, :-1]).all()
+    assert ((b[..., :6] + counts[:, :-1]) % 2 == 0).all()  # n tries of +-1 sum to n mod 2
+    np.testing.assert_array_equal(b[..., 6], b[..., :6].sum(axis=-1))
 
 
-def test_precision_check_names_the_seed_height_and_settings() -> None:
-    counts = np.zeros((2, 4, 6), np.int32)
-    a_inv = np.stack([np.eye(7)] * 3)[None].repeat(2, axis=0)  # alpha = 1, no data
-    numerics.check_precision("curiosity", a_inv, counts, 1.0, "float32", step=10)
-    counts[1, 2, 0] = 5  # five updates the inverse never saw: residual 5
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_count_check_stops_at_the_dtypes_exact_integer_limit(dtype: str) -> None:
+    limit = numerics.exact_count_limit(dtype)
+    assert limit == {"float32": 2**24, "float64": 2**53}[dtype]
+    assert np.asarray(limit - 1, dtype) + 1 == limit and np.asarray(limit, dtype) + 1 == limit
+    counts = np.zeros((2, 4, 6))
+    counts[1, 2, 3] = limit - 1
+    numerics.check_counts("curiosity", counts, dtype, step=10)
+    counts[1, 2, 3] = limit
     with pytest.raises(NumericsError) as error:
-        numerics.check_precision(
-            "curiosity", a_inv, counts, [1.0, 1.0], "float32", step=10, seed_ids=[7, 9]
-        )
+        numerics.check_counts("curiosity", counts, dtype, step=10, seed_ids=[7, 9])
     message = str(error.value)
-    for part in ("curiosity", "seed 9", "height 2", "step 10", "agent.alpha=1", "dtype=float32"):
+    for part in ("curiosity", "seed 9", "height 2", "action 3", "step 10", f"below {limit}"):
         assert part in message
-    assert "dtype=float64" in message
+    assert ("dtype=float64" in message) == (dtype == "float32")
 
 
 def test_finite_check_names_the_first_bad_seed_step_and_settings() -> None:
@@ -155,8 +108,22 @@ def _run(alpha: float, dtype: str = "float32", steps: int = 600, chunk: int = 10
     return run_batch(config, "curiosity", progress=False)
 
 
-def _stopped_at(message: str) -> int:
-    return int(re.search(r"step (\d+)", message).group(1))
+def _solve_exact(counts: np.ndarray, b: np.ndarray, alpha: Fraction) -> list[Fraction]:
+    """A^-1 b, A = alpha I + sum_a n_a x_a x_a^T, by Gauss-Jordan in rational arithmetic."""
+    m = [
+        [alpha if i == j else Fraction(0) for j in range(7)] + [Fraction(int(b[i]))]
+        for i in range(7)
+    ]
+    for a in range(6):
+        for i in (a, 6):
+            for j in (a, 6):
+                m[i][j] += int(counts[a])
+    for k in range(7):
+        m[k] = [v / m[k][k] for v in m[k]]
+        for i in range(7):
+            if i != k:
+                m[i] = [v - m[i][k] * p for v, p in zip(m[i], m[k], strict=True)]
+    return [row[7] for row in m]
 
 
 def test_float32_run_with_the_default_alpha_passes() -> None:
@@ -164,25 +131,31 @@ def test_float32_run_with_the_default_alpha_passes() -> None:
     assert np.isfinite(result.records.distance).all()
 
 
-def test_float32_run_with_a_tiny_alpha_stops_at_the_first_bad_chunk() -> None:
-    """alpha=1e-6 in float32: max |A A^-1 - I| passes 1 after about 150 steps (4 seeds)."""
-    with pytest.raises(NumericsError) as error:
-        _run(1e-6)
-    message = str(error.value)
-    for part in ("lost precision", "agent.alpha=1e-06", "dtype=float32", "dtype=float64"):
-        assert part in message
-    step = _stopped_at(message)
-    assert step % 100 == 0 and step < 600, message  # a chunk end, before the run's end
-
-
-def test_float64_run_with_an_alpha_below_its_precision_stops() -> None:
-    """1e-46 passes float64's config range (it is representable) but not the runtime check."""
-    config = ExperimentConfig(agent=AgentConfig(alpha=1e-46), dtype="float64")
-    with pytest.raises(NumericsError) as error:
-        _run(config.agent.alpha, "float64", steps=20, chunk=10)
-    message = str(error.value)
-    assert "agent.alpha=1e-46, dtype=float64" in message
-    assert _stopped_at(message) == 10
+@pytest.mark.parametrize(("alpha", "dtype"), [(1e-6, "float32"), (1e-46, "float64")])
+def test_a_tiny_alpha_runs_with_the_precision_of_its_dtype(alpha: float, dtype: str) -> None:
+    """The closed forms have no term that cancels at a small alpha: a float32 run at 1e-6 (which
+    lost its distance to Sherman-Morrison rounding, 1504 for 5.9) and a float64 run at the end
+    of float64's range finish, and each seed's last distance is the exact one of the same
+    trajectory (its counts and label sums are integers: A_s^-1 b_s in rational arithmetic)."""
+    config = ExperimentConfig(
+        agent=AgentConfig(alpha=alpha), methods=("curiosity",), seeds=4, steps=600, dtype=dtype
+    )
+    with jax.enable_x64(dtype == "float64"):
+        experiment = make_run(config, "curiosity")
+        params = agent_params(config.agent, dtype)
+        carry = jax.vmap(experiment.init, in_axes=(0, None))(seed_keys(0, 4), params)
+        carry, records = jax.vmap(experiment.advance, in_axes=(0, None, None))(carry, params, 600)
+    counts = np.asarray(carry.agent.predictors.counts).astype(int)
+    b = np.asarray(carry.agent.predictors.b).astype(int)
+    u = np.asarray(carry.true_model, np.float64)
+    exact = np.zeros(len(counts))
+    for seed, height in np.ndindex(counts.shape[:2]):
+        w = _solve_exact(counts[seed, height], b[seed, height], Fraction(alpha))
+        exact[seed] += sum(
+            (float(w_i) - u_i) ** 2 for w_i, u_i in zip(w, u[seed, height], strict=True)
+        )
+    got = np.asarray(records.distance[:, -1], np.float64)
+    np.testing.assert_allclose(got, exact, rtol=1e-5 if dtype == "float32" else 1e-9)
 
 
 @pytest.mark.parametrize("alpha", [1e-46, 1e39, 1e-30, 1e20])

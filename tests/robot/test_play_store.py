@@ -132,18 +132,20 @@ def test_play_refuses_an_alpha_float32_cannot_hold() -> None:
         PlayConfig(agent=AgentConfig(alpha=1e-46))
 
 
-def test_play_stops_before_logging_a_step_whose_inverse_lost_precision(tmp_path: Path) -> None:
-    """An inverse off by a factor (as float32 rounding leaves it after many tries at a tiny
-    alpha, which takes hundreds of interactions to reach) stops the loop unlogged."""
+def test_play_stops_before_logging_a_step_past_the_exact_counts(tmp_path: Path) -> None:
+    """A predictor count at float32's exact-integer limit (2^24 tries of a pair, out of reach
+    of a real run, so set here) stops the loop unlogged."""
     from jaxcur.engine.numerics import NumericsError
 
     player = started(PlayConfig(interactions=3, seed=1), tmp_path)
     player.interact()
     state = player.agent_state
-    predictors = state.predictors._replace(a_inv=state.predictors.a_inv * 3.0)
-    player.agent_state = state._replace(predictors=predictors)
+    counts = state.predictors.counts.at[0, 0].set(2.0**24)
+    player.agent_state = state._replace(predictors=state.predictors._replace(counts=counts))
     try:
-        with pytest.raises(NumericsError, match=r"lost precision.*agent\.alpha=1, dtype=float32"):
+        with pytest.raises(
+            NumericsError, match=r"float32 holds counts exactly only below 16777216"
+        ):
             player.interact()
     finally:
         player.rig.sim.close()

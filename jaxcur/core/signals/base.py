@@ -34,7 +34,7 @@ from jaxcur.core.checks import ConfigError
 from jaxcur.core.constants import N_ACTIONS
 from jaxcur.core.params import AgentConfig
 from jaxcur.core.rewards import with_absorbing_row
-from jaxcur.core.rls import RLSState
+from jaxcur.core.rls import RLSCounts
 from jaxcur.core.transition import TransitionModel
 
 KINDS = ("expected", "observed", "baseline")
@@ -52,7 +52,7 @@ class Context(NamedTuple):
 class Learner(NamedTuple):
     """What `table` may read of the agent."""
 
-    predictors: RLSState  # a_inv [N, 7, 7], b [N, 7]
+    predictors: RLSCounts  # counts [N, 6], b [N, 7], alpha [N]; .a_inv [N, 7, 7] on request
     model: TransitionModel  # probs [N+1, 6, N+1], counts [N+1, 6]
 
 
@@ -64,8 +64,8 @@ class Transition(NamedTuple):
     s: jnp.ndarray  # [] int32
     a: jnp.ndarray  # [] int32
     s_next: jnp.ndarray  # [] int32, s'
-    before: RLSState  # the predictor of height s before the update
-    after: RLSState  # and after it
+    before: RLSCounts  # the predictor of height s before the update
+    after: RLSCounts  # and after it
     counts: jnp.ndarray  # [N+1, 6] int32, n[s, a] before the update
 
 

@@ -14,12 +14,10 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
 
 from jaxcur.core import rls
 from jaxcur.core.checks import ConfigError
-from jaxcur.core.constants import N_ACTIONS
 from jaxcur.core.ops import ordered_sum
 from jaxcur.core.params import AgentConfig
 from jaxcur.core.signals.base import Context, Learner, Signal, register, with_absorbing_row
@@ -32,11 +30,10 @@ class Truth(NamedTuple):
 
 def table(learner: Learner, truth: Truth) -> jnp.ndarray:
     """The expected distance reduction of every pair, [N+1, 6]."""
-    a_inv, u = learner.predictors.a_inv, truth.true_model
-    w = jax.vmap(rls.weights)(learner.predictors)  # [N, 7]
-    # g[s, a] = A_s^-1 x_a = A_s^-1 e_a + A_s^-1 e_bias (A^-1 symmetric: rows for columns)
-    g = a_inv[:, :N_ACTIONS, :] + a_inv[:, N_ACTIONS:, :]  # [N, 6, 7]
-    v = jnp.diagonal(g[:, :, :N_ACTIONS], axis1=1, axis2=2) + g[:, :, N_ACTIONS]  # x_a . g
+    predictors, u = learner.predictors, truth.true_model
+    w = rls.weights(predictors)  # [N, 7]
+    g = rls.gains(predictors)  # [N, 6, 7], g[s, a] = A_s^-1 x_a, in closed form
+    v = rls.variances(predictors)  # [N, 6], x_a . g[s, a]
     m_hat, m_true = margins(w), margins(u)  # [N, 6]
     p_flip = flip_probability(m_true)
     mean_y = (1.0 - 2.0 * p_flip) * jnp.where(m_true >= 0, 1.0, -1.0)

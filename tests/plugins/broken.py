@@ -1,0 +1,19 @@
+"""A signal of my own with a bug: its table turns NaN at every pair once it has been tried."""
+
+import jax.numpy as jnp
+
+from jaxcur.core import signals
+from jaxcur.core.params import AgentConfig
+
+
+def broken(config: AgentConfig) -> signals.Signal:
+    """R[s, a] = 1 until (s, a) is tried, NaN after."""
+
+    def table(learner: signals.Learner) -> jnp.ndarray:
+        tried = learner.model.counts[:-1] > 0  # [N, 6], heights 0..N-1
+        return signals.with_absorbing_row(jnp.where(tried, jnp.nan, 1.0))
+
+    return signals.expected(table)
+
+
+signals.register("broken", broken, kind="expected", cite="NaN once a pair is tried (a bug)")
