@@ -84,11 +84,13 @@ HEADROOM = 2.0**10  # factor of room kept between 1/alpha^2 and the dtype's norm
 def alpha_range(dtype: str) -> tuple[float, float]:
     """The alphas `config.check_alpha` allows in `dtype`: [sqrt(H / max), 1 / sqrt(H tiny)].
 
-    A^-1 starts at I/alpha; a Sherman-Morrison update forms (A^-1 x)(A^-1 x)^T, entries up
-    to 4/alpha^2 (x has two ones), and divides by 1 + x^T A^-1 x (up to 1 + 2/alpha). So
-    1/alpha^2 must stay in the normal range [tiny, max] with room H = HEADROOM for those
-    small factors: below the range it overflows to inf, above it the update underflows into
-    subnormals (lost precision) or zero.
+    A^-1 starts at I/alpha; a Sherman-Morrison update (the references' form, and `rls.rls`)
+    forms (A^-1 x)(A^-1 x)^T, entries up to 4/alpha^2 (x has two ones), and divides by
+    1 + x^T A^-1 x (up to 1 + 2/alpha). So 1/alpha^2 must stay in the normal range
+    [tiny, max] with room H = HEADROOM for those small factors: below the range it overflows
+    to inf, above it the update underflows into subnormals (lost precision) or zero. The
+    engine's closed forms (`rls.RLSCounts`) need less (v <= 2/alpha), so every alpha the
+    engine runs also replays in the references.
     """
     info = np.finfo(dtype)
     return float(np.sqrt(HEADROOM / float(info.max))), float(1.0 / np.sqrt(HEADROOM * info.tiny))
@@ -97,11 +99,10 @@ def alpha_range(dtype: str) -> tuple[float, float]:
 def check_alpha(alpha: float, dtype: str, key: str = "agent.alpha") -> None:
     """Refuses an alpha the RLS predictor cannot represent safely in `dtype`.
 
-    A^-1 starts at I/alpha and a Sherman-Morrison update forms products of its entries, up
-    to 4/alpha^2: the allowed range `numerics.alpha_range(dtype)` keeps 1/alpha^2 inside the
-    dtype's normal range with room (float32 about [1.7e-18, 2.9e17], float64 about
-    [2.4e-153, 2.1e152]). Inside it the run can still lose precision (small alpha in
-    float32): `run_batch` checks that at runtime (`jaxcur.engine.numerics`).
+    A^-1 starts at I/alpha and a Sherman-Morrison update (the references' form) forms
+    products of its entries, up to 4/alpha^2: the allowed range `alpha_range(dtype)` keeps
+    1/alpha^2 inside the dtype's normal range with room (float32 about [1.7e-18, 2.9e17],
+    float64 about [2.4e-153, 2.1e152]).
 
     Raises:
       ConfigError: naming `key`, the value, the dtype and the allowed range.

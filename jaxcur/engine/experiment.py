@@ -296,8 +296,9 @@ def run_batch(
         100 numbers per traced seed-step); True: every seed.
 
     Raises:
-      numerics.NumericsError: at the first chunk with a non-finite metric or an RLS inverse
-        that lost precision (`check_chunk`), before anything is returned.
+      numerics.NumericsError: at the first chunk with a non-finite metric or reward table, or
+        a count past what the dtype holds exactly (`check_chunk`), before anything is
+        returned.
       ValueError: a traced seed that is not in the batch.
     """
     with jax.enable_x64(config.dtype == "float64"):
@@ -525,9 +526,7 @@ def batched(experiment: Run, chunk: int, n_slots: int = 0) -> tuple[Callable, Ca
 
     def init(keys: jax.Array, params: AgentParams, end: jnp.ndarray) -> tuple[Carry, Any, Any]:
         carry = jax.vmap(experiment.init, in_axes=(0, 0, None))(keys, params, end)
-        initial = jax.vmap(lambda c, p: jnp.stack(evaluate(c.agent, c.true_model)))(
-            carry, params
-        )
+        initial = jax.vmap(lambda c: jnp.stack(evaluate(c.agent, c.true_model)))(carry)
         first = jax.vmap(experiment.tables)(carry.agent) if n_slots else None
         return carry, initial, first
 

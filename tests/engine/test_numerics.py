@@ -3,7 +3,9 @@ precision at a tiny alpha and the config's alpha and n_blocks bounds."""
 
 from __future__ import annotations
 
+import importlib.util
 from fractions import Fraction
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -215,3 +217,19 @@ def test_n_blocks_bound() -> None:
         WorldConfig(n_blocks=MAX_BLOCKS + 1)
     message = str(error.value)
     assert f"world.n_blocks={MAX_BLOCKS + 1}" in message and "compile" in message
+
+
+def test_the_precision_experiment_prints_a_row_per_alpha(capsys: pytest.CaptureFixture) -> None:
+    """experiments/precision.py (docs/design.md's table), small: every alpha's float32
+    distance within 1e-5 of the exact one."""
+    path = Path(__file__).parents[2] / "experiments" / "precision.py"
+    spec = importlib.util.spec_from_file_location("precision", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    module.main(seeds=4, steps=100)
+    rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| ")]
+    assert rows[0].startswith("| alpha | mean distance, float32 | exact |")
+    assert len(rows) == 1 + 6  # the header, then one row per alpha
+    for row in rows[1:]:
+        cells = [cell.strip() for cell in row.strip("|").split("|")]
+        assert float(cells[4]) < 1e-5, row
