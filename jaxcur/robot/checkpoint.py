@@ -46,16 +46,31 @@ def save(writer: store.Run, checkpoint: Checkpoint) -> None:
 
 
 def load(path: str | Path, template: AgentState) -> Checkpoint:
-    """Reads a checkpoint; the agent state takes `template`'s tree structure.
+    """Reads a checkpoint; the agent state takes `template`'s tree structure, and each of its
+    arrays must have the shape and dtype of the template's (the learner's layout changes
+    between versions: 2026-12-23 replaced A^-1 by counts).
 
     Raises:
       OSError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError: the file is
-        missing or unreadable.
+        missing or unreadable, or holds another layout of the learner (ValueError).
     """
     with np.load(path, allow_pickle=False) as data:
         meta = json.loads(str(data["meta"]))
         leaves = [jnp.asarray(data[f"agent_{i}"]) for i in range(meta["n_leaves"])]
         physics = np.array(data["physics"])
+    expected = jax.tree.leaves(template)
+    if len(leaves) != len(expected):
+        raise ValueError(
+            f"it holds {len(leaves)} arrays of the learner where this version of jaxcur keeps "
+            f"{len(expected)} (a checkpoint of another version?)"
+        )
+    for i, (leaf, want) in enumerate(zip(leaves, expected, strict=True)):
+        if leaf.shape != want.shape or leaf.dtype != want.dtype:
+            raise ValueError(
+                f"its learner array agent_{i} is {list(leaf.shape)} {leaf.dtype} where this "
+                f"version of jaxcur keeps {list(want.shape)} {want.dtype} (a checkpoint of "
+                "another version?)"
+            )
     agent_state = jax.tree.unflatten(jax.tree.structure(template), leaves)
     model = WorldModel.from_dict(meta["model"])
     return Checkpoint(int(meta["step"]), agent_state, model, physics)

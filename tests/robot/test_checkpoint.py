@@ -6,6 +6,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
+import pytest
 
 from jaxcur.core.agent import make_agent
 from jaxcur.core.params import AgentConfig, agent_params
@@ -56,3 +57,25 @@ def test_a_checkpoint_round_trip_gives_back_what_was_saved(tmp_path: Path) -> No
     for a, b in zip(jax.tree.leaves(loaded.agent_state), jax.tree.leaves(state), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert jax.tree.structure(loaded.agent_state) == jax.tree.structure(state)
+
+
+def test_a_checkpoint_of_another_learner_layout_is_refused_naming_it(tmp_path: Path) -> None:
+    """A learner kept as A^-1 [N, 7, 7] (before 2026-12-23) does not load as today's counts."""
+    agent = make_agent(3, AgentConfig(), "curiosity", "float32")
+    params = agent_params(AgentConfig(), "float32")
+    state = agent.init(params)
+    predictors = state.predictors
+    writer = store.begin(tmp_path, store.identity("play", {"test": 1}))
+    path = tmp_path / CHECKPOINT_NAME
+
+    def saved(learner: object) -> None:
+        checkpoint.save(
+            writer, Checkpoint(2, state._replace(predictors=learner), WorldModel({}), np.zeros(0))
+        )
+
+    saved((np.zeros((3, 7, 7), np.float32), predictors.b))  # the old layout: A^-1 and b
+    with pytest.raises(ValueError, match=r"holds 6 arrays of the learner where this version"):
+        checkpoint.load(path, state)
+    saved((np.zeros((3, 7, 7), np.float32), predictors.b, predictors.alpha))
+    with pytest.raises(ValueError, match=r"agent_0 is \[3, 7, 7\] float32 where this version"):
+        checkpoint.load(path, state)
