@@ -15,21 +15,7 @@ from fractions import Fraction
 
 import numpy as np
 
-
-def solve_exact(counts: np.ndarray, b: np.ndarray, alpha: Fraction) -> list[Fraction]:
-    """A^-1 b, A = alpha I + sum_a n_a x_a x_a^T (x_a = e_a + e_bias), by Gauss-Jordan in
-    rational arithmetic."""
-    m = [[alpha * (i == j) for j in range(7)] + [Fraction(int(b[i]))] for i in range(7)]
-    for a in range(6):
-        for i in (a, 6):
-            for j in (a, 6):
-                m[i][j] += int(counts[a])
-    for k in range(7):
-        m[k] = [v / m[k][k] for v in m[k]]
-        for i in range(7):
-            if i != k:
-                m[i] = [v - m[i][k] * p for v, p in zip(m[i], m[k], strict=True)]
-    return [row[7] for row in m]
+from jaxcur.reference import exact
 
 
 def exact_distance(counts: np.ndarray, b: np.ndarray, u: np.ndarray, alpha: float) -> np.ndarray:
@@ -37,7 +23,7 @@ def exact_distance(counts: np.ndarray, b: np.ndarray, u: np.ndarray, alpha: floa
     alpha_exact = Fraction(alpha)
     distance = np.zeros(len(counts))
     for seed, height in np.ndindex(counts.shape[:2]):
-        w = solve_exact(counts[seed, height], b[seed, height], alpha_exact)
+        w = exact.solve(counts[seed, height], b[seed, height], alpha_exact)
         distance[seed] += sum(
             (float(w_i) - float(u_i)) ** 2 for w_i, u_i in zip(w, u[seed, height], strict=True)
         )

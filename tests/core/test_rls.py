@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from jaxcur.core import rewards, rls, world
+from jaxcur.reference import exact
 
 DIM = 7
 INPUTS = np.concatenate([np.eye(6), np.ones((6, 1))], axis=1)
@@ -272,8 +273,8 @@ def test_closed_forms_keep_float32_precision_at_a_tiny_alpha(alpha: float) -> No
     lost = []
     a_inv32 = np.asarray(state.a_inv)
     for h in range(len(counts)):
-        exact_inverse = _inverse_exact(counts[h], Fraction(alpha))
-        exact_w = _solve_exact(counts[h], labels[h], Fraction(alpha))
+        exact_inverse = exact.inverse(counts[h], Fraction(alpha))
+        exact_w = exact.solve(counts[h], np.append(labels[h], labels[h].sum()), Fraction(alpha))
         np.testing.assert_allclose(w[h], [float(x) for x in exact_w], rtol=1e-5, atol=1e-6)
         for a in range(6):
             column = [exact_inverse[i][a] + exact_inverse[i][6] for i in range(7)]
@@ -410,45 +411,9 @@ def test_weights_from_counts_are_the_explicit_solve(alpha: float) -> None:
         np.testing.assert_allclose(w, solved, rtol=1e-9, atol=1e-9)
         return
     for h in range(len(counts)):
-        exact = _solve_exact(counts[h], labels[h], Fraction(alpha))
-        np.testing.assert_allclose(w[h], [float(x) for x in exact], rtol=1e-12, atol=1e-300)
-
-
-def _matrix_exact(counts: np.ndarray, alpha: Fraction) -> list[list[Fraction]]:
-    """A = alpha I + sum_a n_a x_a x_a^T in rational arithmetic."""
-    m = [[alpha if i == j else Fraction(0) for j in range(7)] for i in range(7)]
-    for a in range(6):
-        for i in (a, 6):
-            for j in (a, 6):
-                m[i][j] += int(counts[a])
-    return m
-
-
-def _inverse_exact(counts: np.ndarray, alpha: Fraction) -> list[list[Fraction]]:
-    """A^-1 in rational arithmetic, by Gauss-Jordan on [A | I]."""
-    m = [
-        [*row, *(Fraction(int(i == j)) for j in range(7))]
-        for i, row in enumerate(_matrix_exact(counts, alpha))
-    ]
-    return [row[7:] for row in _gauss_jordan(m)]
-
-
-def _gauss_jordan(m: list[list[Fraction]]) -> list[list[Fraction]]:
-    for k in range(7):
-        m[k] = [v / m[k][k] for v in m[k]]
-        for i in range(7):
-            if i != k and m[i][k] != 0:
-                factor = m[i][k]
-                m[i] = [v - factor * p for v, p in zip(m[i], m[k], strict=True)]
-    return m
-
-
-def _solve_exact(counts: np.ndarray, labels: np.ndarray, alpha: Fraction) -> list[Fraction]:
-    """A^-1 b by Gauss-Jordan in rational arithmetic (A is positive definite)."""
-    m = _matrix_exact(counts, alpha)
-    rhs = [Fraction(int(v)) for v in labels] + [Fraction(int(labels.sum()))]
-    m = [[*row, rhs[i]] for i, row in enumerate(m)]
-    return [row[7] for row in _gauss_jordan(m)]
+        b_h = np.append(labels[h], labels[h].sum())
+        solved = exact.solve(counts[h], b_h, Fraction(alpha))
+        np.testing.assert_allclose(w[h], [float(x) for x in solved], rtol=1e-12, atol=1e-300)
 
 
 def test_weights_from_counts_give_each_height_its_bits_alone_and_in_a_batch() -> None:

@@ -20,6 +20,7 @@ from jaxcur.core.params import AgentConfig, WorldConfig, agent_params, check_alp
 from jaxcur.engine import numerics
 from jaxcur.engine.experiment import make_run, run_batch, seed_keys
 from jaxcur.engine.numerics import NumericsError
+from jaxcur.reference import exact
 
 
 @pytest.mark.parametrize("method", ["random", "optimistic", "curiosity"])
@@ -110,24 +111,6 @@ def _run(alpha: float, dtype: str = "float32", steps: int = 600, chunk: int = 10
     return run_batch(config, "curiosity", progress=False)
 
 
-def _solve_exact(counts: np.ndarray, b: np.ndarray, alpha: Fraction) -> list[Fraction]:
-    """A^-1 b, A = alpha I + sum_a n_a x_a x_a^T, by Gauss-Jordan in rational arithmetic."""
-    m = [
-        [alpha if i == j else Fraction(0) for j in range(7)] + [Fraction(int(b[i]))]
-        for i in range(7)
-    ]
-    for a in range(6):
-        for i in (a, 6):
-            for j in (a, 6):
-                m[i][j] += int(counts[a])
-    for k in range(7):
-        m[k] = [v / m[k][k] for v in m[k]]
-        for i in range(7):
-            if i != k:
-                m[i] = [v - m[i][k] * p for v, p in zip(m[i], m[k], strict=True)]
-    return [row[7] for row in m]
-
-
 def test_float32_run_with_the_default_alpha_passes() -> None:
     result = _run(1.0)
     assert np.isfinite(result.records.distance).all()
@@ -150,14 +133,14 @@ def test_a_tiny_alpha_runs_with_the_precision_of_its_dtype(alpha: float, dtype: 
     counts = np.asarray(carry.agent.predictors.counts).astype(int)
     b = np.asarray(carry.agent.predictors.b).astype(int)
     u = np.asarray(carry.true_model, np.float64)
-    exact = np.zeros(len(counts))
+    distance = np.zeros(len(counts))
     for seed, height in np.ndindex(counts.shape[:2]):
-        w = _solve_exact(counts[seed, height], b[seed, height], Fraction(alpha))
-        exact[seed] += sum(
+        w = exact.solve(counts[seed, height], b[seed, height], Fraction(alpha))
+        distance[seed] += sum(
             (float(w_i) - u_i) ** 2 for w_i, u_i in zip(w, u[seed, height], strict=True)
         )
     got = np.asarray(records.distance[:, -1], np.float64)
-    np.testing.assert_allclose(got, exact, rtol=1e-5 if dtype == "float32" else 1e-9)
+    np.testing.assert_allclose(got, distance, rtol=1e-5 if dtype == "float32" else 1e-9)
 
 
 @pytest.mark.parametrize("alpha", [1e-46, 1e39, 1e-30, 1e20])
