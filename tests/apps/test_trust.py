@@ -237,14 +237,14 @@ def test_a_signal_that_turns_nan_stops_the_run_naming_it(tmp_path: Path) -> None
         "seeds=4",
         "steps=60",
         "chunk=20",
-        "methods=[broken]",
-        "plugins=[tests.plugins.broken]",
+        "methods=[turns_nan]",
+        "plugins=[tests.plugins.turns_nan]",
         "trace_seeds=[]",
         "progress=false",
         f"hydra.run.dir={tmp_path}",
     )
     assert done.returncode == 2, done.stderr
-    assert "the reward table of signal 'broken' held a non-finite value" in done.stderr
+    assert "the reward table of signal 'turns_nan' held a non-finite value" in done.stderr
     assert "step 2" in done.stderr  # planned on at step 2, after the first try
     assert store.read_marker(tmp_path)[0] == "running"  # never marked finished
     assert not (tmp_path / "metrics.parquet").exists()

@@ -6,7 +6,7 @@ from jaxcur.core import signals
 from jaxcur.core.params import AgentConfig
 
 
-def broken(config: AgentConfig) -> signals.Signal:
+def turns_nan(config: AgentConfig) -> signals.Signal:
     """R[s, a] = 1 until (s, a) is tried, NaN after."""
 
     def table(learner: signals.Learner) -> jnp.ndarray:
@@ -16,4 +16,4 @@ def broken(config: AgentConfig) -> signals.Signal:
     return signals.expected(table)
 
 
-signals.register("broken", broken, kind="expected", cite="NaN once a pair is tried (a bug)")
+signals.register("turns_nan", turns_nan, kind="expected", cite="NaN once a pair is tried (a bug)")
