@@ -23,13 +23,7 @@ def expected_progress(predictors: RLSCounts) -> jnp.ndarray:
     Returns:
       [N+1, 6].
     """
-    return with_absorbing_row(rls.progress_from_variance(variances(predictors)))
-
-
-def variances(predictors: RLSCounts) -> jnp.ndarray:
-    """v[s, a] = x_a^T A_s^-1 x_a for every placement height and action, [N, 6], in closed
-    form from the counts (`rls.variances`)."""
-    return rls.variances(predictors)
+    return with_absorbing_row(rls.progress_from_variance(rls.variances(predictors)))
 
 
 def optimistic(counts: jnp.ndarray, dtype: DTypeLike = "float32") -> jnp.ndarray:

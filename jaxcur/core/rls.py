@@ -150,45 +150,23 @@ def inverse(state: RLSCounts) -> jnp.ndarray:
     return jnp.concatenate([upper, lower], axis=-2)
 
 
-def weights_from_counts(
-    counts: jnp.ndarray, b: jnp.ndarray, alpha: jnp.ndarray | float, dtype: str = "float32"
-) -> jnp.ndarray:
-    """w = A^-1 b in closed form from the counts, without A^-1 (SPEC §2 allows any exact
-    method), for inputs x_a = e_a + e_bias.
+def weights(state: RLSState | RLSCounts) -> jnp.ndarray:
+    """w = A^-1 b, [..., 7]; for `RLSCounts` in closed form, without A^-1.
 
-    A = alpha I + sum_a n_a x_a x_a^T is an arrowhead matrix [[D, n], [n^T, c]], D = diag(d),
-    d_a = alpha + n_a, c = alpha + sum_a n_a; with g_a = n_a / d_a its Schur complement is
-    alpha (1 + sum_a g_a). b = sum y x_a holds the label sums beta_a in its first six entries
-    (their total in the bias entry), and with z_a = beta_a / d_a:
+    b = sum y x_a holds the label sums beta_a in its first six entries (their total in the
+    bias entry). With z_a = beta_a / d_a and the Schur complement alpha (1 + sum_a g_a) of
+    the arrowhead A (the `RLSCounts` docstring):
 
         w_bias = sum_a z_a / (1 + sum_a g_a),  w_a = z_a - g_a w_bias.
 
     No term grows like 1/alpha, so a small alpha costs no precision.
-
-    Args:
-      counts: n[..., a], [..., 6].
-      b: [..., 7].
-      alpha: broadcastable to counts.shape[:-1].
-
-    Returns:
-      [..., 7].
     """
-    n = counts.shape[-1]
-    counts = counts.astype(dtype)
-    d = jnp.asarray(alpha, dtype)[..., None] + counts
-    g, z = counts / d, b[..., :n] / d
-    g_total, z_total = g[..., 0], z[..., 0]
-    for a in range(1, n):  # in a fixed order: the same bits in any batch
-        g_total, z_total = g_total + g[..., a], z_total + z[..., a]
-    bias = z_total / (1.0 + g_total)
+    if not isinstance(state, RLSCounts):
+        return symmetric_matvec(state.a_inv, state.b)
+    d, g, spread = _arrowhead(state)
+    z = state.b[..., :N_ACTIONS] / d
+    bias = ordered_sum(z) / spread
     return jnp.concatenate([z - g * bias[..., None], bias[..., None]], axis=-1)
-
-
-def weights(state: RLSState | RLSCounts) -> jnp.ndarray:
-    """w = A^-1 b (in closed form for `RLSCounts`: `weights_from_counts`)."""
-    if isinstance(state, RLSCounts):
-        return weights_from_counts(state.counts, state.b, state.alpha, str(state.b.dtype))
-    return symmetric_matvec(state.a_inv, state.b)
 
 
 def margin(state: RLSState | RLSCounts, x: jnp.ndarray) -> jnp.ndarray:

@@ -394,7 +394,7 @@ def _explicit(counts: np.ndarray, alpha: float) -> np.ndarray:
 
 
 @pytest.mark.parametrize("alpha", [1.0, 0.01, 7.3, 1e-3, 1e-30])
-def test_weights_from_counts_are_the_explicit_solve(alpha: float) -> None:
+def test_weights_in_closed_form_are_the_explicit_solve(alpha: float) -> None:
     """Against A^-1 b from the explicit matrix, in float64 (exact rationals where alpha is
     so small that A is too ill-conditioned for LAPACK: w stays well-defined)."""
     rng = np.random.default_rng(int(alpha * 100) + 1)
@@ -404,8 +404,7 @@ def test_weights_from_counts_are_the_explicit_solve(alpha: float) -> None:
     labels = rng.integers(-1, 2, (9, 6)) * np.minimum(counts, 1) * rng.integers(0, 5, (9, 6))
     b = np.concatenate([labels, labels.sum(axis=1, keepdims=True)], axis=1).astype(float)
     with jax.enable_x64(True):
-        b_jax = jnp.asarray(b)
-        w = np.asarray(rls.weights_from_counts(jnp.asarray(counts), b_jax, alpha, "float64"))
+        w = np.asarray(rls.weights(counts_state(counts, labels, alpha, "float64")))
     if alpha >= 1e-3:
         solved = np.linalg.solve(_explicit(counts, alpha), b[..., None])[..., 0]
         np.testing.assert_allclose(w, solved, rtol=1e-9, atol=1e-9)
@@ -416,17 +415,17 @@ def test_weights_from_counts_are_the_explicit_solve(alpha: float) -> None:
         np.testing.assert_allclose(w[h], [float(x) for x in solved], rtol=1e-12, atol=1e-300)
 
 
-def test_weights_from_counts_give_each_height_its_bits_alone_and_in_a_batch() -> None:
+def test_weights_in_closed_form_give_each_height_its_bits_alone_and_in_a_batch() -> None:
     rng = np.random.default_rng(3)
-    counts = jnp.asarray(rng.integers(0, 40, (64, 6)))
+    counts = jnp.asarray(rng.integers(0, 40, (64, 6)), jnp.float32)
     b = jnp.asarray(rng.normal(size=(64, 7)), jnp.float32)
-    weights = jax.jit(rls.weights_from_counts)
-    together = np.asarray(weights(counts, b, 0.5))
+    weights = jax.jit(lambda c, b, alpha: rls.weights(rls.RLSCounts(c, b, alpha)))
+    together = np.asarray(weights(counts, b, jnp.full(64, 0.5, jnp.float32)))
     for i in (0, 17, 63):
-        np.testing.assert_array_equal(together[i], weights(counts[i], b[i], 0.5))
+        np.testing.assert_array_equal(together[i], weights(counts[i], b[i], jnp.float32(0.5)))
 
 
-def test_weights_from_counts_are_those_of_the_sherman_morrison_predictor() -> None:
+def test_weights_in_closed_form_are_those_of_the_sherman_morrison_predictor() -> None:
     """The closed form and the engine's RLS predictor (`rls.rls`) agree on the same data."""
     predictor = rls.rls(1.0, 7, "float64")
     rng = np.random.default_rng(4)
@@ -437,5 +436,6 @@ def test_weights_from_counts_are_those_of_the_sherman_morrison_predictor() -> No
             x = jnp.asarray(np.append(np.eye(6)[a], 1.0))
             state = predictor.update(state, x, jnp.asarray(y))
             counts[a] += 1
-        closed = np.asarray(rls.weights_from_counts(jnp.asarray(counts), state.b, 1.0, "float64"))
+        counted = rls.RLSCounts(jnp.asarray(counts, "float64"), state.b, jnp.float64(1.0))
+        closed = np.asarray(rls.weights(counted))
     np.testing.assert_allclose(closed, np.asarray(rls.weights(state)), rtol=1e-10, atol=1e-12)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from jaxcur.core import rewards
+from jaxcur.core import rls
 from jaxcur.core.params import AgentConfig
 from jaxcur.core.signals.base import Signal, expected, register, with_absorbing_row
 
@@ -18,7 +18,7 @@ from jaxcur.core.signals.base import Signal, expected, register, with_absorbing_
 def info_gain(config: AgentConfig) -> Signal:
     """R[s, a] = 1/2 ln(1 + x_a^T A_s^-1 x_a)."""
     return expected(
-        lambda learner: with_absorbing_row(0.5 * jnp.log1p(rewards.variances(learner.predictors)))
+        lambda learner: with_absorbing_row(0.5 * jnp.log1p(rls.variances(learner.predictors)))
     )
 
 
