@@ -71,7 +71,7 @@ def hydra_main(cfg: DictConfig) -> None:
 def main() -> None:
     """The console script: `--help` answered at once (`cli.answer_help`), else Hydra's main."""
     cli.answer_help("bench", "bench")
-    return hydra_main()
+    return launch.main(hydra_main)
 
 
 if __name__ == "__main__":

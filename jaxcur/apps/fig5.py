@@ -44,6 +44,7 @@ from jaxcur.core.checks import ConfigError
 from jaxcur.engine import compile_cache
 from jaxcur.engine.numerics import NumericsError
 from jaxcur.io import store
+from jaxcur.io.files import WriteError
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -138,15 +139,29 @@ def run(
     """
     import pandas as pd
 
-    from jaxcur.analysis import frames, plots
-    from jaxcur.engine.experiment import run_batch
-    from jaxcur.io import provenance
-
     started = time.perf_counter()
     writer = store.begin(out_dir, identity(config))
     if writer is None:
         log.info("%s already holds this finished run; skipping it", out_dir)
         return pd.read_csv(out_dir / "curves.csv")
+    with writer:  # an error leaves the run unfinished, and its directory free
+        return write_run(config, writer, started, progress, overrides)
+
+
+def write_run(
+    config: ExperimentConfig,
+    writer: store.Run,
+    started: float,
+    progress: bool,
+    overrides: list | None,
+) -> pd.DataFrame:
+    """`run`'s work, written through `writer` (begun at `started`, `time.perf_counter()`)."""
+    import pandas as pd
+
+    from jaxcur.analysis import frames, plots
+    from jaxcur.engine.experiment import run_batch
+    from jaxcur.io import provenance
+
     metrics_parts, curves, traces = [], [], []
     for method in config.methods:
         log.info("%s: %d seeds x %d steps", method, config.seeds, config.steps)
@@ -176,7 +191,7 @@ def run(
         writer.write("trace.parquet", lambda tmp: trace.to_parquet(tmp))
     plots.save_png(plots.fig5(curve_table), writer.path("fig5.png"))
     provenance.finish_run(writer, config, started, overrides=overrides or [])
-    log.info("wrote %s", out_dir)
+    log.info("wrote %s", writer.dir)
     return curve_table
 
 
@@ -197,7 +212,7 @@ def hydra_main(cfg: DictConfig) -> float | None:
         out_dir = Path(hydra_config.runtime.output_dir)
         try:
             curves = run(config, out_dir, job.progress, list(hydra_config.overrides.task))
-        except (store.RunRefusedError, store.CorruptRunError, NumericsError) as error:
+        except (store.RunRefusedError, store.CorruptRunError, NumericsError, WriteError) as error:
             launch.stop(str(error))
         value = objective.value(curves)
         log.info("objective: %s of %s = %.6g", objective.metric, objective.method, value)
@@ -208,7 +223,7 @@ def hydra_main(cfg: DictConfig) -> float | None:
 def main() -> float | None:
     """The console script: `--help` answered at once (`cli.answer_help`), else Hydra's main."""
     cli.answer_help("fig5", "fig5")
-    return hydra_main()
+    return launch.main(hydra_main)
 
 
 if __name__ == "__main__":

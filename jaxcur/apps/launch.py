@@ -4,6 +4,12 @@ A single run that cannot go on prints the reason and exits with code 2. In a mul
 (`-m`), the same error fails only its own job: the job records it and returns, the other
 jobs run, and `FailedJobs` (a Hydra callback every config installs) lists the failed jobs
 at the end and exits 1. Hydra's own `sys.exit` inside a job would end the whole sweep.
+
+A multirun in which no job wrote a run (every job refused, or skipped as already finished)
+changes no file: `FailedJobs` puts back the `multirun.yaml` the sweeper rewrote and leaves
+no record behind. Ctrl-C ends a run or a whole sweep at once with exit 130 (`INTERRUPTED`),
+even where a library would swallow the KeyboardInterrupt: the runs it cut stay unfinished
+(every file is written atomically) and the same command resumes them.
 """
 
 from __future__ import annotations
@@ -11,8 +17,12 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import os
 import shutil
+import signal
 import sys
+import threading
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -22,10 +32,12 @@ from hydra.types import RunMode
 from omegaconf import DictConfig
 
 from jaxcur.io import store
-from jaxcur.io.files import write_json
+from jaxcur.io.files import WriteError, write_json
 
-FAILED_DIR = ".failed_jobs"  # in the sweep directory: one record per failed job
+JOBS_DIR = ".jobs"  # in the sweep directory while it runs: one record per job
+INTERRUPTED = 130  # the exit code of a run or sweep ended by Ctrl-C (128 + SIGINT)
 log = logging.getLogger("jaxcur")
+_interrupts: list[int] = []  # the Ctrl-Cs this process received (`catch_interrupts`)
 
 
 class JobStoppedError(Exception):
@@ -42,11 +54,21 @@ def stop(message: str, code: int = 2) -> NoReturn:
     if not in_multirun():
         print(f"error: {message}", file=sys.stderr)
         sys.exit(code)
-    hydra = HydraConfig.get()
-    log.error("job %s failed: %s", hydra.job.num, message)
-    record = {"job": hydra.job.num, "overrides": list(hydra.overrides.task), "error": message}
-    write_json(Path(hydra.sweep.dir) / FAILED_DIR / f"{hydra.job.num}.json", record)
+    log.error("job %s failed: %s", HydraConfig.get().job.num, message)
     raise JobStoppedError(message)
+
+
+def _record(error: str | None, wrote: bool) -> None:
+    """This multirun job's record for `FailedJobs`: its error (None: done) and whether it
+    wrote a run."""
+    hydra = HydraConfig.get()
+    record = {
+        "job": hydra.job.num,
+        "overrides": list(hydra.overrides.task),
+        "error": error,
+        "wrote": wrote,
+    }
+    write_json(Path(hydra.sweep.dir) / JOBS_DIR / f"{hydra.job.num}.json", record)
 
 
 def begin(ident: dict) -> tuple[Path, store.Run | None]:
@@ -59,26 +81,111 @@ def begin(ident: dict) -> tuple[Path, store.Run | None]:
         stop(str(error))
 
 
-def job() -> contextlib.AbstractContextManager:
-    """`with job():` around a Hydra task's body: a `stop` inside a multirun job ends only
-    that job (the task returns; Hydra counts it done, `FailedJobs` reports it)."""
-    return contextlib.suppress(JobStoppedError)
+@contextlib.contextmanager
+def job() -> Iterator[None]:
+    """`with job():` around a Hydra task's body.
+
+    A `stop` inside a multirun job ends only that job (the task returns; Hydra counts it
+    done, `FailedJobs` reports it). A full disk or a permission error stops the job naming
+    the file (`WriteError`). A Ctrl-C ends the process (`interrupted`).
+    """
+    catch_interrupts()
+    opened = store.Run.opened
+    error: str | None = None
+    try:
+        try:
+            yield
+        except WriteError as failed:
+            stop(f"{failed}; the run stays unfinished")
+    except JobStoppedError as stopped:
+        error = str(stopped)
+    except KeyboardInterrupt:
+        interrupted()
+    if _interrupts:  # a Ctrl-C that something on the way swallowed
+        interrupted()
+    if in_multirun():
+        _record(error, wrote=store.Run.opened > opened)
+
+
+def catch_interrupts() -> None:
+    """Counts this process's Ctrl-Cs (and raises KeyboardInterrupt, as Python's default
+    handler does), so that one swallowed on the way still ends the run (`job`)."""
+
+    def on_interrupt(signum: int, frame: Any) -> None:
+        _interrupts.append(signum)
+        raise KeyboardInterrupt
+
+    main_thread = threading.current_thread() is threading.main_thread()
+    if main_thread and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        signal.signal(signal.SIGINT, on_interrupt)
+
+
+def main(hydra_main: Callable[[], Any]) -> Any:
+    """Runs a console script's Hydra main; a Ctrl-C outside any job (a launcher waiting on
+    its workers) ends the process as one inside a job does (`interrupted`)."""
+    catch_interrupts()
+    try:
+        value = hydra_main()
+    except KeyboardInterrupt:
+        interrupted()
+    if _interrupts:
+        interrupted()
+    return value
+
+
+def interrupted() -> NoReturn:
+    """Ends the process after a Ctrl-C: says what it left and exits `INTERRUPTED` at once.
+
+    `os._exit`, not `sys.exit`: an interpreter shut down while XLA's threads still compile
+    can crash; nothing is lost, as every file is written atomically and each run's marker
+    says it is unfinished, and the kernel drops the directory locks.
+    """
+    print(
+        "interrupted (Ctrl-C): the runs it cut are unfinished; the same command resumes them",
+        file=sys.stderr,
+    )
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(INTERRUPTED)
+
+
+def job_records(sweep_dir: Path) -> list[dict]:
+    """The records of this multirun's jobs (`job`), by job number."""
+    folder = Path(sweep_dir) / JOBS_DIR
+    return sorted(
+        (json.loads(path.read_text()) for path in folder.glob("*.json")),
+        key=lambda record: record["job"],
+    )
+
+
+def wrote_nothing(sweep_dir: Path) -> bool:
+    """Whether no job of this multirun wrote a run (each refused, or skipped as finished)."""
+    return not any(record["wrote"] for record in job_records(sweep_dir))
 
 
 class FailedJobs(Callback):
-    """Hydra callback: after a multirun, lists the jobs that failed and exits 1."""
+    """Hydra callback: after a multirun, lists the jobs that failed and exits 1; a multirun
+    that wrote no run leaves the sweep directory as it found it."""
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        catch_interrupts()
         sweep_dir = Path(config.hydra.sweep.dir)
-        shutil.rmtree(sweep_dir / FAILED_DIR, ignore_errors=True)
+        shutil.rmtree(sweep_dir / JOBS_DIR, ignore_errors=True)
+        self.existed = sweep_dir.exists()
+        saved = sweep_dir / "multirun.yaml"
+        self.saved = saved.read_bytes() if saved.is_file() else None
         sweep_dir.mkdir(parents=True, exist_ok=True)  # a sweeper's storage may live there
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
-        folder = Path(config.hydra.sweep.dir) / FAILED_DIR
-        records = sorted(
-            (json.loads(path.read_text()) for path in folder.glob("*.json")),
-            key=lambda record: record["job"],
-        )
+        sweep_dir = Path(config.hydra.sweep.dir)
+        records = job_records(sweep_dir)
+        if wrote_nothing(sweep_dir):
+            self._put_back(sweep_dir)
+        shutil.rmtree(sweep_dir / JOBS_DIR, ignore_errors=True)
+        if _interrupts:
+            interrupted()
+        records = [record for record in records if record["error"] is not None]
         if not records:
             return
         lines = [f"{len(records)} job(s) of this multirun failed:"]
@@ -89,6 +196,17 @@ class FailedJobs(Callback):
             return
         print("\n".join(lines), file=sys.stderr)
         sys.exit(1)
+
+    def _put_back(self, sweep_dir: Path) -> None:
+        """The sweep directory as this multirun found it: its multirun.yaml, or none."""
+        saved = sweep_dir / "multirun.yaml"
+        if self.saved is not None:
+            saved.write_bytes(self.saved)
+        else:
+            saved.unlink(missing_ok=True)
+        shutil.rmtree(sweep_dir / JOBS_DIR, ignore_errors=True)
+        if not self.existed and not any(sweep_dir.iterdir()):
+            sweep_dir.rmdir()
 
 
 class StudySummary(Callback):
@@ -104,6 +222,9 @@ class StudySummary(Callback):
         from jaxcur.apps import aggregate
 
         sweep_dir = Path(config.hydra.sweep.dir)
+        if wrote_nothing(sweep_dir) and any(r["error"] for r in job_records(sweep_dir)):
+            print("\n(no study summary: no job of this multirun ran)")
+            return
         print(f"\n== the study: {aggregate.PROG} {sweep_dir}")
         if aggregate.main([str(sweep_dir)]):
             print("(no summary: see the error above)", file=sys.stderr)

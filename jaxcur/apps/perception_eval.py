@@ -212,7 +212,7 @@ def hydra_main(cfg: DictConfig) -> None:
 def main() -> None:
     """The console script: `--help` answered at once (`cli.answer_help`), else Hydra's main."""
     cli.answer_help("perception_eval", "perception_eval")
-    return hydra_main()
+    return launch.main(hydra_main)
 
 
 if __name__ == "__main__":

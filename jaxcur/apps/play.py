@@ -256,6 +256,7 @@ def play(cfg: DictConfig, job: PlayJob, run_dir: Path) -> None:
         launch.stop(f"{error}; the run stopped unfinished (resume with resume=true)")
     finally:
         player.rig.arm.close()  # a Katana's motors stay on: it holds where it is
+        writer.close()  # a stopped run stays unfinished, its directory free to resume
     figures = {
         "interactions": len(frame),
         "host_ms_median": summary["host_ms_median"],

@@ -126,7 +126,7 @@ def run(
 def main() -> None:
     """The console script: `--help` answered at once (`cli.answer_help`), else Hydra's main."""
     cli.answer_help("sweep", "sweep")
-    return hydra_main()
+    return launch.main(hydra_main)
 
 
 if __name__ == "__main__":

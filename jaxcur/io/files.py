@@ -5,6 +5,7 @@ crash never leaves a half-written table behind, and read as one version.
 from __future__ import annotations
 
 import contextlib
+import errno
 import io
 import itertools
 import json
@@ -18,19 +19,66 @@ if TYPE_CHECKING:  # pandas loads slowly: imported where a table is read
     import pandas as pd
 
 
+USER_ERRORS = (errno.ENOSPC, errno.EDQUOT, errno.EACCES, errno.EPERM, errno.EROFS)
+
+
+class WriteError(OSError):
+    """A file could not be written for a reason the user must fix (a full disk, no
+    permission); the message names the file and what to do (`cannot_write`)."""
+
+
+def cannot_write(path: str | os.PathLike, error: OSError) -> str:
+    """What went wrong writing `path` and what to do, for a user (no traceback)."""
+    code = error.errno
+    if code in (errno.ENOSPC, errno.EDQUOT) or "No space left" in str(error):
+        return (
+            f"cannot write {path}: the disk is full (or over quota); free some space, or choose "
+            "an output directory on another disk, and run the same command again"
+        )
+    if code in (errno.EACCES, errno.EPERM, errno.EROFS):
+        why = "a read-only file system" if code == errno.EROFS else "permission denied"
+        return (
+            f"cannot write {path}: {why}; choose an output directory you can write to, "
+            "or change its permissions"
+        )
+    return f"cannot write {path}: {error.strerror or error}"
+
+
+@contextlib.contextmanager
+def naming(path: str | os.PathLike) -> Iterator[None]:
+    """Turns a full disk or a permission error inside the block into a `WriteError` naming
+    `path` (other errors pass unchanged)."""
+    try:
+        yield
+    except WriteError:
+        raise
+    except OSError as error:
+        if error.errno in USER_ERRORS or "No space left" in str(error):
+            named = WriteError(cannot_write(path, error))
+            named.errno = error.errno
+            raise named from error
+        raise
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
-    """Yields a temporary path beside `path`; renames it onto `path` if the block succeeds."""
+    """Yields a temporary path beside `path`; renames it onto `path` if the block succeeds.
+
+    Raises:
+      WriteError: the disk is full or the folder not writable, naming `path`.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
+    with naming(path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        os.close(fd)
     try:
-        yield Path(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual mode
-        os.replace(tmp, path)
+        with naming(path):
+            yield Path(tmp)
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual mode
+            os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)

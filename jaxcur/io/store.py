@@ -20,26 +20,42 @@ shown (progress bars, video on/off): `identity`. Starting a run (`begin`) where
 - files lie that no run recorded: `RunRefusedError`, naming them.
 
 A refused run writes nothing. Every file is written atomically (temporary name, rename).
+
+*One directory, one process*: `begin` first takes the directory's lock (`lock`: an `flock` on
+`.jaxcur.lock`, with the holder's pid, host, start and command in it) and the Run holds it
+until `finish` or `close`; a second process is refused at once, naming the holder. The kernel
+drops the lock of a process that dies, so a lock left by a killed run is stale and taken over.
+
+*Nothing a folder says reaches outside it*: a marker whose manifest lists an absolute path, a
+`..`, or a name that resolves (through links too) outside the directory is refused, naming
+the entry, before any file is touched (`read_marker`); so is a marker that is itself a link.
 """
 
 from __future__ import annotations
 
 import contextlib
+import datetime
+import fcntl
 import hashlib
 import json
+import logging
 import os
 import re
+import socket
+import sys
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 from jaxcur.core.constants import STREAM
-from jaxcur.io.files import atomic_path, natural_key, write_atomic, write_json
+from jaxcur.io.files import atomic_path, cannot_write, natural_key, write_atomic, write_json
 
 RUNNING = "RUN.json"  # marker of a run in progress, with its manifest so far
 DONE = "DONE.json"  # marker of a finished run, with its verified manifest; written last
 MARKERS = (RUNNING, DONE)
+LOCK = ".jaxcur.lock"  # the directory's lock (`lock`), held by the one process writing there
+OPEN_FLAGS = os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW  # the lock file's (no link)
 TEMPORARY = re.compile(r"^\..+\.tmp(\.\w+)?$")  # `atomic_path` and VideoWriter names
 FORMAT = 1  # version of the marker files' layout
 
@@ -50,6 +66,13 @@ class RunRefusedError(Exception):
 
 class CorruptRunError(Exception):
     """A finished run's files do not match its manifest (missing, resized or changed)."""
+
+
+class RunLockedError(RunRefusedError):
+    """Another live process holds the run directory's lock."""
+
+
+log = logging.getLogger("jaxcur.store")
 
 
 # ----- identity ------------------------------------------------------------------------------
@@ -127,6 +150,128 @@ def _lookup(config: Any, dotted: str) -> Any:
     return node
 
 
+# ----- the lock: one directory, one process --------------------------------------------------
+
+
+class DirectoryLock:
+    """An exclusive advisory lock (`flock`) on a run directory, held until `release`.
+
+    The lock file holds who took it (pid, host, start, command), so a refused process can
+    name the holder. `flock` belongs to the open file: the kernel releases it when the holder
+    dies, and the next process takes it over (the file's old content names a stale holder).
+    The file is removed on release; a process that opened it just before is told by its inode
+    and tries again, so two holders never coexist.
+    """
+
+    def __init__(self, run_dir: Path) -> None:
+        self.dir = Path(run_dir)
+        self.path = self.dir / LOCK
+        self._fd: int | None = None
+        self.stale: dict | None = None  # the holder a dead process left in the file, if any
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def acquire(self) -> DirectoryLock:
+        """Takes the lock at once or raises.
+
+        Raises:
+          RunLockedError: a live process holds it (the message names it).
+          RunRefusedError: the directory cannot be created or written (permission, full disk).
+        """
+        if self._fd is not None:
+            return self
+        try:
+            self.dir.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise RunRefusedError(cannot_write(self.dir, error)) from error
+        while True:
+            try:
+                fd = os.open(self.path, OPEN_FLAGS, 0o644)
+            except OSError as error:
+                raise RunRefusedError(cannot_write(self.path, error)) from error
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = _read_holder(fd)
+                os.close(fd)
+                raise RunLockedError(
+                    f"{self.dir} is in use by another run ({describe_holder(holder)}); "
+                    "wait for it to end, or choose another output directory"
+                ) from None
+            try:
+                same = os.stat(self.path, follow_symlinks=False).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)  # its holder released and removed the file meanwhile: try again
+        self.stale = _read_holder(fd) or None
+        if self.stale:
+            log.info("%s: took over the stale lock of %s", self.dir, describe_holder(self.stale))
+        holder = {
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "started": time.time(),
+            "command": sys.argv,
+        }
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, (json.dumps(holder) + "\n").encode(), 0)
+        except OSError as error:
+            os.close(fd)
+            raise RunRefusedError(cannot_write(self.path, error)) from error
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        """Removes the lock file and drops the lock (nothing if not held)."""
+        if self._fd is None:
+            return
+        with contextlib.suppress(OSError):
+            os.unlink(self.path)
+        os.close(self._fd)
+        self._fd = None
+
+    def __enter__(self) -> DirectoryLock:
+        return self.acquire()
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+    def __del__(self) -> None:  # an abandoned lock is released as its process's death would
+        self.release()
+
+
+def lock(run_dir: Path) -> DirectoryLock:
+    """The run directory's lock, taken (see `DirectoryLock`); creates the directory."""
+    return DirectoryLock(run_dir).acquire()
+
+
+def _read_holder(fd: int) -> dict:
+    try:
+        holder = json.loads(os.pread(fd, 1 << 16, 0) or b"{}")
+    except (OSError, ValueError):
+        return {}
+    return holder if isinstance(holder, dict) else {}
+
+
+def describe_holder(holder: Mapping[str, Any]) -> str:
+    """'pid 123 on host, started 2026-12-23 19:40:01: jaxcur-fig5 seeds=3'."""
+    if not holder.get("pid"):
+        return "a process that is just starting"
+    started = holder.get("started")
+    when = (
+        datetime.datetime.fromtimestamp(started).strftime("%Y-%m-%d %H:%M:%S")
+        if isinstance(started, (int, float))
+        else "at an unknown time"
+    )
+    command = holder.get("command")
+    shown = " ".join(Path(command[0]).name.split() + list(command[1:])) if command else "?"
+    return f"pid {holder['pid']} on {holder.get('host', '?')}, started {when}: {shown}"
+
+
 # ----- the state of a directory --------------------------------------------------------------
 
 
@@ -141,6 +286,11 @@ def read_marker(run_dir: Path) -> tuple[str, dict | None]:
     run_dir = Path(run_dir)
     for name, state in ((DONE, "finished"), (RUNNING, "running")):
         path = run_dir / name
+        if path.is_symlink():
+            raise CorruptRunError(
+                f"{path} is a link (to {os.readlink(path)}); a run's marker is a file of its "
+                "own: the directory is refused and nothing was touched"
+            )
         if path.exists():
             try:
                 marker = json.loads(path.read_text())
@@ -148,8 +298,33 @@ def read_marker(run_dir: Path) -> tuple[str, dict | None]:
                 raise CorruptRunError(f"{path} is not readable: {error}") from error
             if not isinstance(marker, dict) or not isinstance(marker.get("files"), (dict, list)):
                 raise CorruptRunError(f"{path} is not a run marker (no 'files' manifest)")
+            for entry in marker["files"]:
+                confined(run_dir, entry, path)
             return state, marker
     return ("foreign" if _entries(run_dir) else "empty"), None
+
+
+def confined(run_dir: Path, entry: Any, listed_in: Path | None = None) -> Path:
+    """The path of manifest entry `entry` in `run_dir`, if it stays there.
+
+    Raises:
+      CorruptRunError: `entry` is not a relative POSIX path, is a marker, has a `..`, or
+        resolves (through links too) outside `run_dir`, naming it; nothing is touched.
+    """
+    where = f"{listed_in} lists" if listed_in is not None else f"{run_dir}: output"
+    refused = "the directory is refused, and nothing in it or outside it was touched"
+    parts = PurePosixPath(entry).parts if isinstance(entry, str) else ()
+    if not parts or entry.startswith("/") or ".." in parts or entry in MARKERS:
+        raise CorruptRunError(
+            f"{where} {entry!r}, which is not a file inside the run directory; {refused}"
+        )
+    path = Path(run_dir) / entry
+    resolved = path.resolve()
+    if not resolved.is_relative_to(Path(run_dir).resolve()):
+        raise CorruptRunError(
+            f"{where} {entry!r}, which resolves to {resolved}, outside {run_dir}; {refused}"
+        )
+    return path
 
 
 def _entries(run_dir: Path) -> list[str]:
@@ -160,7 +335,7 @@ def _entries(run_dir: Path) -> list[str]:
     for here, _, files in os.walk(run_dir):
         for name in files:
             found.append((Path(here) / name).relative_to(run_dir).as_posix())
-    return sorted(found)
+    return sorted(name for name in found if name != LOCK)
 
 
 def _manifest_names(marker: Mapping[str, Any]) -> list[str]:
@@ -171,14 +346,38 @@ def _manifest_names(marker: Mapping[str, Any]) -> list[str]:
 
 
 class Run:
-    """A run in progress in its directory: every output goes through `path` or `write`."""
+    """A run in progress in its directory: every output goes through `path` or `write`.
 
-    def __init__(self, run_dir: Path, ident: dict, files: Iterable[str] = ()) -> None:
+    It holds the directory's lock (`lock`) until `finish` or `close`; as a context manager
+    it closes on leaving (an unfinished run stays unfinished, for the next start to clear).
+    """
+
+    opened = 0  # the runs this process has begun or reopened (for the multirun's records)
+
+    def __init__(
+        self,
+        run_dir: Path,
+        ident: dict,
+        files: Iterable[str] = (),
+        held: DirectoryLock | None = None,
+    ) -> None:
         self.dir = Path(run_dir)
+        self._lock = held if held is not None else lock(self.dir)
         self.identity = ident
         self.files: list[str] = list(dict.fromkeys(files))
         self.started = time.time()
         self._save()
+        Run.opened += 1
+
+    def close(self) -> None:
+        """Releases the directory without finishing the run (it stays unfinished)."""
+        self._lock.release()
+
+    def __enter__(self) -> Run:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def _save(self) -> None:
         write_json(
@@ -190,10 +389,12 @@ class Run:
         """The final path of output `name` (relative to the run directory), entered in the
         manifest first, so a crash while writing it still leaves it findable."""
         name = output_name(name)
+        if not self._lock.held:
+            raise RuntimeError(f"{self.dir}: the run was closed; {name} cannot be written")
+        target = confined(self.dir, name)
         if name not in self.files:
             self.files.append(name)
             self._save()
-        target = self.dir / name
         target.parent.mkdir(parents=True, exist_ok=True)
         return target
 
@@ -238,6 +439,7 @@ class Run:
         }
         write_json(self.dir / DONE, done)
         (self.dir / RUNNING).unlink(missing_ok=True)
+        self.close()
         return done
 
 
@@ -259,23 +461,37 @@ def file_record(path: Path) -> dict:
     return {"size": path.stat().st_size, "sha256": digest.hexdigest()}
 
 
-def begin(run_dir: Path, ident: dict) -> Run | None:
-    """Starts a run of `ident` in `run_dir` (see the module docstring for each state).
+def begin(run_dir: Path, ident: dict, held: DirectoryLock | None = None) -> Run | None:
+    """Starts a run of `ident` in `run_dir` (see the module docstring for each state), after
+    taking the directory's lock (or with `held`, the lock the caller took to read first).
 
     Returns:
-      The Run to write through, or None if `run_dir` already holds this finished run (and
-      its files match their manifest).
+      The Run to write through, holding the lock, or None if `run_dir` already holds this
+      finished run (and its files match their manifest); the lock is released then, and
+      whenever this raises.
 
     Raises:
+      RunLockedError: another process holds the directory (nothing was read or written).
       RunRefusedError: it holds a finished run of another identity, or files no run recorded.
-      CorruptRunError: it holds this finished run, but a file does not match the manifest.
+      CorruptRunError: it holds this finished run, but a file does not match the manifest;
+        or a marker lists a file outside the directory (nothing is touched).
     """
     run_dir = Path(run_dir)
+    held = held if held is not None else lock(run_dir)
+    try:
+        return _begin(run_dir, ident, held)
+    except BaseException:
+        held.release()
+        raise
+
+
+def _begin(run_dir: Path, ident: dict, held: DirectoryLock) -> Run | None:
     state, marker = read_marker(run_dir)
     if state == "finished":
         assert marker is not None  # a finished run has its marker
         if same_identity(marker, ident):
             verify(run_dir)
+            held.release()
             return None
         raise RunRefusedError(
             f"{run_dir} holds a finished run of another config "
@@ -287,8 +503,7 @@ def begin(run_dir: Path, ident: dict) -> Run | None:
     if state == "running":
         assert marker is not None  # a running run has its marker
         remove_run_files(run_dir, marker)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    return Run(run_dir, ident)
+    return Run(run_dir, ident, held=held)
 
 
 def _foreign_message(run_dir: Path) -> str:
@@ -315,7 +530,7 @@ def remove_run_files(run_dir: Path, marker: Mapping[str, Any]) -> list[str]:
     run_dir = Path(run_dir)
     removed = []
     for name in _manifest_names(marker):
-        path = run_dir / name
+        path = confined(run_dir, name)
         if path.is_file():
             path.unlink()
             removed.append(name)
@@ -330,10 +545,13 @@ def remove_run_files(run_dir: Path, marker: Mapping[str, Any]) -> list[str]:
     return removed
 
 
-def reopen(run_dir: Path, marker: Mapping[str, Any], ident: dict) -> Run:
+def reopen(
+    run_dir: Path, marker: Mapping[str, Any], ident: dict, held: DirectoryLock | None = None
+) -> Run:
     """Continues a run (running or finished) under `ident`, keeping its outputs: the
-    finished marker, if any, is replaced by a running one with the same manifest."""
-    run = Run(run_dir, ident, _manifest_names(marker))
+    finished marker, if any, is replaced by a running one with the same manifest. `held`:
+    the directory's lock, taken before `marker` was read (else it is taken here)."""
+    run = Run(run_dir, ident, _manifest_names(marker), held)
     (Path(run_dir) / DONE).unlink(missing_ok=True)
     return run
 
@@ -376,12 +594,13 @@ def add_outputs(run_dir: Path, outputs: Mapping[str, Callable[[Path], Any]], by:
       by: what drew them, recorded with each file.
     """
     run_dir = Path(run_dir)
-    marker = verify(run_dir)
-    for name, write in outputs.items():
-        name = output_name(name)
-        write_atomic(run_dir / name, write)
-        marker["files"][name] = file_record(run_dir / name) | {"by": by}
-    write_json(run_dir / DONE, marker)
+    with lock(run_dir):
+        marker = verify(run_dir)
+        for name, write in outputs.items():
+            path = confined(run_dir, output_name(name))
+            write_atomic(path, write)
+            marker["files"][output_name(name)] = file_record(path) | {"by": by}
+        write_json(run_dir / DONE, marker)
 
 
 def finished_runs(root: Path) -> tuple[list[Path], list[Path]]:

@@ -41,7 +41,10 @@ def open_player(
 ) -> Player | None:
     """The started Player for a run in `run_dir`, after checking what the directory holds.
 
-    Nothing is written before every check has passed. A fresh run (`resume` false) starts in
+    The directory's lock (`store.lock`) is taken before anything is read: the started
+    Player's writer holds it until the run finishes or stops; a second process is refused
+    (`store.RunLockedError`, naming the holder). Nothing is written before every check has
+    passed. A fresh run (`resume` false) starts in
     an empty directory, or where a run was killed before it logged anything (its files are
     removed first); a directory holding this finished run gives None. `resume` continues a
     run of the same identity, where only `interactions` may grow; a finished run asked for
@@ -58,6 +61,27 @@ def open_player(
       store.CorruptRunError: a file to resume from cannot be read, naming it.
     """
     run_dir = Path(run_dir)
+    held = store.lock(run_dir)
+    try:
+        player = _open(run_dir, config, robot, resume, make_rig, on_frame, held)
+    except BaseException:
+        held.release()
+        raise
+    if player is None:
+        held.release()
+    return player
+
+
+def _open(
+    run_dir: Path,
+    config: PlayConfig,
+    robot: Mapping[str, Any],
+    resume: bool,
+    make_rig: Callable[[Path], Rig],
+    on_frame: Callable[[np.ndarray], None] | None,
+    held: store.DirectoryLock,
+) -> Player | None:
+    """`open_player` with the directory's lock `held`."""
     ident = identity(config, robot)
     state, marker = store.read_marker(run_dir)
     if not resume:
@@ -78,7 +102,7 @@ def open_player(
                 f"{run_dir} holds a finished play run of {held} interactions; {hint}, or "
                 "choose another run directory"
             )
-        writer = store.begin(run_dir, ident)
+        writer = store.begin(run_dir, ident, held)
         if writer is None:
             return None
         player = Player(config, make_rig(writer.path(CALIBRATION_NAME)), run_dir, on_frame)
@@ -103,7 +127,7 @@ def open_player(
     player.load()
     if state == "finished" and player.step == config.interactions:
         return None
-    player.start(store.reopen(run_dir, marker, ident))
+    player.start(store.reopen(run_dir, marker, ident, held))
     return player
 
 

@@ -96,8 +96,10 @@ def test_a_killed_run_is_cleared_by_its_manifest_and_temporary_names(tmp_path: P
     (run_dir / ".c.csv.x1y2.tmp").write_text("half")  # an atomic write cut short
     (run_dir / "deep" / ".d.mp4.k3.tmp.mp4").write_text("half")  # a video segment's
     assert store.read_marker(run_dir)[0] == "running"
+    writer.close()  # the kill: the kernel drops a dead process's lock
     writer = store.begin(run_dir, ident(seeds=8))  # another config: the old run goes
-    assert sorted(p.relative_to(run_dir).as_posix() for p in run_dir.rglob("*")) == [store.RUNNING]
+    left = sorted(p.relative_to(run_dir).as_posix() for p in run_dir.rglob("*"))
+    assert left == sorted([store.LOCK, store.RUNNING])
     writer.write_text("z.txt", "zeta\n")
     writer.finish()
     assert set(store.verify(run_dir)["files"]) == {"z.txt"}

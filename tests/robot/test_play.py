@@ -338,6 +338,7 @@ def test_a_failed_arm_stops_the_loop_cleanly_with_its_state_saved(tmp_path):
         player.run()
     player.rig.arm.reach = reach
     player.rig.sim.close()
+    player.writer.close()  # the stopped process ends, and its lock with it
     assert len(read_log(tmp_path)) == 2
     assert checkpoint.load(tmp_path / CHECKPOINT_NAME, player._init(player.params)).step == 2
     resumed = play(tmp_path, 4, resume=True, seed=1)

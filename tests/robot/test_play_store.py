@@ -90,7 +90,8 @@ def test_a_fresh_run_clears_a_run_killed_before_its_first_log_row(tmp_path: Path
     (tmp_path / f".{LOG_NAME}.abc123.tmp").write_bytes(b"partial")  # killed writing row 0
     player = started(PlayConfig(interactions=1, seed=1, method="random"), tmp_path)
     player.rig.sim.close()
-    assert sorted(snapshot(tmp_path)) == ["RUN.json", "calibration.json", CHECKPOINT_NAME]
+    held = [store.LOCK, "RUN.json", "calibration.json", CHECKPOINT_NAME]  # it runs there
+    assert sorted(snapshot(tmp_path)) == held
     assert store.read_marker(tmp_path)[1]["config"]["method"] == "random"
 
 
