@@ -27,7 +27,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from jaxcur.apps.cli import argument_parser, fail
+from jaxcur.apps.cli import argument_parser, fail, reports_write_errors
 
 PROG = "jaxcur-aggregate"  # its console script: usage lines and the provenance it records
 
@@ -45,6 +45,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
+@reports_write_errors
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     root: Path = args.dir
@@ -89,13 +90,18 @@ def main(argv: list[str] | None = None) -> int:
             f"set apart: the runs differ in {', '.join(apart)}, which shape the metric; "
             f"each group is aggregated on its own ({len(groups)} groups)"
         )
-    for label, rows in groups:
-        out = root / OUT / label if label else root / OUT
-        if label:
-            print(f"\n== {label} ({rows['run'].nunique()} run(s) or grid point(s)) -> {out}")
-        code = aggregate(root, out, rows.reset_index(drop=True), runs, method)
-        if code:
-            return code
+    try:  # one writer of DIR/aggregate at a time
+        held = store.lock(root / OUT)
+    except store.RunRefusedError as error:
+        return fail(str(error))
+    with held:
+        for label, rows in groups:
+            out = root / OUT / label if label else root / OUT
+            if label:
+                print(f"\n== {label} ({rows['run'].nunique()} run(s) or grid point(s)) -> {out}")
+            code = aggregate(root, out, rows.reset_index(drop=True), runs, method)
+            if code:
+                return code
     return 0
 
 

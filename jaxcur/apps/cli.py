@@ -7,9 +7,12 @@ Kept free of heavy imports, so a usage error is reported at once.
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
+
+from jaxcur.io.files import WriteError
 
 
 def argument_parser(prog: str, doc: str | None) -> argparse.ArgumentParser:
@@ -22,6 +25,20 @@ def fail(message: str) -> int:
     """Prints `error: message` to stderr; returns the exit code 2 (bad input, nothing done)."""
     print(f"error: {message}", file=sys.stderr)
     return 2
+
+
+def reports_write_errors(main: Callable[..., int]) -> Callable[..., int]:
+    """Wraps an argparse main: a full disk or a permission error is the error exit (2),
+    naming the file and what to do (`jaxcur.io.files.WriteError`), not a traceback."""
+
+    @functools.wraps(main)
+    def wrapped(argv: list[str] | None = None) -> int:
+        try:
+            return main(argv)
+        except WriteError as error:
+            return fail(str(error))
+
+    return wrapped
 
 
 def require_dirs(paths: Iterable[Path]) -> int:

@@ -55,7 +55,13 @@ import hashlib
 import sys
 from pathlib import Path
 
-from jaxcur.apps.cli import argument_parser, fail, positive_int, require_dirs
+from jaxcur.apps.cli import (
+    argument_parser,
+    fail,
+    positive_int,
+    reports_write_errors,
+    require_dirs,
+)
 from jaxcur.core.constants import CURVE_METRICS
 
 PROG = "jaxcur-compare"  # its console script: usage lines and the provenance it records
@@ -147,6 +153,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
+@reports_write_errors
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     if code := require_dirs(args.dirs):

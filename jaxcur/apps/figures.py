@@ -149,11 +149,14 @@ def main(argv: list[str] | None = None) -> int:
                 if ax.get_xlabel().startswith(("step", "interaction")):
                     ax.set_xscale("symlog", linthresh=1.0)  # step 0 stays on the axis
     # The figures enter the run's manifest: verified with it, and never left behind as strays.
-    store.add_outputs(
-        run_dir,
-        {name: partial(plots.save_png, figure) for name, figure in outputs.items()},
-        by=PROG,
-    )
+    try:
+        store.add_outputs(
+            run_dir,
+            {name: partial(plots.save_png, figure) for name, figure in outputs.items()},
+            by=PROG,
+        )
+    except (store.RunRefusedError, store.CorruptRunError, files.WriteError) as error:
+        return fail(str(error))
     for name in outputs:
         print(f"wrote {run_dir / name}")
     return 0

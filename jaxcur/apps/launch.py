@@ -37,7 +37,7 @@ from jaxcur.io.files import WriteError, write_json
 JOBS_DIR = ".jobs"  # in the sweep directory while it runs: one record per job
 INTERRUPTED = 130  # the exit code of a run or sweep ended by Ctrl-C (128 + SIGINT)
 log = logging.getLogger("jaxcur")
-_interrupts: list[int] = []  # the Ctrl-Cs this process received (`catch_interrupts`)
+_interrupts: list[int] = []  # the Ctrl-Cs this process received (`catching_interrupts`)
 
 
 class JobStoppedError(Exception):
@@ -89,47 +89,54 @@ def job() -> Iterator[None]:
     done, `FailedJobs` reports it). A full disk or a permission error stops the job naming
     the file (`WriteError`). A Ctrl-C ends the process (`interrupted`).
     """
-    catch_interrupts()
     opened = store.Run.opened
     error: str | None = None
-    try:
+    with catching_interrupts():
         try:
-            yield
-        except WriteError as failed:
-            stop(f"{failed}; the run stays unfinished")
-    except JobStoppedError as stopped:
-        error = str(stopped)
-    except KeyboardInterrupt:
-        interrupted()
-    if _interrupts:  # a Ctrl-C that something on the way swallowed
-        interrupted()
+            try:
+                yield
+            except WriteError as failed:
+                stop(f"{failed}; the run stays unfinished")
+        except JobStoppedError as stopped:
+            error = str(stopped)
+        except KeyboardInterrupt:
+            interrupted()
+        if _interrupts:  # a Ctrl-C that something on the way swallowed
+            interrupted()
     if in_multirun():
         _record(error, wrote=store.Run.opened > opened)
 
 
-def catch_interrupts() -> None:
-    """Counts this process's Ctrl-Cs (and raises KeyboardInterrupt, as Python's default
-    handler does), so that one swallowed on the way still ends the run (`job`)."""
+@contextlib.contextmanager
+def catching_interrupts() -> Iterator[None]:
+    """Within the block, this process's Ctrl-Cs are counted (and raise KeyboardInterrupt, as
+    Python's default handler does), so that one swallowed on the way still ends the run."""
 
     def on_interrupt(signum: int, frame: Any) -> None:
         _interrupts.append(signum)
         raise KeyboardInterrupt
 
     main_thread = threading.current_thread() is threading.main_thread()
-    if main_thread and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
-        signal.signal(signal.SIGINT, on_interrupt)
+    if not main_thread or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        yield  # not ours to set (a worker thread, or already counted by an outer block)
+        return
+    signal.signal(signal.SIGINT, on_interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def main(hydra_main: Callable[[], Any]) -> Any:
     """Runs a console script's Hydra main; a Ctrl-C outside any job (a launcher waiting on
     its workers) ends the process as one inside a job does (`interrupted`)."""
-    catch_interrupts()
-    try:
-        value = hydra_main()
-    except KeyboardInterrupt:
-        interrupted()
-    if _interrupts:
-        interrupted()
+    with catching_interrupts():
+        try:
+            value = hydra_main()
+        except KeyboardInterrupt:
+            interrupted()
+        if _interrupts:
+            interrupted()
     return value
 
 
@@ -169,12 +176,11 @@ class FailedJobs(Callback):
     that wrote no run leaves the sweep directory as it found it."""
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
-        catch_interrupts()
         sweep_dir = Path(config.hydra.sweep.dir)
         shutil.rmtree(sweep_dir / JOBS_DIR, ignore_errors=True)
-        self.existed = sweep_dir.exists()
+        self.folders = folders(sweep_dir)
         saved = sweep_dir / "multirun.yaml"
-        self.saved = saved.read_bytes() if saved.is_file() else None
+        self.saved = (saved.read_bytes(), saved.stat()) if saved.is_file() else None
         sweep_dir.mkdir(parents=True, exist_ok=True)  # a sweeper's storage may live there
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
@@ -201,12 +207,22 @@ class FailedJobs(Callback):
         """The sweep directory as this multirun found it: its multirun.yaml, or none."""
         saved = sweep_dir / "multirun.yaml"
         if self.saved is not None:
-            saved.write_bytes(self.saved)
+            data, stat = self.saved
+            saved.write_bytes(data)
+            os.utime(saved, ns=(stat.st_atime_ns, stat.st_mtime_ns))
         else:
             saved.unlink(missing_ok=True)
         shutil.rmtree(sweep_dir / JOBS_DIR, ignore_errors=True)
-        if not self.existed and not any(sweep_dir.iterdir()):
-            sweep_dir.rmdir()
+        for folder in sorted(folders(sweep_dir) - self.folders, key=lambda p: -len(p.parts)):
+            if not any(folder.iterdir()):  # the jobs' folders, made by Hydra, left empty
+                folder.rmdir()
+
+
+def folders(root: Path) -> set[Path]:
+    """`root` and every folder under it (none if it does not exist)."""
+    if not root.is_dir():
+        return set()
+    return {root} | {Path(here) / name for here, dirs, _ in os.walk(root) for name in dirs}
 
 
 class StudySummary(Callback):
