@@ -200,6 +200,15 @@ class DirectoryLock:
                     f"{self.dir} is in use by another run ({describe_holder(holder)}); "
                     "wait for it to end, or choose another output directory"
                 ) from None
+            except OSError as error:  # a file system without flock (an old NFS mount)
+                if os.fstat(fd).st_size == 0:  # made just now: nobody can hold it here
+                    os.unlink(self.path)
+                os.close(fd)
+                raise RunRefusedError(
+                    f"cannot lock {self.path}: {error.strerror}; this file system does not "
+                    "support flock, so two runs could mix this directory: choose an output "
+                    "directory on a local disk (or a mount with flock support)"
+                ) from error
             try:
                 same = os.stat(self.path, follow_symlinks=False).st_ino == os.fstat(fd).st_ino
             except FileNotFoundError:

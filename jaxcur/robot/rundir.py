@@ -61,14 +61,14 @@ def open_player(
       store.CorruptRunError: a file to resume from cannot be read, naming it.
     """
     run_dir = Path(run_dir)
-    held = store.lock(run_dir)
+    dir_lock = store.lock(run_dir)
     try:
-        player = _open(run_dir, config, robot, resume, make_rig, on_frame, held)
+        player = _open(run_dir, config, robot, resume, make_rig, on_frame, dir_lock)
     except BaseException:
-        held.release()
+        dir_lock.release()
         raise
     if player is None:
-        held.release()
+        dir_lock.release()
     return player
 
 
@@ -79,9 +79,9 @@ def _open(
     resume: bool,
     make_rig: Callable[[Path], Rig],
     on_frame: Callable[[np.ndarray], None] | None,
-    held: store.DirectoryLock,
+    dir_lock: store.DirectoryLock,
 ) -> Player | None:
-    """`open_player` with the directory's lock `held`."""
+    """`open_player` with the directory's lock `dir_lock` taken."""
     ident = identity(config, robot)
     state, marker = store.read_marker(run_dir)
     if not resume:
@@ -102,7 +102,7 @@ def _open(
                 f"{run_dir} holds a finished play run of {held} interactions; {hint}, or "
                 "choose another run directory"
             )
-        writer = store.begin(run_dir, ident, held)
+        writer = store.begin(run_dir, ident, dir_lock)
         if writer is None:
             return None
         player = Player(config, make_rig(writer.path(CALIBRATION_NAME)), run_dir, on_frame)
@@ -127,7 +127,7 @@ def _open(
     player.load()
     if state == "finished" and player.step == config.interactions:
         return None
-    player.start(store.reopen(run_dir, marker, ident, held))
+    player.start(store.reopen(run_dir, marker, ident, dir_lock))
     return player
 
 

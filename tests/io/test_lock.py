@@ -251,3 +251,13 @@ def test_a_full_disk_or_no_permission_names_the_file_and_what_to_do(
     monkeypatch.setattr(os, "open", no_folder)
     with pytest.raises(store.RunRefusedError, match="permission denied; choose an output"):
         store.begin(tmp_path, IDENT)
+
+
+def test_a_file_system_without_flock_is_refused_by_name(tmp_path: Path, monkeypatch) -> None:
+    def unsupported(fd: int, operation: int) -> None:
+        raise OSError(errno.ENOLCK, os.strerror(errno.ENOLCK))
+
+    monkeypatch.setattr(store.fcntl, "flock", unsupported)
+    with pytest.raises(store.RunRefusedError, match=r"does not support flock"):
+        store.begin(tmp_path / "run", IDENT)
+    assert list((tmp_path / "run").iterdir()) == []
