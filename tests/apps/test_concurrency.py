@@ -34,6 +34,7 @@ def snapshot(root: Path) -> dict[str, tuple[int, bytes]]:
     }
 
 
+@pytest.mark.slow  # three JAX processes, ~18 s; tests/io/test_lock.py races the store's in 2 s
 def test_processes_started_into_one_directory_one_finishes_the_others_change_nothing(
     tmp_path: Path,
 ) -> None:
@@ -124,6 +125,7 @@ def test_a_swallowed_ctrl_c_still_ends_the_job(monkeypatch) -> None:
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # put back
 
 
+@pytest.mark.slow  # a JAX process, ~12 s
 def test_ctrl_c_ends_a_sweep_with_130_and_nothing_half_written(tmp_path: Path) -> None:
     sweep = ("-m", "steps=4000", "agent.alpha=0.5,1", f"hydra.sweep.dir={tmp_path}")
     process = subprocess.Popen(
