@@ -4,8 +4,9 @@ A search picks the trial with the lowest objective among many noisy estimates, s
 winner's own estimate is biased low (the winner's curse). `reevaluate` measures it: the top
 `reeval.top_k` trials by their search objective and the search's defaults (its config
 without the searched parameters) run again as fig5 runs of the same world, steps and seed
-count on a fresh base seed (`reeval.seed`, default the search's seed + 1), into
-`<sweep dir>/reeval/<name>/`. `<sweep dir>/reeval/summary.csv` (printed too) has, for each:
+count on a fresh base seed (`reeval.seed`, default the search's seed + 1, or 0 after the
+largest seed), into `<sweep dir>/reeval/<name>/`. `<sweep dir>/reeval/summary.csv` (printed
+too) has, for each:
 its search objective with its 95% bootstrap interval over the search's seeds, the same on
 the fresh seeds, the curse (fresh − search: positive where the search's estimate was
 optimistic), and the fresh difference to the defaults
@@ -23,6 +24,7 @@ from typing import Any
 import pandas as pd
 
 from jaxcur.config import ExperimentConfig, Fig5Config, from_mapping
+from jaxcur.core.checks import SEEDS
 from jaxcur.io import store
 
 REEVAL = "reeval"  # the folder under the sweep directory that gets the fresh runs
@@ -91,14 +93,14 @@ def reevaluate(sweep_dir: Path, config: Fig5Config) -> pd.DataFrame | None:
         f"{len(best['values'])} seeds ({describe(best['config'])})"
     )
     base = best["config"]
-    fresh_seed = config.seed + 1 if config.reeval.seed is None else config.reeval.seed
+    seed = fresh_seed(config)
     defaults = dataclasses.replace(base, agent=config.experiment.agent)
     picks = [(f"trial{t['trial']}", t) for t in found[: config.reeval.top_k]]
     fresh = {}
     for name, experiment in [*((n, t["config"]) for n, t in picks), ("defaults", defaults)]:
         out = sweep_dir / REEVAL / name
-        again = dataclasses.replace(experiment, seed=fresh_seed)
-        print(f"re-evaluating {name} ({describe(experiment)}) on fresh seeds: seed={fresh_seed}")
+        again = dataclasses.replace(experiment, seed=seed)
+        print(f"re-evaluating {name} ({describe(experiment)}) on fresh seeds: seed={seed}")
         run(again, out, progress=False)
         fresh[name] = seed_values(out, objective)
     rows = []
@@ -147,6 +149,12 @@ def reevaluate(sweep_dir: Path, config: Fig5Config) -> pd.DataFrame | None:
     return table
 
 
+def fresh_seed(config: Fig5Config) -> int:
+    """The base seed of the re-evaluation: `reeval.seed`, or the search's seed + 1 (0 after
+    the largest seed, so it stays one `jax.random.key` holds)."""
+    return (config.seed + 1) % SEEDS if config.reeval.seed is None else config.reeval.seed
+
+
 def searched_values(experiment: ExperimentConfig) -> dict[str, Any]:
     """The values of the parameters a search may set (PARAMS) in a run's config."""
     from jaxcur.analysis.runs import flatten
@@ -174,6 +182,6 @@ def job_config(config: Any) -> Fig5Config:
     raw = {
         key: OmegaConf.to_container(value, resolve=True) if OmegaConf.is_config(value) else value
         for key, value in config.items()
-        if key != "hydra"
+        if key not in ("hydra", "cores")  # cores placed the search's jobs, maybe on other hosts
     }
     return from_mapping(Fig5Config, json.loads(json.dumps(raw)))

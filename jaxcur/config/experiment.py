@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from jaxcur.core.checks import check_int, fail
+from jaxcur.core.checks import check_int, check_seed, check_unique, fail
 from jaxcur.core.constants import DTYPES, METHODS
 from jaxcur.core.params import AgentConfig, WorldConfig, check_alpha
 
@@ -28,13 +28,14 @@ class ExperimentConfig:
     def __post_init__(self) -> None:
         check_int("seeds", self.seeds, 1)
         check_int("steps", self.steps, 1)
-        check_int("seed", self.seed, 0)
+        check_seed("seed", self.seed)
         check_int("chunk", self.chunk, 1)
         if isinstance(self.trace_seeds, str) or any(
             isinstance(k, bool) or not isinstance(k, int) or not 0 <= k < self.seeds
             for k in self.trace_seeds
         ):
             fail("trace_seeds", self.trace_seeds, f"expected a list of seeds in [0, {self.seeds})")
+        check_unique("trace_seeds", self.trace_seeds)
         if self.dtype not in DTYPES:
             fail("dtype", self.dtype, f"expected one of {list(DTYPES)}")
         check_alpha(self.agent.alpha, self.dtype)

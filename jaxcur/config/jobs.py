@@ -8,7 +8,16 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from jaxcur.config.experiment import ExperimentConfig, check_methods
-from jaxcur.core.checks import ConfigError, check_bool, check_int, fail, is_int
+from jaxcur.core.checks import (
+    ConfigError,
+    check_bool,
+    check_int,
+    check_seed,
+    check_unique,
+    fail,
+    host_cores,
+    is_int,
+)
 from jaxcur.core.constants import DTYPES, METHODS
 from jaxcur.core.params import check_alpha
 
@@ -42,13 +51,14 @@ class ReevalConfig:
     on fresh seeds, so the winner's curse is measured (`jaxcur.apps.reevaluate`)."""
 
     top_k: int = 3  # the best trials by their search objective to run again; 0: none
-    # the base seed of the fresh runs; None: the search's seed + 1 (seeds the search never saw)
+    # the base seed of the fresh runs; None: the search's seed + 1 (seeds the search never
+    # saw; 0 after the largest seed)
     seed: int | None = None
 
     def __post_init__(self) -> None:
         check_int("reeval.top_k", self.top_k, 0)
-        if self.seed is not None and (not is_int(self.seed) or self.seed < 0):
-            fail("reeval.seed", self.seed, "expected null or an integer >= 0")
+        if self.seed is not None:
+            check_seed("reeval.seed", self.seed)
 
 
 def check_cache(value: Any, key: str = "compile_cache") -> None:
@@ -76,8 +86,9 @@ class JobConfig(ExperimentConfig):
 class Fig5Config(JobConfig):
     """A fig5 job (jaxcur-fig5, configs/fig5.yaml; signals, robot_world and search build on it)."""
 
-    # CPU devices (and threads) this job may use; None = every core. Set it when jobs share a
-    # machine (hydra/launcher=joblib): keep n_jobs x cores <= the machine's cores
+    # CPU devices (and threads) this job may use, at most the CPUs there are; None = every
+    # core. Set it when jobs share a machine (hydra/launcher=joblib): keep n_jobs x cores <=
+    # the machine's cores
     cores: int | None = None
     objective: ObjectiveConfig = dataclasses.field(default_factory=ObjectiveConfig)
     # a search's re-evaluation of its top trials on fresh seeds (configs/search.yaml)
@@ -87,6 +98,13 @@ class Fig5Config(JobConfig):
         super().__post_init__()
         if self.cores is not None and (not is_int(self.cores) or self.cores < 1):
             fail("cores", self.cores, "expected an integer >= 1 or null")
+        if self.cores is not None and self.cores > (cpus := host_cores()):
+            fail(
+                "cores",
+                self.cores,
+                f"expected at most the {cpus} CPUs this machine gives the process, or null "
+                "(every core)",
+            )
         method = self.objective.method
         if method is not None and method not in self.methods:
             fail(
@@ -135,27 +153,31 @@ class SweepConfig(JobConfig):
 
 
 def grid_points(config: ExperimentConfig, grid: Mapping[str, Sequence[Any]]) -> list[dict]:
-    """Every combination of the grid's values, each checked as an AgentConfig and its
-    alpha against config.dtype (`check_alpha`).
+    """Every combination of the grid's values, each value checked as its AgentConfig field
+    (an alpha against config.dtype too, `check_alpha`).
 
     Args:
       config: supplies the values of the fields the grid leaves out.
       grid: field name -> list of values, for fields in SWEPT.
 
     Raises:
-      ConfigError: naming an unknown grid key, an empty list, or a point's bad value.
+      ConfigError: naming the grid key (`grid.alpha`) of an unknown key, an empty list, a
+        value listed twice or a bad value.
     """
     for key, values in grid.items():
         if key not in SWEPT:
             raise ConfigError(f"unknown grid key {key!r}: allowed keys are {list(SWEPT)}")
         if isinstance(values, str) or not isinstance(values, Sequence) or not values:
             fail(f"grid.{key}", values, "expected a non-empty list")
+        check_unique(f"grid.{key}", values)
+        for value in values:
+            try:  # the fields are checked one by one (AgentConfig relates none of them)
+                agent = dataclasses.replace(config.agent, **{key: value})
+                check_alpha(agent.alpha, config.dtype)
+            except ConfigError as error:
+                fail(f"grid.{key}", values, f"its value {value!r}: {error.allowed or error}")
     keys = list(grid)
-    points = [dict(zip(keys, values, strict=True)) for values in itertools.product(*grid.values())]
-    for point in points:
-        agent = dataclasses.replace(config.agent, **point)  # raises ConfigError naming a bad value
-        check_alpha(agent.alpha, config.dtype)  # and an alpha the dtype cannot hold
-    return points
+    return [dict(zip(keys, values, strict=True)) for values in itertools.product(*grid.values())]
 
 
 @dataclasses.dataclass(frozen=True)

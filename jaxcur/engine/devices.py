@@ -12,6 +12,8 @@ import os
 
 import jax
 
+from jaxcur.core.checks import host_cores
+
 FLAG = "--xla_force_host_platform_device_count"
 # Single-threaded Eigen kernels (matmuls, convolutions) inside XLA:CPU. XLA has no flag for
 # the size of its intra-op thread pool; the CPU device count bounds how many device programs
@@ -21,13 +23,13 @@ THREAD_FLAGS = ("--xla_cpu_multi_thread_eigen=false",)
 
 
 def use_host_cores(count: int | None = None, single_thread: bool = False) -> None:
-    """Makes `count` CPU devices (default: one per core) unless XLA_FLAGS already says how
-    many, and with `single_thread` adds THREAD_FLAGS to XLA_FLAGS (each unless XLA_FLAGS
-    already sets a flag of that name). Call it before any JAX computation; later it has no
-    effect on this process."""
+    """Makes `count` CPU devices (default: one per core this process may use, `host_cores`)
+    unless XLA_FLAGS already says how many, and with `single_thread` adds THREAD_FLAGS to
+    XLA_FLAGS (each unless XLA_FLAGS already sets a flag of that name). Call it before any JAX
+    computation; later it has no effect on this process."""
     flags = os.environ.get("XLA_FLAGS", "")
     if FLAG not in flags:
-        count = os.cpu_count() or 1 if count is None else count
+        count = host_cores() if count is None else count
         os.environ["XLA_FLAGS"] = flags = f"{flags} {FLAG}={count}".strip()
     if single_thread:
         split = flags.split()

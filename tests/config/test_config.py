@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -21,11 +22,12 @@ from jaxcur.config import (
     ExperimentConfig,
     Fig5Config,
     GridConfig,
+    ReevalConfig,
     SweepConfig,
     from_mapping,
 )
 from jaxcur.config.hydra import schema
-from jaxcur.core.checks import ConfigError, fail
+from jaxcur.core.checks import SEEDS, ConfigError, fail, host_cores
 from jaxcur.core.params import AgentConfig, WorldConfig, agent_params
 
 CONFIGS = Path(__file__).resolve().parents[2] / "jaxcur" / "configs"
@@ -60,6 +62,9 @@ BAD = [
     ({"seeds": 0}, "seeds=0"),
     ({"seeds": -3}, "seeds=-3"),
     ({"seed": -1}, "seed=-1"),
+    ({"seed": 2**32}, "seed=4294967296"),  # jax.random.key(2**32) is key(0) in float32
+    ({"seed": 2**32, "dtype": "float64"}, "seed=4294967296"),
+    ({"seed": 2**63}, "seed=9223372036854775808"),  # an OverflowError in jax.random.key
     ({"chunk": 0}, "chunk=0"),
     ({"methods": ["curiosity", "greedy"]}, "methods='greedy'"),
     ({"methods": []}, "methods=[]"),
@@ -72,6 +77,8 @@ BAD = [
     ({"seeds": 4, "trace_seeds": [4]}, "trace_seeds=[4]"),
     ({"trace_seeds": [-1]}, "trace_seeds=[-1]"),
     ({"trace_seeds": "0"}, "trace_seeds='0'"),
+    ({"trace_seeds": [0, 0]}, "trace_seeds=[0, 0]"),  # the traced rows twice
+    ({"seeds": 9, "trace_seeds": [3, 1, 3]}, "(3 is listed more than once)"),
 ]
 
 
@@ -180,7 +187,15 @@ BAD_JOBS = [  # (config, override, named): out of range, refused by the dataclas
     ("search", "objective.method=random", "objective.method='random'"),
     ("search", "+objective.goal=1", "unknown config key 'objective.goal'"),
     ("sweep", "grid.alpha=[]", "grid.alpha=[]"),
-    ("sweep", "grid.gamma=[1.0]", "agent.gamma=1.0"),
+    ("sweep", "grid.gamma=[1.0]", "grid.gamma=[1.0]"),
+    ("sweep", "grid.alpha=[0,1]", "grid.alpha=[0.0, 1.0] is not allowed: its value 0.0: expected"),
+    ("sweep", "grid.alpha=[1e-20]", "grid.alpha=[1e-20] is not allowed: its value 1e-20"),
+    ("sweep", "grid.alpha=[1,1]", "grid.alpha=[1.0, 1.0] is not allowed: expected each value"),
+    ("sweep", "grid.alpha=[1,1.0]", "(1.0 is listed more than once)"),
+    ("sweep", "grid.transition_lr=[null,0.5,null]", "(None is listed more than once)"),
+    ("fig5", "seed=4294967296", "seed=4294967296"),
+    ("fig5", "reeval.seed=4294967296", "reeval.seed=4294967296"),
+    ("sweep", "seed=4294967296", "seed=4294967296"),
     ("sweep", "grid.alpha=null", None),  # not swept: fine
     ("sweep", "trace_seeds=[0]", "trace_seeds=[0]"),
     ("sweep", "progress=on", "progress='on'"),
@@ -275,3 +290,58 @@ def test_the_swept_keys_are_the_grid_and_the_agent_fields() -> None:
     assert tuple(f.name for f in dataclasses.fields(GridConfig)) == SWEPT
     assert set(SWEPT) <= {f.name for f in dataclasses.fields(AgentConfig)}
     assert jobs.SWEPT is SWEPT and sweep_tables.SWEPT is SWEPT
+
+
+@pytest.mark.parametrize(
+    "override", ["grid.alpha=[0,1]", "grid.gamma=[0.5,1.0]", "grid.transition_lr=[null,2]"]
+)
+def test_a_bad_grid_value_is_named_by_the_grid_key_typed(override: str) -> None:
+    with pytest.raises(ConfigError) as error:
+        from_mapping(SweepConfig, compose("sweep", [override]))
+    key = override.split("=")[0]
+    assert str(error.value).startswith(f"{key}=[")
+    assert "agent." not in str(error.value)  # the user typed grid.*, not agent.*
+
+
+def test_a_sweep_with_a_bad_grid_value_stops_naming_its_key(tmp_path: Path) -> None:
+    from tests import entry
+
+    done = entry.run("sweep", "grid.alpha=[0,1]", "progress=false", f"hydra.run.dir={tmp_path}")
+    assert done.returncode == 2
+    assert "error: bad config: grid.alpha=[0.0, 1.0] is not allowed: its value 0.0" in done.stderr
+    assert "agent.alpha" not in done.stderr
+    assert not (tmp_path / "RUN.json").exists() and not (tmp_path / "DONE.json").exists()
+
+
+def test_cores_are_at_most_the_cpus_there_are() -> None:
+    cpus = host_cores()
+    assert from_mapping(Fig5Config, {"cores": cpus}).cores == cpus
+    with pytest.raises(ConfigError) as error:
+        from_mapping(Fig5Config, {"cores": cpus + 1})
+    assert str(error.value).startswith(f"cores={cpus + 1} is not allowed")
+    assert f"at most the {cpus} CPUs" in str(error.value)
+
+
+def test_host_cores_are_the_cpus_this_process_may_use(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 3}, raising=False)
+    monkeypatch.setattr(os, "cpu_count", lambda: 64)
+    assert host_cores() == 2  # an affinity mask of 2 CPUs on a 64-CPU machine
+    with pytest.raises(ConfigError, match=r"^cores=3 is not allowed: expected at most the 2 CPUs"):
+        from_mapping(Fig5Config, {"cores": 3})
+
+
+def test_seeds_are_those_jax_random_key_holds_whole() -> None:
+    assert from_mapping(ExperimentConfig, {"seed": SEEDS - 1}).seed == SEEDS - 1
+    with pytest.raises(ConfigError) as error:
+        from_mapping(ExperimentConfig, {"seed": SEEDS})
+    assert f"expected an integer in [0, {SEEDS - 1}]" in str(error.value)
+    with pytest.raises(ConfigError, match=r"^reeval\.seed=-1 is not allowed"):
+        from_mapping(Fig5Config, {"reeval": {"seed": -1}})
+
+
+def test_the_reevaluation_seed_after_the_largest_is_0() -> None:
+    from jaxcur.apps.reevaluate import fresh_seed
+
+    assert fresh_seed(Fig5Config(seed=7)) == 8
+    assert fresh_seed(Fig5Config(seed=SEEDS - 1)) == 0  # not 2**32, which key() cannot hold
+    assert fresh_seed(Fig5Config(seed=7, reeval=ReevalConfig(seed=3))) == 3
