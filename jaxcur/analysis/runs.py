@@ -5,7 +5,8 @@ One row per run, and one per grid point of a vectorized sweep (a grid point is a
 study: its row carries the point's agent.alpha, agent.gamma and agent.transition_lr). The
 configuration is the one the run's marker records (DONE.json, or RUN.json while it runs):
 every key, defaults included, spelled as the config spells it (`null`, `[0]`), flattened to
-dotted keys (`agent.alpha`). `differing` says which keys tell the listed rows apart.
+dotted keys (`agent.alpha`); so is the code it ran (`store.code_of`). `differing` says which
+keys tell the listed rows apart, `mixed_code` which code versions.
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ from jaxcur.io import files, store
 
 STATUSES = ("finished", "unfinished", "corrupt")
 METRICS = ("distance", "margin_error")
-FIXED = ("run", "kind", "status", "date", "code", "seeds", "steps")  # every row's own columns
+# every row's own columns
+FIXED = ("run", "kind", "status", "date", "code", "stream", "seeds", "steps")
 
 
 @dataclass
@@ -34,7 +36,8 @@ class RunRow:
     kind: str  # fig5, sweep, play, compare, ... ('?' where the marker cannot be read)
     status: str  # one of STATUSES
     date: str  # when it finished (unfinished: started), local time, to the minute
-    code: str  # the git commit it ran from, 9 digits ('' where not recorded)
+    code: str  # the commit it ran from (`store.code_label`: 9 digits, '+dirty', 'unknown')
+    stream: int | None  # the random stream's version it drew from (SPEC §1)
     config: dict[str, Any]  # the resolved config, flattened: 'agent.alpha' -> 1.0
     # each method's final metric: mean, lo, hi
     final: dict[str, tuple[float, float, float]] = field(default_factory=dict)
@@ -86,15 +89,6 @@ def _date(marker: Mapping[str, Any]) -> str:
     return datetime.datetime.fromtimestamp(stamp).strftime("%Y-%m-%d %H:%M")
 
 
-def _code(run_dir: Path) -> str:
-    try:
-        meta = json.loads((run_dir / "meta.json").read_text())
-    except (OSError, ValueError):
-        return ""
-    commit = meta.get("git_commit") if isinstance(meta, dict) else None
-    return commit[:9] if isinstance(commit, str) else ""
-
-
 def _interval(values: Sequence[float]) -> tuple[float, float, float]:
     """The mean and its 95% normal interval (as every fig5 run's curves.csv)."""
     import numpy as np
@@ -138,6 +132,7 @@ def _sweep_rows(run_dir: Path, name: str, base: RunRow, metric: str) -> list[Run
                 status=base.status,
                 date=base.date,
                 code=base.code,
+                stream=base.stream,
                 config={**config, **point},
                 final=finals,
             )
@@ -177,9 +172,9 @@ def _rows(run_dir: Path, state: str, metric: str) -> list[RunRow]:
             marker = store.read_marker(run_dir)[1] or {}
         except store.CorruptRunError:
             marker = {}
-        return [_row(run_dir, name, marker, "corrupt", problem=str(error))]
+        return [_row(name, marker, "corrupt", problem=str(error))]
     assert marker is not None  # a finished or running directory has its marker
-    base = _row(run_dir, name, marker, state)
+    base = _row(name, marker, state)
     if state != "finished":
         return [base]
     try:
@@ -192,17 +187,36 @@ def _rows(run_dir: Path, state: str, metric: str) -> list[RunRow]:
     return [base]
 
 
-def _row(run_dir: Path, name: str, marker: Mapping, status: str, problem: str = "") -> RunRow:
+def _row(name: str, marker: Mapping, status: str, problem: str = "") -> RunRow:
     config = marker.get("config")
     return RunRow(
         run=name,
         kind=str(marker.get("kind", "?")),
         status=status,
         date=_date(marker),
-        code=_code(run_dir),
+        code=store.code_label(store.code_of(marker)),
+        stream=stream if isinstance(stream := marker.get("stream"), int) else None,
         config=flatten(config) if isinstance(config, Mapping) else {},
         problem=problem,
     )
+
+
+def mixed_code(markers: Mapping[str, Mapping[str, Any]]) -> str | None:
+    """None where the runs (name -> its marker) all record one code version (commit, dirty
+    flag and random stream, `store.code_of`); else what tells them apart: 'runs of different
+    code side by side: 1a2b3c4d5, stream 2: a, b; 9f8e7d6c5+dirty, stream 2: c'."""
+    versions: dict[str, list[str]] = {}  # each version (as JSON) -> its runs
+    for name, marker in markers.items():
+        versions.setdefault(json.dumps(store.code_of(marker), sort_keys=True), []).append(name)
+    if len(versions) < 2:
+        return None
+    parts = []
+    for version, names in versions.items():
+        code = json.loads(version)
+        label = "unknown" if code is None else f"{store.code_label(code)}, stream {code['stream']}"
+        more = f" (and {len(names) - 5} more)" if len(names) > 5 else ""
+        parts.append(f"{label}: {', '.join(names[:5])}{more}")
+    return "runs of different code side by side: " + "; ".join(parts)
 
 
 def differing(rows: Sequence[RunRow]) -> list[str]:

@@ -16,8 +16,10 @@ summary.csv (every configuration ranked per method, with its bootstrap interval 
 difference to the best; the best named by its parameters is printed) and best_worst.png (the
 distance curves of the fig5 runs with the lowest and highest mean final distance, for one
 method). Runs that differ in world, steps, seeds or dtype are aggregated apart, each group
-into DIR/aggregate/<key>=<value>,.../. Exits 2 if DIR does not exist or holds no finished run
-to aggregate, naming it.
+into DIR/aggregate/<key>=<value>,.../. Runs of different code (commit, dirty flag or random
+stream, as their markers record it: a sweep resumed after a code change) are named in a
+warning; --strict refuses them. Exits 2 if DIR does not exist or holds no finished run to
+aggregate, naming it, or with --strict where the runs' code differs (nothing written).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from jaxcur.apps.cli import argument_parser, fail
+from jaxcur.apps.cli import add_strict, argument_parser, check_code, fail
 
 PROG = "jaxcur-aggregate"  # its console script: usage lines and the provenance it records
 
@@ -42,6 +44,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--method", help="method for best_worst.png (default: curiosity if run, else the first)"
     )
+    add_strict(parser)
     return parser.parse_args(argv)
 
 
@@ -59,19 +62,25 @@ def main(argv: list[str] | None = None) -> int:
     finished, unfinished = store.finished_runs(root)
     for run_dir in unfinished:
         print(f"skipped unfinished run {run_dir} (no {store.DONE})")
-    runs = []
+    runs, markers = [], {}
     for run_dir in finished:
         try:
-            kind = store.verify(run_dir)["kind"]
+            marker = store.verify(run_dir)
         except store.CorruptRunError as error:
             return fail(str(error))
-        if kind in KINDS:
-            runs.append((run_dir, kind))
+        if marker["kind"] in KINDS:
+            runs.append((run_dir, marker["kind"]))
+            markers[run_dir.relative_to(root).as_posix()] = marker
         else:
-            print(f"note: skipped {run_dir}: a {kind} run has no seeds' results to aggregate")
+            print(
+                f"note: skipped {run_dir}: a {marker['kind']} run has no seeds' results to "
+                "aggregate"
+            )
     print(f"found {len(runs)} finished run(s) to aggregate under {root}")
     if not runs:
         return fail(f"{root} holds no finished run to aggregate (fig5 or sweep, with {store.DONE})")
+    if code := check_code(markers, args.strict):
+        return code
     try:
         table = sweep_tables.sweep_table(root, runs)
     except ValueError as error:

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
+from typing import Any
 
 
 def argument_parser(prog: str, doc: str | None) -> argparse.ArgumentParser:
@@ -29,6 +30,30 @@ def require_dirs(paths: Iterable[Path]) -> int:
     for path in paths:
         if not Path(path).is_dir():
             return fail(f"{path} does not exist or is not a directory")
+    return 0
+
+
+def add_strict(parser: argparse.ArgumentParser) -> None:
+    """The --strict flag of the readers that set runs side by side (aggregate, compare)."""
+    parser.add_argument(
+        "--strict",
+        action="store_true",
+        help="refuse (exit 2, nothing written) runs of different code (commit, dirty flag or "
+        "random stream, as their markers record it) instead of warning",
+    )
+
+
+def check_code(markers: Mapping[str, Mapping[str, Any]], strict: bool) -> int:
+    """0, after a warning on stderr where the runs (name -> marker) ran different code
+    (`jaxcur.analysis.runs.mixed_code`); with `strict`, the error exit (2) instead."""
+    from jaxcur.analysis.runs import mixed_code
+
+    message = mixed_code(markers)
+    if message is None:
+        return 0
+    if strict:
+        return fail(f"{message}; refused (--strict)")
+    print(f"warning: {message} (--strict refuses them)", file=sys.stderr)
     return 0
 
 

@@ -43,8 +43,10 @@ group of the same parameters (each grid point's curiosity with its own optimisti
 (replicate runs of other base seeds: their seeds together, unpaired); it refuses to pool runs
 of another world, steps or dtype, or runs that share seeds.
 
-Exits 2 on bad options, a missing DIR, nothing to compare, or an output directory that holds
-another run.
+Runs of different code (commit, dirty flag or random stream, as their markers record it) are
+named in a warning; --strict refuses them. Exits 2 on bad options, a missing DIR, nothing to
+compare, runs of different code with --strict (nothing written), or an output directory that
+holds another run.
 """
 
 from __future__ import annotations
@@ -55,7 +57,14 @@ import hashlib
 import sys
 from pathlib import Path
 
-from jaxcur.apps.cli import argument_parser, fail, positive_int, require_dirs
+from jaxcur.apps.cli import (
+    add_strict,
+    argument_parser,
+    check_code,
+    fail,
+    positive_int,
+    require_dirs,
+)
 from jaxcur.core.constants import CURVE_METRICS
 
 PROG = "jaxcur-compare"  # its console script: usage lines and the provenance it records
@@ -144,6 +153,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--out", type=Path, help="output directory (default results/compare/<date_time>)"
     )
+    add_strict(parser)
     return parser.parse_args(argv)
 
 
@@ -233,6 +243,11 @@ def main(argv: list[str] | None = None) -> int:
     for note in compare.pairing_notes([g for g in groups if g.finals], against):
         print(f"note: {note}")
 
+    runs = dict.fromkeys(run for group in groups for run in group.runs)  # verified by read_groups
+    markers = {str(run): store.read_marker(run)[1] or {} for run in runs}
+    if code := check_code(markers, args.strict):
+        return code
+
     out = args.out or Path("results/compare") / datetime.datetime.now().strftime(
         "%Y-%m-%d_%H-%M-%S"
     )
@@ -246,11 +261,11 @@ def main(argv: list[str] | None = None) -> int:
     options = {
         k: (str(v) if isinstance(v, Path) else v)
         for k, v in vars(args).items()
-        if k not in ("dirs", "out")
+        if k not in ("dirs", "out", "strict")  # --strict changes no output
     }
     ident = store.identity("compare", {"inputs": [list(i) for i in inputs], **options})
     try:
-        writer = store.begin(out, ident)
+        writer = store.begin(out, ident, advice="--out ANOTHER_DIR")
     except (store.RunRefusedError, store.CorruptRunError) as error:
         return fail(str(error))
     if writer is None:

@@ -8,11 +8,13 @@ Finds every run under each DIR (any depth: fig5 runs, Hydra multirun jobs, vecto
 play runs, comparisons, ...), checks each finished one against its manifest, and prints one
 row per run (and per grid point of a vectorized sweep) with: run (its directory), kind,
 status (finished, unfinished, or corrupt: a file missing or changed, said under the table),
-date (finished, or started while it runs), code (the git commit it ran from), seeds, steps,
+date (finished, or started while it runs), code (the commit it ran from, 9 digits, +dirty
+where its tracked files had changes; unknown for a run from before markers recorded it),
+stream (the random stream's version, SPEC §1), seeds, steps,
 the config keys whose value differs between the listed rows (every key of the resolved
 config, defaults included, spelled as the config spells it), and the final metric of each
 method, mean [95% interval] over seeds. --where and --sort take any column: a config key
-(agent.alpha), one of run, kind, status, date, code, seeds, steps, or final.METHOD.
+(agent.alpha), one of run, kind, status, date, code, stream, seeds, steps, or final.METHOD.
 """
 
 from __future__ import annotations

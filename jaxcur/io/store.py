@@ -20,11 +20,14 @@ shown (progress bars, video on/off): `identity`. Starting a run (`begin`) where
 - files lie that no run recorded: `RunRefusedError`, naming them.
 
 A refused run writes nothing. Every file is written atomically (temporary name, rename).
+Both markers also record the code that wrote them (`code_version`: commit, dirty flag, random
+stream), which is not part of the identity: readers warn where they set versions side by side.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import json
 import os
@@ -36,6 +39,7 @@ from typing import Any
 
 from jaxcur.core.constants import STREAM
 from jaxcur.io.files import atomic_path, natural_key, write_atomic, write_json
+from jaxcur.io.provenance import git_commit
 
 RUNNING = "RUN.json"  # marker of a run in progress, with its manifest so far
 DONE = "DONE.json"  # marker of a finished run, with its verified manifest; written last
@@ -127,6 +131,42 @@ def _lookup(config: Any, dotted: str) -> Any:
     return node
 
 
+# ----- the code a run ran -------------------------------------------------------------------
+
+
+@functools.cache
+def _checkout() -> tuple[str | None, bool]:
+    commit, _, flag = (git_commit() or "").partition("+")
+    return commit or None, flag == "dirty"
+
+
+def code_version() -> dict:
+    """The code this process runs, as every marker records it (git asked once a process):
+    {"commit": the checkout's commit, None outside a git checkout; "dirty": whether tracked
+    files differ from it; "stream": the random stream's version (`constants.STREAM`)}."""
+    commit, dirty = _checkout()
+    return {"commit": commit, "dirty": dirty, "stream": STREAM}
+
+
+def code_of(marker: Mapping[str, Any]) -> dict | None:
+    """The code version a marker (RUN.json or DONE.json) records; None where it records none
+    (a run written before markers held it): unknown."""
+    code = marker.get("code")
+    if not isinstance(code, dict) or set(code) != {"commit", "dirty", "stream"}:
+        return None
+    return code
+
+
+def code_label(code: Mapping[str, Any] | None) -> str:
+    """A code version's commit, short: '1a2b3c4d5' (9 digits), '1a2b3c4d5+dirty', 'no commit'
+    (not run from a git checkout) or 'unknown' (None: not recorded)."""
+    if code is None:
+        return "unknown"
+    if not isinstance(code["commit"], str):
+        return "no commit"
+    return code["commit"][:9] + ("+dirty" if code["dirty"] else "")
+
+
 # ----- the state of a directory --------------------------------------------------------------
 
 
@@ -183,7 +223,13 @@ class Run:
     def _save(self) -> None:
         write_json(
             self.dir / RUNNING,
-            {"format": FORMAT, **self.identity, "started": self.started, "files": self.files},
+            {
+                "format": FORMAT,
+                **self.identity,
+                "code": code_version(),
+                "started": self.started,
+                "files": self.files,
+            },
         )
 
     def path(self, name: str) -> Path:
@@ -231,6 +277,7 @@ class Run:
         done = {
             "format": FORMAT,
             **self.identity,
+            "code": code_version(),
             "started": self.started,
             "finished": time.time(),
             **info,
@@ -259,8 +306,12 @@ def file_record(path: Path) -> dict:
     return {"size": path.stat().st_size, "sha256": digest.hexdigest()}
 
 
-def begin(run_dir: Path, ident: dict) -> Run | None:
-    """Starts a run of `ident` in `run_dir` (see the module docstring for each state).
+HYDRA_ADVICE = "hydra.run.dir=... or hydra.sweep.dir=..."  # how a Hydra app names its directory
+
+
+def begin(run_dir: Path, ident: dict, advice: str = HYDRA_ADVICE) -> Run | None:
+    """Starts a run of `ident` in `run_dir` (see the module docstring for each state);
+    `advice` says how the caller's user names another directory (an argparse app: its option).
 
     Returns:
       The Run to write through, or None if `run_dir` already holds this finished run (and
@@ -280,7 +331,7 @@ def begin(run_dir: Path, ident: dict) -> Run | None:
         raise RunRefusedError(
             f"{run_dir} holds a finished run of another config "
             f"({describe_difference(marker, ident)}); choose another output directory "
-            "(hydra.run.dir=... or hydra.sweep.dir=...) to keep both"
+            f"({advice}) to keep both"
         )
     if state == "foreign":
         raise RunRefusedError(_foreign_message(run_dir))

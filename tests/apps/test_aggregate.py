@@ -493,3 +493,37 @@ def test_the_summary_counts_a_seed_of_one_configuration_once() -> None:
     alone = stats.bootstrap([np.array([4.0, 5.0, 9.0])], stats.mean, resamples=500)
     assert (first["lo"], first["hi"]) == pytest.approx((float(alone.lo), float(alone.hi)))
     assert bool(summary.iloc[1]["paired"])
+
+
+def set_code(run_dir: Path, **code: object) -> dict:
+    """Rewrites the code version a finished run's DONE.json records (as if another checkout
+    wrote it: a sweep resumed after a code change); returns the new version."""
+    marker = json.loads((run_dir / store.DONE).read_text())
+    marker["code"] = marker["code"] | code
+    (run_dir / store.DONE).write_text(json.dumps(marker))
+    return marker["code"]
+
+
+def test_runs_of_different_code_are_named_and_refused_with_strict(sweep: Path) -> None:
+    assert "warning" not in aggregate(sweep).stderr  # one checkout wrote them all
+    here = store.code_label(store.code_version())
+    set_code(sweep / "2", commit="0123456789abcdef" * 2 + "01234567", dirty=True)
+    set_code(sweep / "3", stream=constants.STREAM + 1)
+    other = f"012345678+dirty, stream {constants.STREAM}"
+    strict = aggregate(sweep, "--strict")
+    assert strict.returncode == 2
+    assert (
+        f"error: runs of different code side by side: {here}, stream {constants.STREAM}: 0, 1; "
+        f"{other}: 2; {here}, stream {constants.STREAM + 1}: 3; refused (--strict)"
+    ) in strict.stderr
+    warned = aggregate(sweep)
+    assert warned.returncode == 0, warned.stderr
+    assert f"warning: runs of different code side by side: {here}" in warned.stderr
+    assert f"{other}: 2" in warned.stderr and "(--strict refuses them)" in warned.stderr
+
+
+def test_a_strict_aggregate_of_mixed_code_writes_nothing(sweep: Path) -> None:
+    set_code(sweep / "1", dirty=not store.code_version()["dirty"])
+    done = aggregate(sweep, "--strict")
+    assert done.returncode == 2 and "refused (--strict)" in done.stderr
+    assert not (sweep / "aggregate").exists()

@@ -6,6 +6,7 @@ the checks read): none of these checks needs a process.
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -14,6 +15,7 @@ import pandas as pd
 import pytest
 
 from jaxcur.analysis import compare, stats
+from jaxcur.core import constants
 from jaxcur.io import store
 from tests import entry
 from tests.apps.test_trust import GRID_A, SWEEP, TINY, script
@@ -381,3 +383,39 @@ def test_by_pools_replicate_runs_of_other_base_seeds(root: Path, tmp_path: Path)
     refused = run_compare(root / "fig5", "--by", "nope", "--out", tmp_path / "x")
     assert refused.returncode == 2 and "--by ['nope'] is not allowed" in refused.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_runs_of_different_code_are_named_and_refused_with_strict(
+    root: Path, tmp_path: Path
+) -> None:
+    a, b = tmp_path / "a", tmp_path / "b"
+    copy(root / "fig5", a)
+    copy(root / "fig5_seed1", b)
+    marker = json.loads((b / store.DONE).read_text())
+    marker["code"] = {"commit": "f" * 40, "dirty": False, "stream": marker["code"]["stream"]}
+    (b / store.DONE).write_text(json.dumps(marker))
+    here = store.code_label(store.code_version())
+    named = (
+        f"runs of different code side by side: {here}, stream {constants.STREAM}: {a}; "
+        f"fffffffff, stream {constants.STREAM}: {b}"
+    )
+    strict = run_compare(a, b, "--resamples", "300", "--strict", "--out", tmp_path / "strict")
+    assert strict.returncode == 2
+    assert f"error: {named}; refused (--strict)" in strict.stderr
+    assert not (tmp_path / "strict").exists()
+    warned = run_compare(a, b, "--resamples", "300", "--out", tmp_path / "warned")
+    assert warned.returncode == 0, warned.stderr
+    assert f"warning: {named} (--strict refuses them)" in warned.stderr
+    store.verify(tmp_path / "warned")
+
+
+def test_out_into_a_fig5_run_advises_another_out(root: Path, tmp_path: Path) -> None:
+    taken = tmp_path / "fig5"
+    copy(root / "fig5", taken)
+    before = {path: path.read_bytes() for path in taken.rglob("*")}
+    done = run_compare(root / "fig5_seed1", "--resamples", "300", "--out", taken)
+    assert done.returncode == 2
+    assert f"{taken} holds a finished run of another config" in done.stderr
+    assert "choose another output directory (--out ANOTHER_DIR) to keep both" in done.stderr
+    assert "hydra." not in done.stderr  # compare takes no Hydra override
+    assert {path: path.read_bytes() for path in taken.rglob("*")} == before

@@ -16,6 +16,7 @@ import pytest
 
 from jaxcur.analysis import runs, stats
 from jaxcur.apps import runs as app
+from jaxcur.core.constants import STREAM
 from jaxcur.io import store
 from tests import entry
 
@@ -188,3 +189,24 @@ def test_runs_are_listed_in_natural_order(tmp_path, capsys) -> None:
     records = as_records(capsys, tmp_path)
     assert [Path(r["run"]).name for r in records] == ["1", "2", "10"]
     assert [r["status"] for r in records] == ["finished", "unfinished", "finished"]
+
+
+def test_each_run_shows_the_code_it_ran(study, tmp_path, capsys) -> None:
+    here = store.code_label(store.code_version())
+    records = as_records(capsys, study)
+    assert {(r["code"], r["stream"]) for r in records} == {(here, STREAM)}
+    shutil.copytree(study / "multi/0", tmp_path / "0")
+    marker = json.loads((tmp_path / "0" / store.DONE).read_text())
+    del marker["code"]  # a run from before markers recorded its code
+    (tmp_path / "0" / store.DONE).write_text(json.dumps(marker))
+    shutil.copytree(study / "multi/1", tmp_path / "1")
+    [old, new] = as_records(capsys, tmp_path)
+    assert (old["code"], old["stream"], new["code"]) == ("unknown", STREAM, here)
+    code, out, _ = browse(capsys, tmp_path)
+    assert code == 0 and out.splitlines()[0].split()[4:6] == ["code", "stream"]
+    assert out.splitlines()[2].split()[5:7] == ["unknown", str(STREAM)]
+    assert runs.mixed_code({"old": marker, "new": store.verify(tmp_path / "1")}) == (
+        f"runs of different code side by side: unknown: old; {here}, stream {STREAM}: new"
+    )
+    assert runs.mixed_code({"a": store.verify(tmp_path / "1"), "b": {}, "c": {}}) is not None
+    assert runs.mixed_code({"b": {}, "c": {}}) is None  # one version (unknown)

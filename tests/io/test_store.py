@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -195,3 +196,43 @@ def test_the_command_line_check(tmp_path: Path, capsys) -> None:
             store.main(args)
         assert exit_.value.code == code
     assert "usage: python -m jaxcur.io.store" in capsys.readouterr().out
+
+
+def test_both_markers_record_the_code_that_wrote_them(tmp_path: Path) -> None:
+    package = Path(store.__file__).parent
+    commit = subprocess.run(
+        ["git", "rev-parse", "HEAD"], cwd=package, capture_output=True, text=True, check=True
+    ).stdout.strip()
+    changes = subprocess.run(
+        ["git", "status", "--porcelain", "--untracked-files=no"],
+        cwd=package,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    code = {"commit": commit, "dirty": bool(changes), "stream": STREAM}
+    assert store.code_version() == code
+    writer = store.begin(tmp_path / "run", ident())
+    assert store.code_of(json.loads((tmp_path / "run" / store.RUNNING).read_text())) == code
+    writer.finish()
+    done = store.verify(tmp_path / "run")
+    assert store.code_of(done) == code
+    assert store.same_identity(done, ident())  # the code is not part of the identity
+    del done["code"]  # a marker from before markers recorded it
+    assert store.code_of(done) is None and store.code_label(None) == "unknown"
+
+
+def test_a_code_version_is_labelled_by_its_short_commit() -> None:
+    code = {"commit": "0123456789abcdef", "dirty": False, "stream": STREAM}
+    assert store.code_label(code) == "012345678"
+    assert store.code_label(code | {"dirty": True}) == "012345678+dirty"
+    assert store.code_label(code | {"commit": None}) == "no commit"
+    assert store.code_of({"code": {"commit": "0"}}) is None  # not a code version: unknown
+
+
+def test_another_output_directory_is_advised_as_the_caller_names_it(tmp_path: Path) -> None:
+    run_dir = finished(tmp_path / "run")
+    with pytest.raises(store.RunRefusedError, match=r"\(hydra\.run\.dir=\.\.\. or hydra\.sweep"):
+        store.begin(run_dir, ident(seeds=8))
+    with pytest.raises(store.RunRefusedError, match=r"directory \(--out DIR\) to keep both$"):
+        store.begin(run_dir, ident(seeds=8), advice="--out DIR")
