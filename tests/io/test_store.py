@@ -199,18 +199,16 @@ def test_the_command_line_check(tmp_path: Path, capsys) -> None:
 
 
 def test_both_markers_record_the_code_that_wrote_them(tmp_path: Path) -> None:
-    package = Path(store.__file__).parent
-    commit = subprocess.run(
-        ["git", "rev-parse", "HEAD"], cwd=package, capture_output=True, text=True, check=True
-    ).stdout.strip()
-    changes = subprocess.run(
-        ["git", "status", "--porcelain", "--untracked-files=no"],
-        cwd=package,
-        capture_output=True,
-        text=True,
-        check=True,
-    ).stdout.strip()
-    code = {"commit": commit, "dirty": bool(changes), "stream": STREAM}
+    def git(*args: str) -> subprocess.CompletedProcess:
+        package = Path(store.__file__).parent
+        return subprocess.run(["git", *args], cwd=package, capture_output=True, text=True)
+
+    head, changes = git("rev-parse", "HEAD"), git("status", "--porcelain", "--untracked-files=no")
+    if head.returncode == 0:
+        code = {"commit": head.stdout.strip(), "dirty": bool(changes.stdout.strip())}
+    else:  # not a git checkout (an installed package, an exported tree)
+        code = {"commit": None, "dirty": False}
+    code["stream"] = STREAM
     assert store.code_version() == code
     writer = store.begin(tmp_path / "run", ident())
     assert store.code_of(json.loads((tmp_path / "run" / store.RUNNING).read_text())) == code
