@@ -29,6 +29,9 @@ drops the lock of a process that dies, so a lock left by a killed run is stale a
 *Nothing a folder says reaches outside it*: a marker whose manifest lists an absolute path, a
 `..`, or a name that resolves (through links too) outside the directory is refused, naming
 the entry, before any file is touched (`read_marker`); so is a marker that is itself a link.
+
+Both markers also record the code that wrote them (`code_version`: commit, dirty flag, random
+stream), which is not part of the identity: readers warn where they set versions side by side.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from __future__ import annotations
 import contextlib
 import datetime
 import fcntl
+import functools
 import hashlib
 import json
 import logging
@@ -50,6 +54,7 @@ from typing import Any
 
 from jaxcur.core.constants import STREAM
 from jaxcur.io.files import atomic_path, cannot_write, natural_key, write_atomic, write_json
+from jaxcur.io.provenance import git_commit
 
 RUNNING = "RUN.json"  # marker of a run in progress, with its manifest so far
 DONE = "DONE.json"  # marker of a finished run, with its verified manifest; written last
@@ -281,6 +286,42 @@ def describe_holder(holder: Mapping[str, Any]) -> str:
     return f"pid {holder['pid']} on {holder.get('host', '?')}, started {when}: {shown}"
 
 
+# ----- the code a run ran -------------------------------------------------------------------
+
+
+@functools.cache
+def _checkout() -> tuple[str | None, bool]:
+    commit, _, flag = (git_commit() or "").partition("+")
+    return commit or None, flag == "dirty"
+
+
+def code_version() -> dict:
+    """The code this process runs, as every marker records it (git asked once a process):
+    {"commit": the checkout's commit, None outside a git checkout; "dirty": whether tracked
+    files differ from it; "stream": the random stream's version (`constants.STREAM`)}."""
+    commit, dirty = _checkout()
+    return {"commit": commit, "dirty": dirty, "stream": STREAM}
+
+
+def code_of(marker: Mapping[str, Any]) -> dict | None:
+    """The code version a marker (RUN.json or DONE.json) records; None where it records none
+    (a run written before markers held it): unknown."""
+    code = marker.get("code")
+    if not isinstance(code, dict) or set(code) != {"commit", "dirty", "stream"}:
+        return None
+    return code
+
+
+def code_label(code: Mapping[str, Any] | None) -> str:
+    """A code version's commit, short: '1a2b3c4d5' (9 digits), '1a2b3c4d5+dirty', 'no commit'
+    (not run from a git checkout) or 'unknown' (None: not recorded)."""
+    if code is None:
+        return "unknown"
+    if not isinstance(code["commit"], str):
+        return "no commit"
+    return code["commit"][:9] + ("+dirty" if code["dirty"] else "")
+
+
 # ----- the state of a directory --------------------------------------------------------------
 
 
@@ -391,7 +432,13 @@ class Run:
     def _save(self) -> None:
         write_json(
             self.dir / RUNNING,
-            {"format": FORMAT, **self.identity, "started": self.started, "files": self.files},
+            {
+                "format": FORMAT,
+                **self.identity,
+                "code": code_version(),
+                "started": self.started,
+                "files": self.files,
+            },
         )
 
     def path(self, name: str) -> Path:
@@ -441,6 +488,7 @@ class Run:
         done = {
             "format": FORMAT,
             **self.identity,
+            "code": code_version(),
             "started": self.started,
             "finished": time.time(),
             **info,
@@ -470,9 +518,15 @@ def file_record(path: Path) -> dict:
     return {"size": path.stat().st_size, "sha256": digest.hexdigest()}
 
 
-def begin(run_dir: Path, ident: dict, held: DirectoryLock | None = None) -> Run | None:
+HYDRA_ADVICE = "hydra.run.dir=... or hydra.sweep.dir=..."  # how a Hydra app names its directory
+
+
+def begin(
+    run_dir: Path, ident: dict, held: DirectoryLock | None = None, advice: str = HYDRA_ADVICE
+) -> Run | None:
     """Starts a run of `ident` in `run_dir` (see the module docstring for each state), after
-    taking the directory's lock (or with `held`, the lock the caller took to read first).
+    taking the directory's lock (or with `held`, the lock the caller took to read first);
+    `advice` says how the caller's user names another directory (an argparse app: its option).
 
     Returns:
       The Run to write through, holding the lock, or None if `run_dir` already holds this
@@ -488,13 +542,13 @@ def begin(run_dir: Path, ident: dict, held: DirectoryLock | None = None) -> Run 
     run_dir = Path(run_dir)
     held = held if held is not None else lock(run_dir)
     try:
-        return _begin(run_dir, ident, held)
+        return _begin(run_dir, ident, held, advice)
     except BaseException:
         held.release()
         raise
 
 
-def _begin(run_dir: Path, ident: dict, held: DirectoryLock) -> Run | None:
+def _begin(run_dir: Path, ident: dict, held: DirectoryLock, advice: str) -> Run | None:
     state, marker = read_marker(run_dir)
     if state == "finished":
         assert marker is not None  # a finished run has its marker
@@ -505,7 +559,7 @@ def _begin(run_dir: Path, ident: dict, held: DirectoryLock) -> Run | None:
         raise RunRefusedError(
             f"{run_dir} holds a finished run of another config "
             f"({describe_difference(marker, ident)}); choose another output directory "
-            "(hydra.run.dir=... or hydra.sweep.dir=...) to keep both"
+            f"({advice}) to keep both"
         )
     if state == "foreign":
         raise RunRefusedError(_foreign_message(run_dir))
