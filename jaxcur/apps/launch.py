@@ -32,7 +32,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig
 
 from jaxcur.io import store
-from jaxcur.io.files import WriteError, write_json
+from jaxcur.io.files import WriteError, cannot_write, write_json
 
 JOBS_DIR = ".jobs"  # in the sweep directory while it runs: one record per job
 INTERRUPTED = 130  # the exit code of a run or sweep ended by Ctrl-C (128 + SIGINT)
@@ -175,13 +175,16 @@ class FailedJobs(Callback):
     """Hydra callback: after a multirun, lists the jobs that failed and exits 1; a multirun
     that wrote no run leaves the sweep directory as it found it."""
 
+    def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
+        make_folder(Path(config.hydra.run.dir))
+
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         sweep_dir = Path(config.hydra.sweep.dir)
         shutil.rmtree(sweep_dir / JOBS_DIR, ignore_errors=True)
         self.folders = folders(sweep_dir)
         saved = sweep_dir / "multirun.yaml"
         self.saved = (saved.read_bytes(), saved.stat()) if saved.is_file() else None
-        sweep_dir.mkdir(parents=True, exist_ok=True)  # a sweeper's storage may live there
+        make_folder(sweep_dir)  # a sweeper's storage may live there
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         sweep_dir = Path(config.hydra.sweep.dir)
@@ -216,6 +219,16 @@ class FailedJobs(Callback):
         for folder in sorted(folders(sweep_dir) - self.folders, key=lambda p: -len(p.parts)):
             if not any(folder.iterdir()):  # the jobs' folders, made by Hydra, left empty
                 folder.rmdir()
+
+
+def make_folder(folder: Path) -> None:
+    """Makes the folder Hydra is about to make, or ends the process with exit 2 naming it
+    and what to do (a read-only or full disk): Hydra would print a bare OSError."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        print(f"error: {cannot_write(folder, error)}", file=sys.stderr)
+        sys.exit(2)
 
 
 def folders(root: Path) -> set[Path]:

@@ -169,3 +169,26 @@ def test_readers_that_write_take_the_lock(tmp_path: Path, held: bool) -> None:
     else:
         assert drawn.returncode == 0, drawn.stdout + drawn.stderr
         store.verify(tmp_path / "run")
+
+
+@pytest.mark.parametrize("multirun", [False, True])
+def test_a_directory_that_cannot_be_written_is_named_with_what_to_do(
+    tmp_path: Path, monkeypatch, multirun: bool
+) -> None:
+    """As a read-only directory does to a user (this test runs as root, whom a mode bit would
+    not stop, so the refusal is the file system's own error, injected)."""
+    read_only = tmp_path / "ro"
+    real_mkdir = Path.mkdir
+
+    def mkdir(self: Path, *args, **kwargs) -> None:
+        if self == read_only or read_only in self.parents:
+            raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(self))
+        real_mkdir(self, *args, **kwargs)
+
+    monkeypatch.setattr(Path, "mkdir", mkdir)
+    where = "hydra.sweep.dir" if multirun else "hydra.run.dir"
+    done = fig5(*(["-m"] if multirun else []), f"{where}={read_only / 'out'}")
+    assert done.returncode == 2, done.stdout + done.stderr
+    message = f"error: cannot write {read_only / 'out'}: permission denied; choose an output"
+    assert message in done.stderr and "Traceback" not in done.stderr, done.stderr
+    assert not read_only.exists()
