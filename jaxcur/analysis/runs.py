@@ -22,7 +22,9 @@ from typing import Any
 
 from jaxcur.io import files, store
 
-STATUSES = ("finished", "unfinished", "corrupt")
+# running: a live process on this host holds its directory (`store.holder`); unfinished:
+# killed or stopped, for the same command to redo or resume
+STATUSES = ("finished", "running", "unfinished", "corrupt")
 METRICS = ("distance", "margin_error")
 # every row's own columns
 FIXED = ("run", "kind", "status", "date", "code", "stream", "seeds", "steps")
@@ -174,6 +176,8 @@ def _rows(run_dir: Path, state: str, metric: str) -> list[RunRow]:
             marker = {}
         return [_row(name, marker, "corrupt", problem=str(error))]
     assert marker is not None  # a finished or running directory has its marker
+    if state == "unfinished" and store.holder(run_dir) is not None:
+        state = "running"
     base = _row(name, marker, state)
     if state != "finished":
         return [base]

@@ -263,6 +263,31 @@ def lock(run_dir: Path) -> DirectoryLock:
     return DirectoryLock(run_dir).acquire()
 
 
+def holder(run_dir: Path) -> dict | None:
+    """The live process on this host that holds `run_dir`'s lock (pid, host, started,
+    command), or None: no lock, or a stale one, or one taken on another host (whose process
+    cannot be checked from here). Reads only: a reader never takes the lock, so it can never
+    refuse a run that is starting."""
+    try:
+        fd = os.open(Path(run_dir) / LOCK, os.O_RDONLY | os.O_CLOEXEC | os.O_NOFOLLOW)
+    except OSError:
+        return None
+    try:
+        found = _read_holder(fd)
+    finally:
+        os.close(fd)
+    pid = found.get("pid")
+    if not isinstance(pid, int) or found.get("host") != socket.gethostname():
+        return None
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return None
+    except PermissionError:  # alive, another user's
+        pass
+    return found
+
+
 def _read_holder(fd: int) -> dict:
     try:
         holder = json.loads(os.pread(fd, 1 << 16, 0) or b"{}")

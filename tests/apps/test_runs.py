@@ -141,7 +141,9 @@ def test_csv_and_json_carry_the_same_rows(study, capsys) -> None:
             assert float(row["final.random"]) == pytest.approx(record["final.random"], rel=1e-12)
 
 
-def test_a_changed_file_is_corrupt_and_a_running_run_unfinished(study, tmp_path, capsys) -> None:
+def test_a_changed_file_is_corrupt_a_live_run_running_a_killed_one_unfinished(
+    study, tmp_path, capsys
+) -> None:
     shutil.copytree(study / "multi", tmp_path / "multi")
     (tmp_path / "multi/1/curves.csv").write_text("changed\n")
     writer = store.begin(tmp_path / "running", store.identity("fig5", {"seeds": 5, "steps": 9}))
@@ -150,8 +152,11 @@ def test_a_changed_file_is_corrupt_and_a_running_run_unfinished(study, tmp_path,
     assert code == 0
     lines = {line.split()[0]: line for line in out.splitlines()[2:] if line.startswith("/")}
     assert lines[str(tmp_path / "multi/1")].split()[2] == "corrupt"
-    assert lines[str(tmp_path / "running")].split()[2] == "unfinished"
+    assert lines[str(tmp_path / "running")].split()[2] == "running"  # its writer is alive
     assert f"corrupt: {tmp_path / 'multi/1/curves.csv'} does not match its size" in out
+    assert out.splitlines()[-1] == "3 row(s): 1 finished, 1 running, 1 corrupt"
+    writer.close()  # as the kill of its process would
+    code, out, _ = browse(capsys, tmp_path)
     assert out.splitlines()[-1] == "3 row(s): 1 finished, 1 unfinished, 1 corrupt"
 
 
