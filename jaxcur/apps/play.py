@@ -46,17 +46,17 @@ from jaxcur.core.checks import ConfigError, check_bool, fail, is_int
 from jaxcur.engine import compile_cache
 from jaxcur.engine.numerics import NumericsError
 from jaxcur.io import store
+from jaxcur.io.files import write_atomic
 from jaxcur.robot.log import Record, read_log
 from jaxcur.robot.play import PlayConfig, PlayStoppedError, Rig
 from jaxcur.robot.reporting.report import injected_counts, write_report
 from jaxcur.robot.reporting.video import VideoWriter, read_video
 from jaxcur.robot.rigs import kind_of, make_rig, recorded
-from jaxcur.robot.rundir import open_player
+from jaxcur.robot.rundir import SEGMENTS, frame_name, open_player, segment_name
 from jaxcur.robot.seams import ArmError
 
 log = logging.getLogger("play")
 SEGMENT = 10  # interactions per video segment: a crash loses at most this much video
-SEGMENTS = "video"  # the folder of the segments
 
 
 @dataclasses.dataclass(frozen=True)
@@ -107,26 +107,36 @@ def parse(cfg: DictConfig) -> PlayJob:
 
 
 class _Video:
-    """play.mp4 from segments of SEGMENT interactions, each closed (atomically) in turn."""
+    """play.mp4 from segments of SEGMENT interactions, each closed (atomically) in turn.
+
+    An interaction's frames reach its segment only once it is checkpointed
+    (`interaction_done`), so a segment never holds an interaction a resume plays again."""
 
     def __init__(self, enabled: bool) -> None:
         self.enabled = enabled
         self.writer: VideoWriter | None = None
+        self.pending: list[np.ndarray] = []  # the frames of the interaction under way
         self.run: store.Run | None = None  # set once the run is open
 
-    def frame(self, step: int, image: np.ndarray) -> None:
-        if not self.enabled:
-            return
-        if self.writer is None:
-            assert self.run is not None  # frames come only from a started run
-            self.writer = VideoWriter(self.run.path(f"{SEGMENTS}/{step:05d}.mp4"))
-        self.writer.append(image)
+    def frame(self, image: np.ndarray) -> None:
+        if self.enabled:
+            self.pending.append(image)
 
     def interaction_done(self, step: int) -> None:
+        """Interaction `step - 1` is checkpointed: its frames go into the segment."""
+        if self.pending and self.writer is None:
+            assert self.run is not None  # frames come only from a started run
+            self.writer = VideoWriter(self.run.path(segment_name(step - 1)))
+        for image in self.pending:
+            assert self.writer is not None  # opened above
+            self.writer.append(image)
+        self.pending = []
         if self.writer is not None and step % SEGMENT == 0:
             self.close()
 
     def close(self) -> None:
+        """Closes the segment; frames of an interaction not done are dropped."""
+        self.pending = []
         if self.writer is not None:
             self.writer.close()
             self.writer = None
@@ -145,9 +155,15 @@ class _Video:
 
 
 def write_frame(path: Path, image: np.ndarray) -> None:
-    """Writes an RGB overlay frame as PNG; raises OSError naming `path` if OpenCV cannot."""
-    if not cv2.imwrite(str(path), cv2.cvtColor(image, cv2.COLOR_RGB2BGR)):
-        raise OSError(f"could not write {path} (disk full, or the folder is gone?)")
+    """Writes an RGB overlay frame as PNG, atomically; raises OSError naming `path` if
+    OpenCV cannot encode it or the file cannot be written."""
+    ok, data = cv2.imencode(".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise OSError(f"could not write {path}: OpenCV could not encode the frame as PNG")
+    try:
+        write_atomic(path, lambda tmp: tmp.write_bytes(data.tobytes()))
+    except OSError as error:
+        raise OSError(f"could not write {path} ({error})") from None
 
 
 @hydra.main(version_base=None, config_path="../configs", config_name="play")
@@ -186,14 +202,15 @@ def play(cfg: DictConfig, job: PlayJob, run_dir: Path) -> None:
     def rig(calibration: Path) -> Rig:
         return make_rig(job.robot, config, calibration)
 
+    shown = [-1, 0]  # the interaction whose frames are being shown, and how many so far
+
     def on_frame(image: np.ndarray) -> None:
         # frames come only from `player.run`, once the player is open and started
         assert player is not None and player.writer is not None
-        writer = player.writer
-        video.frame(player.step, image)
+        video.frame(image)
+        shown[:] = [player.step, shown[1] + 1 if shown[0] == player.step else 0]
         if player.step in wanted:
-            n = sum(name.startswith(f"frames/{player.step:04d}_") for name in writer.files)
-            write_frame(writer.path(f"frames/{player.step:04d}_{n}.png"), image)
+            write_frame(player.writer.path(frame_name(*shown)), image)
 
     try:
         player = open_player(run_dir, config, recorded(job.robot), job.resume, rig, on_frame)

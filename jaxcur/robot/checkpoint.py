@@ -2,14 +2,19 @@
 
 Arrays and JSON text only, loaded without pickle: the agent state's leaves
 (`agent_0`, `agent_1`, ...), the backend's physics state (`physics`, empty on real hardware)
-and `meta` (the step, the world model and the number of leaves). The loop writes it
-atomically after each interaction's log row, so a resumed run starts where it stopped.
+and `meta` (the step, the world model, the number of leaves, and what the checkpoint belongs
+to: the run's identity hash `run_id` and the digest of the log rows it was written after,
+`log.digest`). The loop writes it atomically after each interaction's log row, so a resumed
+run starts where it stopped, and only from the log it was written with.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
+import zipfile
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -22,22 +27,46 @@ from jaxcur.io import store
 from jaxcur.robot.pipeline.memory import WorldModel
 
 CHECKPOINT_NAME = "checkpoint.npz"
+GROWS_ON_RESUME = ("interactions",)  # the one key of a run's config a resume may change
+NATURAL, OBJECT, TEXT = (int, "an integer >= 0"), (dict, "a JSON object"), (str, "a string")
+META = {"step": NATURAL, "model": OBJECT, "n_leaves": NATURAL, "run": TEXT, "log": TEXT}
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be read, or holds another layout; the message names it."""
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Checkpoint:
-    """What a resumed run needs: the interactions done, the learner, memory, the physics."""
+    """What a resumed run needs: the interactions done, the learner, memory, the physics,
+    and what it belongs to."""
 
     step: int
     agent_state: AgentState
     model: WorldModel
     physics: np.ndarray  # the backend's `get_state()`; empty on real hardware
+    run: str  # `run_id` of the run that wrote it
+    log: str  # `log.digest` of the `step` log rows it was written after
+
+
+def run_id(ident: Mapping[str, Any]) -> str:
+    """The SHA-256 of a run's identity (`store.identity`) without the keys a resume may
+    change (`GROWS_ON_RESUME`): the run a checkpoint belongs to."""
+    config = {k: v for k, v in ident["config"].items() if k not in GROWS_ON_RESUME}
+    fixed = {"kind": ident["kind"], "stream": ident.get("stream"), "config": config}
+    return hashlib.sha256(json.dumps(fixed, sort_keys=True).encode()).hexdigest()
 
 
 def save(writer: store.Run, checkpoint: Checkpoint) -> None:
     """Writes `checkpoint.npz` atomically through the run's writer."""
     leaves = jax.tree.leaves(checkpoint.agent_state)
-    meta = {"step": checkpoint.step, "model": checkpoint.model.to_dict(), "n_leaves": len(leaves)}
+    meta = {
+        "step": checkpoint.step,
+        "model": checkpoint.model.to_dict(),
+        "n_leaves": len(leaves),
+        "run": checkpoint.run,
+        "log": checkpoint.log,
+    }
     arrays: dict[str, Any] = {f"agent_{i}": np.asarray(leaf) for i, leaf in enumerate(leaves)}
     arrays["physics"] = np.asarray(checkpoint.physics)
     arrays["meta"] = np.array(json.dumps(meta))
@@ -51,26 +80,49 @@ def load(path: str | Path, template: AgentState) -> Checkpoint:
     between versions: 2026-12-23 replaced A^-1 by counts).
 
     Raises:
-      OSError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError: the file is
-        missing or unreadable, or holds another layout of the learner (ValueError).
+      CheckpointError: naming `path`: it is missing, empty, truncated or not an archive of
+        ours, lacks an array or a meta key, or holds another layout of the learner.
     """
-    with np.load(path, allow_pickle=False) as data:
-        meta = json.loads(str(data["meta"]))
-        leaves = [jnp.asarray(data[f"agent_{i}"]) for i in range(meta["n_leaves"])]
-        physics = np.array(data["physics"])
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = _meta(str(data["meta"]))
+            leaves = [jnp.asarray(data[f"agent_{i}"]) for i in range(meta["n_leaves"])]
+            physics = np.array(data["physics"])
+        model = WorldModel.from_dict(meta["model"])
+    except CheckpointError as error:
+        raise CheckpointError(f"{path} cannot be used: {error}") from None
+    except (OSError, EOFError, ValueError, KeyError, TypeError, zipfile.BadZipFile) as error:
+        raise CheckpointError(f"{path} cannot be read ({type(error).__name__}: {error})") from None
     expected = jax.tree.leaves(template)
     if len(leaves) != len(expected):
-        raise ValueError(
-            f"it holds {len(leaves)} arrays of the learner where this version of jaxcur keeps "
-            f"{len(expected)} (a checkpoint of another version?)"
+        raise CheckpointError(
+            f"{path} holds {len(leaves)} arrays of the learner where this version of jaxcur "
+            f"keeps {len(expected)} (a checkpoint of another version?)"
         )
     for i, (leaf, want) in enumerate(zip(leaves, expected, strict=True)):
         if leaf.shape != want.shape or leaf.dtype != want.dtype:
-            raise ValueError(
-                f"its learner array agent_{i} is {list(leaf.shape)} {leaf.dtype} where this "
-                f"version of jaxcur keeps {list(want.shape)} {want.dtype} (a checkpoint of "
-                "another version?)"
+            raise CheckpointError(
+                f"{path}: its learner array agent_{i} is {list(leaf.shape)} {leaf.dtype} where "
+                f"this version of jaxcur keeps {list(want.shape)} {want.dtype} (a checkpoint "
+                "of another version?)"
             )
     agent_state = jax.tree.unflatten(jax.tree.structure(template), leaves)
-    model = WorldModel.from_dict(meta["model"])
-    return Checkpoint(int(meta["step"]), agent_state, model, physics)
+    return Checkpoint(meta["step"], agent_state, model, physics, meta["run"], meta["log"])
+
+
+def _meta(text: str) -> dict:
+    """The checkpoint's meta JSON, each key of `META` present with its type."""
+    try:
+        meta = json.loads(text)
+    except ValueError as error:
+        raise CheckpointError(f"its meta is not JSON ({error})") from None
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"its meta is {type(meta).__name__}, not a JSON object")
+    for key, (kind, want) in META.items():
+        if key not in meta:
+            old = " (a jaxcur before 2026-12-24 did not record the run and log it belongs to)"
+            raise CheckpointError(f"its meta has no {key!r}" + (old if kind is str else ""))
+        value = meta[key]
+        if not isinstance(value, kind) or isinstance(value, bool) or (kind is int and value < 0):
+            raise CheckpointError(f"its meta's {key!r} is {value!r}, expected {want}")
+    return meta

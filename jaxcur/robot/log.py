@@ -11,6 +11,7 @@ text, each list beside its length.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -138,6 +139,14 @@ def frame(records: Iterable[Record]) -> pd.DataFrame:
     table = pd.DataFrame([record.to_row() for record in records])
     table["below"] = table["below"].astype("string")
     return table
+
+
+def digest(records: Iterable[Record]) -> str:
+    """The SHA-256 of log rows, the same for records as played and as read back from the log
+    (`read_records`): what a checkpoint records of the log it was written after."""
+    rows = [record.to_row() for record in records]
+    text = json.dumps(rows, sort_keys=True, default=_plain)
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 def write(put: Callable[[str, Callable[[Path], Any]], Any], records: Sequence[Record]) -> None:

@@ -22,7 +22,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
-import zipfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -180,22 +179,39 @@ class Player:
         self.writer: store.Run | None = None  # set by `start`
 
     # ----- the run -----------------------------------------------------------------------
-    def load(self) -> None:
-        """Reads the run directory's checkpoint and log (writes nothing), to resume from.
+    def load(self, ident: dict) -> None:
+        """Reads the run directory's checkpoint and log (writes nothing), to resume the run
+        of identity `ident` (`store.identity`).
 
         Raises:
-          store.CorruptRunError: the checkpoint is missing or unreadable, naming it.
+          store.CorruptRunError: the checkpoint or the log cannot be read, or the checkpoint
+            does not belong to this run and log (`Checkpoint.run`, `Checkpoint.log`), naming
+            the file, what differs and how to recover.
           store.RunRefusedError: it holds more interactions than `config.interactions`.
         """
-        path = self.run_dir / CHECKPOINT_NAME
+        path, log_path = self.run_dir / CHECKPOINT_NAME, self.run_dir / LOG_NAME
+        start_over = (
+            f"put back the {CHECKPOINT_NAME} written with this log, or start over: move "
+            f"{log_path} away and run with resume=false (the run's other files are cleared)"
+        )
         try:
             saved = checkpoint.load(path, self._init(self.params))
-            rows = log.read_records(self.run_dir)
-        except (OSError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError) as error:
+        except checkpoint.CheckpointError as error:
             raise store.CorruptRunError(
-                f"{path} cannot be read ({type(error).__name__}: {error}); the log "
-                f"{self.run_dir / LOG_NAME} is left as it is"
+                f"{error}; the log {log_path} is left as it is. To recover, {start_over}"
             ) from None
+        try:
+            rows = log.read_records(self.run_dir)
+        except (OSError, ValueError, KeyError, TypeError) as error:
+            raise store.CorruptRunError(
+                f"{log_path} cannot be read ({type(error).__name__}: {error})"
+            ) from None
+        why = _foreign(saved, rows, checkpoint.run_id(ident), self.rig.physics_state())
+        if why:
+            raise store.CorruptRunError(
+                f"{path} does not belong to this run's log {log_path}: {why}. To recover, "
+                f"{start_over}"
+            )
         self.agent_state, self.model, self.step = saved.agent_state, saved.model, saved.step
         self.rig.restore_physics(saved.physics)
         self.rows = rows[: self.step]  # drop a row the checkpoint lacks
@@ -549,8 +565,39 @@ class Player:
         assert self.agent_state is not None and self.model is not None
         if self.rows:
             log.write(self.writer.write, self.rows)
-        state = Checkpoint(self.step, self.agent_state, self.model, self.rig.physics_state())
+        state = Checkpoint(
+            self.step,
+            self.agent_state,
+            self.model,
+            self.rig.physics_state(),
+            run=checkpoint.run_id(self.writer.identity),
+            log=log.digest(self.rows),
+        )
         checkpoint.save(self.writer, state)
+
+
+def _foreign(saved: Checkpoint, rows: list[Record], run: str, physics: np.ndarray) -> str:
+    """Why checkpoint `saved` is not the one written after log `rows` by run `run` (its
+    `checkpoint.run_id`) on a backend whose physics state is like `physics`; "" if it is.
+    The log may hold one row more: a crash between the log's write and the checkpoint's."""
+    if saved.run != run:
+        return "it was written by a run of another config (copied from another directory?)"
+    if not saved.step <= len(rows) <= saved.step + 1:
+        return (
+            f"it holds {saved.step} interactions and the log {len(rows)} rows (copied from "
+            "another run of this config?)"
+        )
+    if saved.log != log.digest(rows[: saved.step]):
+        return (
+            f"the log's first {saved.step} rows are not the ones it was written after (the log "
+            "or the checkpoint was replaced)"
+        )
+    if saved.physics.shape != physics.shape or saved.physics.dtype != physics.dtype:
+        return (
+            f"its physics state is {list(saved.physics.shape)} {saved.physics.dtype}, this "
+            f"backend's {list(physics.shape)} {physics.dtype}"
+        )
+    return ""
 
 
 class _Clock:

@@ -8,6 +8,8 @@ where only `interactions` may grow (`GROWS_ON_RESUME`).
 from __future__ import annotations
 
 import dataclasses
+import os
+import re
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -16,12 +18,14 @@ import numpy as np
 
 from jaxcur.core import signals
 from jaxcur.io import store
-from jaxcur.robot.checkpoint import CHECKPOINT_NAME
+from jaxcur.robot.checkpoint import CHECKPOINT_NAME, GROWS_ON_RESUME
 from jaxcur.robot.log import LOG_NAME
 from jaxcur.robot.play import PlayConfig, Player, Rig
 
 CALIBRATION_NAME = "calibration.json"
-GROWS_ON_RESUME = ("interactions",)  # the one key a resumed run may change
+FRAMES = "frames"  # the overlay frames of chosen interactions (`frame_name`)
+SEGMENTS = "video"  # play.mp4's segments, each closed after its interactions' checkpoint
+OF_STEP = re.compile(rf"{FRAMES}/(?P<frame>\d+)_\d+\.png|{SEGMENTS}/(?P<segment>\d+)\.mp4")
 
 
 def identity(config: PlayConfig, robot: Mapping[str, Any]) -> dict:
@@ -60,6 +64,10 @@ def open_player(
     run_dir = Path(run_dir)
     ident = identity(config, robot)
     state, marker = store.read_marker(run_dir)
+    lost = state == "running" and (run_dir / LOG_NAME).exists()
+    lost = lost and not (run_dir / CHECKPOINT_NAME).exists()
+    if lost:  # the same answer to resume=true and resume=false
+        raise store.RunRefusedError(_lost_message(run_dir))
     if not resume:
         if state == "running" and (run_dir / LOG_NAME).exists():
             raise store.RunRefusedError(
@@ -84,7 +92,8 @@ def open_player(
         player = Player(config, make_rig(writer.path(CALIBRATION_NAME)), run_dir, on_frame)
         player.start(writer)
         return player
-    if state not in ("running", "finished") or not (run_dir / CHECKPOINT_NAME).exists():
+    # a finished run's missing checkpoint is named by `store.verify` below
+    if state != "finished" and (state != "running" or not (run_dir / CHECKPOINT_NAME).exists()):
         raise store.RunRefusedError(
             f"resume=true, but {run_dir} holds no play run to resume (no {CHECKPOINT_NAME}); "
             "leave resume=false to start one"
@@ -100,11 +109,66 @@ def open_player(
     if state == "finished":
         store.verify(run_dir)  # a finished run is continued only if its files are intact
     player = Player(config, make_rig(run_dir / CALIBRATION_NAME), run_dir, on_frame)
-    player.load()
+    player.load(ident)
     if state == "finished" and player.step == config.interactions:
         return None
-    player.start(store.reopen(run_dir, marker, ident))
+    kept = _clear_after(run_dir, _manifest(marker), player.step)
+    player.start(store.reopen(run_dir, {"files": kept}, ident))
     return player
+
+
+def frame_name(step: int, index: int) -> str:
+    """The `index`-th overlay frame of interaction `step` (0: the plan, 1: the outcome)."""
+    return f"{FRAMES}/{step:04d}_{index}.png"
+
+
+def segment_name(step: int) -> str:
+    """The video segment that starts with interaction `step`."""
+    return f"{SEGMENTS}/{step:05d}.mp4"
+
+
+def _step_of(name: str) -> int | None:
+    """The interaction a frame or a segment starts with (`frame_name`, `segment_name`);
+    None for any other output."""
+    found = OF_STEP.fullmatch(name)
+    return None if found is None else int(found["frame"] or found["segment"])
+
+
+def _manifest(marker: Mapping[str, Any]) -> list[str]:
+    return list(marker["files"])  # a list while running, a mapping to records when finished
+
+
+def _clear_after(run_dir: Path, files: list[str], step: int) -> list[str]:
+    """Removes what a run killed in interaction `step` (its checkpoint's) or later left:
+    the temporary files of unfinished writes and the frames and segments of those
+    interactions (played again on resume, so never twice), and drops segments a kill lost
+    (never closed). Returns the manifest without them."""
+    for here, _, names in os.walk(run_dir):
+        for name in names:
+            if store.TEMPORARY.match(name):
+                (Path(here) / name).unlink()
+    kept = []
+    for name in files:
+        first = _step_of(name)
+        path = run_dir / name
+        if first is not None and (first >= step or not path.is_file()):
+            path.unlink(missing_ok=True)
+        else:
+            kept.append(name)
+    return kept
+
+
+def _lost_message(run_dir: Path) -> str:
+    """What to do with a run whose log is there but whose checkpoint is gone."""
+    log_path = run_dir / LOG_NAME
+    return (
+        f"{run_dir} holds an unfinished play run's log {log_path} but no {CHECKPOINT_NAME} "
+        "(deleted?): the learner, the world model and the physics state it resumes from are "
+        "kept only there (the log does not hold them, so replaying it would not rebuild them "
+        f"exactly), and a fresh run never replaces a log. To start over, move {log_path} "
+        "away and run with resume=false (the run's other files are cleared), or choose "
+        "another run directory"
+    )
 
 
 def _fixed(ident: Mapping[str, Any]) -> dict:

@@ -99,9 +99,9 @@ def load_entry_point():
 
 
 def test_a_frame_that_cannot_be_written_fails_the_run(tmp_path, monkeypatch, capsys) -> None:
-    """A full disk, say: OpenCV's imwrite returns False instead of raising."""
+    """OpenCV reports a failed encoding by its return value, not by raising."""
     entry = load_entry_point()
-    monkeypatch.setattr(entry.cv2, "imwrite", lambda *args: False)
+    monkeypatch.setattr(entry.cv2, "imencode", lambda *args: (False, None))
     monkeypatch.setattr(launch, "in_multirun", lambda: False)
     monkeypatch.setenv("MUJOCO_GL", os.environ.get("MUJOCO_GL", "egl"))
     with initialize_config_dir(str(ROOT / "configs"), version_base=None):
@@ -117,8 +117,9 @@ def test_a_frame_that_cannot_be_written_fails_the_run(tmp_path, monkeypatch, cap
 
 def test_write_frame_raises_naming_the_path(tmp_path: Path) -> None:
     entry = load_entry_point()
+    (tmp_path / "gone").write_text("a file where the folder should be")
     missing = tmp_path / "gone" / "0000_0.png"
-    with pytest.raises(OSError, match=str(missing)):
+    with pytest.raises(OSError, match=f"could not write {missing}"):
         entry.write_frame(missing, np.zeros((4, 4, 3), np.uint8))
     entry.write_frame(tmp_path / "ok.png", np.zeros((4, 4, 3), np.uint8))
     assert cv2.imread(str(tmp_path / "ok.png")).shape == (4, 4, 3)
