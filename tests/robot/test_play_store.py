@@ -3,10 +3,12 @@
 import importlib.util
 import os
 import re
+import shutil
 from pathlib import Path
 
 import cv2
 import numpy as np
+import pandas as pd
 import pytest
 from hydra import compose, initialize_config_dir
 
@@ -18,7 +20,7 @@ from jaxcur.robot.log import LOG_NAME, read_log
 from jaxcur.robot.play import PlayConfig
 from tests.entry import snapshot
 
-from .test_play import ROOT, play, started
+from .test_play import ROOT, VOLATILE, play, started
 
 
 @pytest.fixture(scope="module")
@@ -225,3 +227,123 @@ def test_a_damaged_finished_run_is_not_extended(tmp_path: Path) -> None:
     with pytest.raises(store.CorruptRunError, match=r"calibration\.json"):
         started(PlayConfig(interactions=2, seed=1), tmp_path, resume=True)
     assert snapshot(tmp_path) == before
+
+
+KILLED_RUN = ["interactions=2", "frames=[0,1]", "video=true", "progress=false"]
+
+
+def clean_run(run_dir: Path, interactions: int, frames: list[int]) -> None:
+    """Asserts what a run resumed to its end after a kill must be: it verifies, holds no
+    temporary file and nothing outside its manifest, each chosen interaction's two frames
+    once, `interactions` log rows of steps 0..n-1 and the checkpoint of all of them, and
+    video segments of one interaction each (SEGMENT = 1), once each, that play.mp4 joins."""
+    from jaxcur.robot import checkpoint, log
+    from jaxcur.robot.reporting.video import read_video
+    from jaxcur.robot.rundir import frame_name, segment_name
+
+    done = store.verify(run_dir)
+    on_disk = set(snapshot(run_dir))
+    assert on_disk == set(done["files"]) | {store.DONE}, on_disk ^ set(done["files"])
+    assert not [name for name in on_disk if store.TEMPORARY.match(Path(name).name)]
+    shown = sorted(name for name in done["files"] if name.startswith("frames/"))
+    assert shown == sorted(frame_name(step, i) for step in frames for i in (0, 1))
+    rows = log.read_records(run_dir)
+    assert [row.step for row in rows] == list(range(interactions))
+    saved = checkpoint.load(run_dir / CHECKPOINT_NAME, learner_template())
+    assert saved.step == len(rows) and saved.log == log.digest(rows)
+    segments = [name for name in done["files"] if name.startswith("video/")]
+    assert set(segments) <= {segment_name(step) for step in range(interactions)}
+    for name in segments:
+        assert sum(1 for _ in read_video(run_dir / name)) == 2, name  # plan and outcome
+    assert sum(1 for _ in read_video(run_dir / "play.mp4")) == 2 * len(segments)
+
+
+def learner_template():
+    """A fresh learner: the template `checkpoint.load` reads a checkpoint into."""
+    from jaxcur.core.agent import make_agent
+    from jaxcur.core.params import AgentConfig, agent_params
+
+    params = agent_params(AgentConfig(), "float32")
+    return make_agent(3, AgentConfig(), "curiosity", "float32").init(params)
+
+
+def kill_points(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> tuple[Path, list]:
+    """Plays KILLED_RUN to its end in `tmp_path / "whole"`, copying the directory before each
+    rename that commits a file there (`os.replace`: every write of the store, the log, the
+    checkpoint, the frames, the video segments and the report ends with one): each copy is
+    what a kill at that point leaves. Returns the run and [(copy, the file it commits)].
+    The kill points start once RUN.json exists (before it, `store.begin`'s own first write).
+    """
+    entry = load_entry_point()
+    monkeypatch.setattr(entry, "SEGMENT", 1)  # a segment closes after every interaction
+    whole, kills = tmp_path / "whole", []
+    replace = os.replace
+
+    def copy_then_replace(source: str, target: str) -> None:
+        if Path(target).is_relative_to(whole) and (whole / store.RUNNING).exists():
+            kills.append((tmp_path / f"kill{len(kills):03d}", Path(target).relative_to(whole)))
+            shutil.copytree(whole, kills[-1][0])
+        replace(source, target)
+
+    monkeypatch.setattr(os, "replace", copy_then_replace)
+    play_app(whole)
+    monkeypatch.setattr(os, "replace", replace)
+    clean_run(whole, 2, [0, 1])
+    return whole, kills
+
+
+def play_app(run_dir: Path, *overrides: str) -> None:
+    """The entry point's `play` on KILLED_RUN with `overrides` (a single run)."""
+    entry = load_entry_point()
+    with initialize_config_dir(str(ROOT / "configs"), version_base=None):
+        cfg = compose("play", [*KILLED_RUN, *overrides])
+    entry.play(cfg, entry.parse(cfg), run_dir)
+
+
+def resume_each(whole: Path, kills: list[tuple[Path, Path]]) -> None:
+    """Resumes each killed copy to its end, as a user would (resume=true where there is a
+    checkpoint; else the refusal says resume=false), and checks it is `clean_run` with the
+    uninterrupted run's log."""
+    expected = read_log(whole).drop(columns=VOLATILE)
+    for killed, _ in kills:
+        play_app(killed, f"resume={str((killed / CHECKPOINT_NAME).exists()).lower()}")
+        clean_run(killed, 2, [0, 1])
+        pd.testing.assert_frame_equal(read_log(killed).drop(columns=VOLATILE), expected)
+
+
+@pytest.fixture
+def single_run(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(launch, "in_multirun", lambda: False)
+    monkeypatch.setenv("MUJOCO_GL", os.environ.get("MUJOCO_GL", "egl"))
+
+
+def test_a_kill_anywhere_in_an_interaction_resumes_to_a_clean_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, single_run: None
+) -> None:
+    """Every prefix of the second interaction's writes (its frames and their manifest
+    entries, the log, the checkpoint, its video segment); the figures are drawn as stand-in
+    files (drawing them takes seconds; they are written like any output). The whole run's
+    kill points, the figures drawn, and a real SIGKILL are the slow cases."""
+    from jaxcur.io.files import write_atomic
+    from jaxcur.robot.reporting import report
+
+    def placeholder(figure, path: Path) -> None:
+        report.plt.close(figure)
+        write_atomic(path, lambda tmp: tmp.write_bytes(b"figure"))
+
+    monkeypatch.setattr(report.plots, "save_png", placeholder)
+    whole, kills = kill_points(tmp_path, monkeypatch)
+    names = [name.as_posix() for _, name in kills]
+    second = kills[names.index("video/00000.mp4") + 1 : names.index("video/00001.mp4") + 1]
+    committed = {name.as_posix() for _, name in second}
+    assert {"frames/0001_0.png", LOG_NAME, CHECKPOINT_NAME, store.RUNNING} <= committed
+    resume_each(whole, second)
+
+
+@pytest.mark.slow
+def test_a_kill_anywhere_in_a_run_resumes_to_a_clean_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, single_run: None
+) -> None:
+    whole, kills = kill_points(tmp_path, monkeypatch)
+    assert len(kills) > 30 and str(kills[-1][1]) == store.DONE  # the report's too
+    resume_each(whole, kills)
