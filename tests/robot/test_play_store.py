@@ -15,12 +15,15 @@ from hydra import compose, initialize_config_dir
 from jaxcur.apps import launch
 from jaxcur.core.checks import ConfigError
 from jaxcur.io import store
+from jaxcur.robot.backends.sim_rig import sim_rig
 from jaxcur.robot.checkpoint import CHECKPOINT_NAME
 from jaxcur.robot.log import LOG_NAME, read_log
 from jaxcur.robot.play import PlayConfig
+from jaxcur.robot.rigs import recorded
+from jaxcur.robot.rundir import open_player
 from tests.entry import snapshot
 
-from .test_play import ROOT, VOLATILE, play, started
+from .test_play import ROOT, SIM, VOLATILE, jaxcur_play, play, started
 
 
 @pytest.fixture(scope="module")
@@ -53,6 +56,119 @@ def test_resume_without_a_checkpoint_is_an_error(tmp_path: Path) -> None:
     with pytest.raises(store.RunRefusedError, match="no play run to resume"):
         started(PlayConfig(interactions=2), tmp_path, resume=True)
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.fixture(scope="module")
+def killed_entry_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A run as `jaxcur-play interactions=2 seed=1` records it, stopped after 2 interactions
+    without finishing."""
+    run_dir = tmp_path_factory.mktemp("killed_entry")
+    config, robot = PlayConfig(interactions=2, seed=1), recorded(SIM)
+    player = open_player(run_dir, config, robot, False, lambda c: sim_rig(robot, config, c))
+    player.run()
+    player.rig.sim.close()
+    return run_dir
+
+
+def copy_of(run_dir: Path, tmp_path: Path) -> Path:
+    return Path(shutil.copytree(run_dir, tmp_path / run_dir.name))
+
+
+def rewrite(path: Path, **changes: object) -> None:
+    """Saves the checkpoint at `path` again with arrays replaced (None: removed)."""
+    with np.load(path) as data:
+        arrays = {name: data[name] for name in data.files} | changes
+    np.savez(path, **{name: value for name, value in arrays.items() if value is not None})
+
+
+@pytest.mark.parametrize(
+    "damage", ["empty", "truncated", "garbage", "no physics", "meta not JSON", "meta a list"]
+)
+def test_a_damaged_checkpoint_stops_the_entry_point_naming_it(
+    killed_entry_run: Path, tmp_path: Path, damage: str
+) -> None:
+    """Exit 2 and `error: <the checkpoint> ...`, no traceback, the directory unchanged (an
+    empty file was an EOFError traceback, exit 1)."""
+    run_dir = copy_of(killed_entry_run, tmp_path)
+    path = run_dir / CHECKPOINT_NAME
+    if damage == "no physics":
+        rewrite(path, physics=None)
+    elif damage.startswith("meta"):
+        rewrite(path, meta=np.array("{step: 2" if damage == "meta not JSON" else "[2]"))
+    else:
+        data = {"empty": b"", "garbage": b"\x93NUMPY not quite"}
+        path.write_bytes(data.get(damage, path.read_bytes()[:300]))
+    before = snapshot(run_dir)
+    done = jaxcur_play(
+        "interactions=3",
+        "seed=1",
+        "resume=true",
+        "video=false",
+        "frames=[]",
+        "progress=false",
+        f"hydra.run.dir={run_dir}",
+    )
+    assert done.returncode == 2, done.stderr[-2000:]
+    assert f"error: {path} cannot be " in done.stderr and "Traceback" not in done.stderr
+    assert f"move {run_dir / LOG_NAME} away and run with resume=false" in done.stderr
+    assert snapshot(run_dir) == before
+
+
+def test_a_checkpoint_that_is_not_its_logs_is_refused(killed: Path, tmp_path: Path) -> None:
+    """A checkpoint holds the hash of its run's identity and of the log rows it was written
+    after; one copied from elsewhere is refused, saying what differs and how to recover
+    (a finished run's checkpoint in a killed run resumed to a 2-row log said 5 done)."""
+    config = PlayConfig(interactions=3, seed=1)
+    other = tmp_path / "other"  # this config again: the same steps, other timings
+    play(other, 3)
+    seed_2 = tmp_path / "seed_2"
+    play(seed_2, 1, seed=2)
+    cases = [
+        (killed, other, "it holds 3 interactions and the log 2 rows"),
+        (other, killed, "the log's first 2 rows are not the ones it was written after"),
+        (killed, seed_2, "it was written by a run of another config"),
+    ]
+    for log_of, checkpoint_of, why in cases:
+        run_dir = tmp_path / f"{log_of.name}_with_{checkpoint_of.name}"
+        shutil.copytree(log_of, run_dir)
+        shutil.copy(checkpoint_of / CHECKPOINT_NAME, run_dir / CHECKPOINT_NAME)
+        before = snapshot(run_dir)
+        with pytest.raises(store.CorruptRunError) as error:
+            started(config, run_dir, resume=True)
+        message = str(error.value)
+        assert message.startswith(
+            f"{run_dir / CHECKPOINT_NAME} does not belong to this run's log "
+            f"{run_dir / LOG_NAME}: {why}"
+        ), message
+        assert f"move {run_dir / LOG_NAME} away and run with resume=false" in message
+        assert snapshot(run_dir) == before
+    (run_dir / LOG_NAME).rename(tmp_path / "kept.parquet")  # as the message says
+    player = play(run_dir, 1, seed=1)
+    assert [record.step for record in player.rows] == [0] and len(read_log(run_dir)) == 1
+
+
+def test_a_run_whose_checkpoint_is_gone_says_how_to_start_over(
+    killed: Path, tmp_path: Path
+) -> None:
+    """One answer to resume=true and resume=false (they sent the user to each other): the
+    learner, world model and physics are only in the checkpoint, so the log alone cannot
+    be resumed exactly; moving the log away and starting over works."""
+    run_dir = copy_of(killed, tmp_path)
+    (run_dir / CHECKPOINT_NAME).unlink()
+    before = snapshot(run_dir)
+    messages = []
+    for resume in (True, False):
+        with pytest.raises(store.RunRefusedError) as error:
+            started(PlayConfig(interactions=3, seed=1), run_dir, resume)
+        messages.append(str(error.value))
+    assert messages[0] == messages[1], messages
+    assert f"but no {CHECKPOINT_NAME}" in messages[0]
+    assert f"move {run_dir / LOG_NAME} away and run with resume=false" in messages[0]
+    assert snapshot(run_dir) == before
+    (run_dir / LOG_NAME).rename(tmp_path / "kept.parquet")
+    player = play(run_dir, 1)
+    assert [record.step for record in player.rows] == [0]
+    assert store.read_marker(run_dir)[0] == "running"
 
 
 def test_a_corrupt_checkpoint_is_named_and_the_log_stays(tmp_path: Path) -> None:
@@ -232,11 +348,12 @@ def test_a_damaged_finished_run_is_not_extended(tmp_path: Path) -> None:
 KILLED_RUN = ["interactions=2", "frames=[0,1]", "video=true", "progress=false"]
 
 
-def clean_run(run_dir: Path, interactions: int, frames: list[int]) -> None:
+def clean_run(run_dir: Path, interactions: int, frames: list[int], segment: int = 1) -> None:
     """Asserts what a run resumed to its end after a kill must be: it verifies, holds no
     temporary file and nothing outside its manifest, each chosen interaction's two frames
     once, `interactions` log rows of steps 0..n-1 and the checkpoint of all of them, and
-    video segments of one interaction each (SEGMENT = 1), once each, that play.mp4 joins."""
+    video segments (closed every `segment` interactions, the entry point's SEGMENT) that
+    hold each interaction once, which play.mp4 joins (a kill loses the open segment)."""
     from jaxcur.robot import checkpoint, log
     from jaxcur.robot.reporting.video import read_video
     from jaxcur.robot.rundir import frame_name, segment_name
@@ -251,11 +368,15 @@ def clean_run(run_dir: Path, interactions: int, frames: list[int]) -> None:
     assert [row.step for row in rows] == list(range(interactions))
     saved = checkpoint.load(run_dir / CHECKPOINT_NAME, learner_template())
     assert saved.step == len(rows) and saved.log == log.digest(rows)
-    segments = [name for name in done["files"] if name.startswith("video/")]
-    assert set(segments) <= {segment_name(step) for step in range(interactions)}
-    for name in segments:
-        assert sum(1 for _ in read_video(run_dir / name)) == 2, name  # plan and outcome
-    assert sum(1 for _ in read_video(run_dir / "play.mp4")) == 2 * len(segments)
+    segments = sorted(name for name in done["files"] if name.startswith("video/"))
+    starts = [int(Path(name).stem) for name in segments]
+    assert segments == [segment_name(start) for start in starts]
+    shot = 0
+    for name, start, after in zip(segments, starts, [*starts[1:], interactions], strict=True):
+        held = min(after, (start // segment + 1) * segment) - start  # its interactions
+        assert sum(1 for _ in read_video(run_dir / name)) == 2 * held, name  # plan, outcome
+        shot += 2 * held
+    assert sum(1 for _ in read_video(run_dir / "play.mp4")) == shot
 
 
 def learner_template():
@@ -347,3 +468,31 @@ def test_a_kill_anywhere_in_a_run_resumes_to_a_clean_run(
     whole, kills = kill_points(tmp_path, monkeypatch)
     assert len(kills) > 30 and str(kills[-1][1]) == store.DONE  # the report's too
     resume_each(whole, kills)
+
+
+@pytest.mark.slow
+def test_a_run_killed_at_a_random_time_resumes_to_a_clean_run(tmp_path: Path) -> None:
+    """The in-process kill points, once by a real SIGKILL after a random delay into play,
+    and the resume in a fresh process, as after a crash."""
+    import random
+    import signal
+    import subprocess
+    import time
+
+    from .test_play import play_process
+
+    args = ["interactions=4", "frames=[0,1,2,3]", "progress=false", f"hydra.run.dir={tmp_path}"]
+    run = play_process(*args, wait=False, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while time.time() < deadline and run.poll() is None and not (tmp_path / LOG_NAME).exists():
+        time.sleep(0.05)
+    delay = random.uniform(0.0, 2.0)  # about two interactions
+    time.sleep(delay)
+    run.send_signal(signal.SIGKILL)
+    run.wait()
+    killed = f"killed {delay:.2f} s after the first log row"
+    print(killed)  # shown with a failure
+    resume = (tmp_path / CHECKPOINT_NAME).exists()
+    resumed = play_process(*args, f"resume={str(resume).lower()}", capture_output=True, timeout=600)
+    assert resumed.returncode == 0, (killed, resumed.stderr[-2000:])
+    clean_run(tmp_path, 4, [0, 1, 2, 3], segment=10)
