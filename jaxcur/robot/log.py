@@ -142,9 +142,10 @@ def frame(records: Iterable[Record]) -> pd.DataFrame:
 
 
 def digest(records: Iterable[Record]) -> str:
-    """The SHA-256 of log rows, the same for records as played and as read back from the log
-    (`read_records`): what a checkpoint records of the log it was written after."""
-    rows = [record.to_row() for record in records]
+    """The SHA-256 of log rows without their `TIMINGS`, the same for records as played and as
+    read back from the log (`read_records`), and for a resumed run as for the uninterrupted
+    one: what a checkpoint records of the log it was written after."""
+    rows = [{k: v for k, v in record.to_row().items() if k not in TIMINGS} for record in records]
     text = json.dumps(rows, sort_keys=True, default=_plain)
     return hashlib.sha256(text.encode()).hexdigest()
 

@@ -119,13 +119,17 @@ def test_a_checkpoint_that_is_not_its_logs_is_refused(killed: Path, tmp_path: Pa
     after; one copied from elsewhere is refused, saying what differs and how to recover
     (a finished run's checkpoint in a killed run resumed to a 2-row log said 5 done)."""
     config = PlayConfig(interactions=3, seed=1)
-    other = tmp_path / "other"  # this config again: the same steps, other timings
-    play(other, 3)
+    longer = tmp_path / "longer"  # this config again, one interaction further
+    play(longer, 3)
     seed_2 = tmp_path / "seed_2"
     play(seed_2, 1, seed=2)
+    edited = copy_of(killed, tmp_path)  # its own checkpoint, a log row changed
+    log = read_log(edited)
+    log.loc[0, "prediction"] += 0.25
+    log.to_parquet(edited / LOG_NAME, index=False)
     cases = [
-        (killed, other, "it holds 3 interactions and the log 2 rows"),
-        (other, killed, "the log's first 2 rows are not the ones it was written after"),
+        (killed, longer, "it holds 3 interactions and the log 2 rows"),
+        (edited, edited, "the log's first 2 rows are not the ones it was written after"),
         (killed, seed_2, "it was written by a run of another config"),
     ]
     for log_of, checkpoint_of, why in cases:
