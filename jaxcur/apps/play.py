@@ -202,15 +202,16 @@ def play(cfg: DictConfig, job: PlayJob, run_dir: Path) -> None:
     def rig(calibration: Path) -> Rig:
         return make_rig(job.robot, config, calibration)
 
-    shown = [-1, 0]  # the interaction whose frames are being shown, and how many so far
+    shown: dict[int, int] = {}  # interaction -> its overlay frames shown so far
 
     def on_frame(image: np.ndarray) -> None:
         # frames come only from `player.run`, once the player is open and started
         assert player is not None and player.writer is not None
         video.frame(image)
-        shown[:] = [player.step, shown[1] + 1 if shown[0] == player.step else 0]
-        if player.step in wanted:
-            write_frame(player.writer.path(frame_name(*shown)), image)
+        index = shown.get(player.step, 0)
+        shown[player.step] = index + 1
+        if player.step in wanted:  # named by interaction: one played again replaces them
+            write_frame(player.writer.path(frame_name(player.step, index)), image)
 
     try:
         player = open_player(run_dir, config, recorded(job.robot), job.resume, rig, on_frame)

@@ -123,6 +123,7 @@ def _meta(text: str) -> dict:
             old = " (a jaxcur before 2026-12-24 did not record the run and log it belongs to)"
             raise CheckpointError(f"its meta has no {key!r}" + (old if kind is str else ""))
         value = meta[key]
-        if not isinstance(value, kind) or isinstance(value, bool) or (kind is int and value < 0):
+        natural = isinstance(value, int) and not isinstance(value, bool) and value >= 0
+        if not (natural if kind is int else isinstance(value, kind)):
             raise CheckpointError(f"its meta's {key!r} is {value!r}, expected {want}")
     return meta

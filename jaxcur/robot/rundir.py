@@ -48,8 +48,10 @@ def open_player(
     Nothing is written before every check has passed. A fresh run (`resume` false) starts in
     an empty directory, or where a run was killed before it logged anything (its files are
     removed first); a directory holding this finished run gives None. `resume` continues a
-    run of the same identity, where only `interactions` may grow; a finished run asked for
-    the interactions it has gives None.
+    run of the same identity, where only `interactions` may grow, from a checkpoint that
+    belongs to its log (`Player.load`), after removing what a kill left (`_clear_after`); a
+    finished run asked for the interactions it has gives None. A log without its checkpoint
+    is refused either way, saying how to start over.
 
     Args:
       robot: the robot section as the run's identity records it (`rigs.recorded`).
@@ -58,18 +60,19 @@ def open_player(
 
     Raises:
       store.RunRefusedError: the directory holds another run, a log a fresh run would replace,
-        no run to resume, or more interactions than asked for; the message says what to do.
-      store.CorruptRunError: a file to resume from cannot be read, naming it.
+        a log without its checkpoint, no run to resume, or more interactions than asked
+        for; the message says what to do.
+      store.CorruptRunError: a file to resume from cannot be read, or the checkpoint does not
+        belong to the log, naming it and how to recover.
     """
     run_dir = Path(run_dir)
     ident = identity(config, robot)
     state, marker = store.read_marker(run_dir)
-    lost = state == "running" and (run_dir / LOG_NAME).exists()
-    lost = lost and not (run_dir / CHECKPOINT_NAME).exists()
-    if lost:  # the same answer to resume=true and resume=false
+    has_log, has_checkpoint = ((run_dir / name).exists() for name in (LOG_NAME, CHECKPOINT_NAME))
+    if state == "running" and has_log and not has_checkpoint:  # one answer to either resume
         raise store.RunRefusedError(_lost_message(run_dir))
     if not resume:
-        if state == "running" and (run_dir / LOG_NAME).exists():
+        if state == "running" and has_log:
             raise store.RunRefusedError(
                 f"{run_dir} holds an unfinished play run and its log; pass resume=true to "
                 "continue it, or choose another run directory"
@@ -93,7 +96,7 @@ def open_player(
         player.start(writer)
         return player
     # a finished run's missing checkpoint is named by `store.verify` below
-    if state != "finished" and (state != "running" or not (run_dir / CHECKPOINT_NAME).exists()):
+    if state != "finished" and (state != "running" or not has_checkpoint):
         raise store.RunRefusedError(
             f"resume=true, but {run_dir} holds no play run to resume (no {CHECKPOINT_NAME}); "
             "leave resume=false to start one"
