@@ -10,7 +10,7 @@ import jax
 import numpy as np
 import pytest
 
-from jaxcur.core.agent import make_agent
+from jaxcur.core.agent import AgentState, make_agent
 from jaxcur.core.params import AgentConfig, agent_params
 from jaxcur.io import store
 from jaxcur.robot import checkpoint
@@ -85,7 +85,7 @@ def test_a_checkpoint_of_another_learner_layout_is_refused_naming_it(tmp_path: P
         checkpoint.load(path, state)
 
 
-def _saved(tmp_path: Path) -> tuple[Path, dict, object]:
+def _saved(tmp_path: Path) -> tuple[Path, dict, AgentState]:
     """A checkpoint of a fresh learner, its arrays, and the template it loads with."""
     state = make_agent(3, AgentConfig(), "curiosity", "float32").init(
         agent_params(AgentConfig(), "float32")
@@ -98,14 +98,16 @@ def _saved(tmp_path: Path) -> tuple[Path, dict, object]:
     return path, arrays, state
 
 
-def _meta(arrays: dict, **changes: object) -> dict:
+def _meta(arrays: dict, drop: tuple[str, ...] = (), **changes: object) -> dict:
+    """The checkpoint's arrays with its meta changed: keys `drop`ped, `changes` set."""
     meta = json.loads(str(arrays["meta"])) | changes
-    return arrays | {"meta": np.array(json.dumps({k: v for k, v in meta.items() if v != ...}))}
+    return arrays | {"meta": np.array(json.dumps({k: meta[k] for k in meta if k not in drop}))}
 
 
 @pytest.mark.parametrize(
     ("damage", "named"),
     [
+        ("missing", r"cannot be read \(FileNotFoundError"),
         ("empty", r"cannot be read \(EOFError"),
         ("truncated", r"cannot be read \(BadZipFile"),
         ("garbage", r"cannot be read \(ValueError"),
@@ -129,7 +131,7 @@ def test_every_damaged_checkpoint_is_a_named_error(tmp_path: Path, damage: str, 
         "no meta": {k: v for k, v in arrays.items() if k != "meta"},
         "meta not JSON": arrays | {"meta": np.array("{step: 2")},
         "meta a list": arrays | {"meta": np.array("[2]")},
-        "no run": _meta(arrays, run=...),
+        "no run": _meta(arrays, drop=("run",)),
         "step -1": _meta(arrays, step=-1),
         "step true": _meta(arrays, step=True),
         "n_leaves text": _meta(arrays, n_leaves="6"),
@@ -138,9 +140,10 @@ def test_every_damaged_checkpoint_is_a_named_error(tmp_path: Path, damage: str, 
     }
     if damage in rewrite:
         np.savez(path, **rewrite[damage])
-    elif damage == "a folder":
+    elif damage in ("missing", "a folder"):
         path.unlink()
-        path.mkdir()
+        if damage == "a folder":
+            path.mkdir()
     else:
         data = {"empty": b"", "garbage": b"not an archive at all"}
         path.write_bytes(data.get(damage, path.read_bytes()[:200]))
