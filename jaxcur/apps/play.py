@@ -14,8 +14,10 @@ play.mp4, summary.json and config.yaml. The last line printed is a JSON object w
 run's figures (host compute and wall time per interaction). Exit code 1: a key or a type
 Hydra's schema (`PlayJob`) refuses; 2: a bad config value, or a run directory that holds
 another run (checked before anything is written: a fresh run never replaces a log,
-resume=true continues only the same config, where only `interactions` may grow) or an
-output that could not be written, or a failed dry run; 3: a clean stop on an unhandled
+resume=true continues only the same config, where only `interactions` may grow, from a
+checkpoint that can be read and belongs to its log; a log whose checkpoint is gone is
+refused either way, saying how to start over) or an output that could not be written, or a
+failed dry run; 3: a clean stop on an unhandled
 fault, a failed arm included (resume with resume=true). The arm is never switched off on a
 stop: a Katana holds its position with its motors on (`power_off=true` parks it and
 switches it off after a finished run or dry run).
