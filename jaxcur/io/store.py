@@ -62,6 +62,9 @@ MARKERS = (RUNNING, DONE)
 LOCK = ".jaxcur.lock"  # the directory's lock (`lock`), held by the one process writing there
 OPEN_FLAGS = os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW  # the lock file's (no link)
 TEMPORARY = re.compile(r"^\..+\.tmp(\.\w+)?$")  # `atomic_path` and VideoWriter names
+# a marker's own atomic write cut short (by a kill in the run's very first write): no file of
+# anyone else's, so no reason to call the directory foreign; the next start removes it
+MARKER_TEMPORARY = re.compile(r"^\.(RUN|DONE)\.json\.\w+\.tmp$")
 FORMAT = 1  # version of the marker files' layout
 
 
@@ -410,7 +413,7 @@ def _entries(run_dir: Path) -> list[str]:
     for here, _, files in os.walk(run_dir):
         for name in files:
             found.append((Path(here) / name).relative_to(run_dir).as_posix())
-    return sorted(name for name in found if name != LOCK)
+    return sorted(name for name in found if name != LOCK and not MARKER_TEMPORARY.match(name))
 
 
 def _manifest_names(marker: Mapping[str, Any]) -> list[str]:
@@ -575,6 +578,8 @@ def begin(
 
 def _begin(run_dir: Path, ident: dict, held: DirectoryLock, advice: str) -> Run | None:
     state, marker = read_marker(run_dir)
+    for name in _marker_leftovers(run_dir, state):
+        (run_dir / name).unlink()
     if state == "finished":
         assert marker is not None  # a finished run has its marker
         if same_identity(marker, ident):
@@ -592,6 +597,13 @@ def _begin(run_dir: Path, ident: dict, held: DirectoryLock, advice: str) -> Run 
         assert marker is not None  # a running run has its marker
         remove_run_files(run_dir, marker)
     return Run(run_dir, ident, held=held)
+
+
+def _marker_leftovers(run_dir: Path, state: str) -> list[str]:
+    """What a kill while writing a marker left: cut-short marker writes, and the RUN.json of a
+    run killed after its DONE.json was written (DONE.json wins)."""
+    names = [p.name for p in run_dir.glob(".*.tmp") if MARKER_TEMPORARY.match(p.name)]
+    return names + ([RUNNING] if state == "finished" and (run_dir / RUNNING).exists() else [])
 
 
 def _foreign_message(run_dir: Path) -> str:

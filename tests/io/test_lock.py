@@ -261,3 +261,18 @@ def test_a_file_system_without_flock_is_refused_by_name(tmp_path: Path, monkeypa
     with pytest.raises(store.RunRefusedError, match=r"does not support flock"):
         store.begin(tmp_path / "run", IDENT)
     assert list((tmp_path / "run").iterdir()) == []
+
+
+def test_a_kill_while_writing_a_marker_leaves_nothing_in_the_way(tmp_path: Path) -> None:
+    """Killed in the run's very first write (RUN.json's temporary name is all there is), or
+    between DONE.json and RUN.json's removal (both markers: DONE.json wins)."""
+    first = tmp_path / "first"
+    first.mkdir()
+    (first / ".RUN.json.k3x9_q2a.tmp").write_text('{"form')
+    assert store.read_marker(first) == ("empty", None)
+    finished(first)
+    assert set(snapshot(first)) == {store.DONE, "a.txt"}
+    both = finished(tmp_path / "both")
+    (both / store.RUNNING).write_text(json.dumps({**IDENT, "files": ["a.txt"]}))
+    assert store.begin(both, IDENT) is None
+    assert set(snapshot(both)) == {store.DONE, "a.txt"}

@@ -149,7 +149,8 @@ def test_injected_faults_are_all_logged_and_handled(tmp_path):
 
 
 @pytest.mark.parametrize(
-    ("key", "value"), [("interactions", 0), ("method", "greedy"), ("max_height", 4)]
+    ("key", "value"),
+    [("interactions", 0), ("method", "greedy"), ("max_height", 4), ("seed", 2**32), ("seed", -1)],
 )
 def test_bad_play_config_names_the_key(key, value):
     with pytest.raises(ConfigError, match=key):
