@@ -154,14 +154,11 @@ def _by_seed(rows: pd.DataFrame, column: str, n: int, t: int) -> np.ndarray:
 def _fig5_groups(run_dir: Path, marker: dict, metric: str) -> list[Group]:
     config = marker["config"]
     columns = [*frames.ROW_KEYS, metric, "state"]
-    metrics = files.read_parquet(run_dir / "metrics.parquet", columns=columns)
+    metrics = frames.read_table(run_dir / "metrics.parquet", columns=columns)
     groups = []
     # the method column is categorical: compared as it is (as strings it takes a second)
     for method in config.get("methods") or [str(m) for m in pd.unique(metrics["method"])]:
         rows = metrics[metrics["method"] == method]
-        order = rows["seed"].to_numpy().astype(np.int64) * (1 << 32) + rows["step"].to_numpy()
-        if np.any(np.diff(order) < 0):  # sorted only where needed: a run writes them so
-            rows = rows.sort_values(["seed", "step"], kind="stable")
         if rows.empty:
             raise ValueError(f"{run_dir / 'metrics.parquet'} has no rows of method {method!r}")
         seeds, steps = np.unique(rows["seed"]), np.unique(rows["step"])

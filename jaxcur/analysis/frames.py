@@ -2,17 +2,22 @@
 
 from __future__ import annotations
 
+import os
 import warnings
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 import pandas as pd
 
 from jaxcur.analysis import stats
-from jaxcur.core.constants import CURVE_METRICS
+from jaxcur.core.constants import CURVE_METRICS, N_ACTIONS
+from jaxcur.io import files
 
 if TYPE_CHECKING:  # annotations only: this module stays free of JAX
+    import pyarrow.parquet as pq
+
+    from jaxcur.config import ExperimentConfig
     from jaxcur.engine.experiment import BatchResult
 
 ROW_KEYS = ("method", "seed", "step")  # what a row of metrics.parquet or trace.parquet is of
@@ -28,7 +33,22 @@ SWEEP_FIXED = ("run", "method", "seed", *SWEEP_VALUES)  # the sweep_table column
 # The config keys that shape a run's metric: runs that differ in one are never pooled.
 COMPARABLE = ("world.n_blocks", "world.max_height", "steps", "seeds", "dtype")
 # Config keys that change no method's rows (how a run is chunked, traced, which methods it has).
-UNSWEPT = ("chunk", "trace_seeds", "methods", "plugins", "progress", "compile_cache", "cores")
+UNSWEPT = (
+    "chunk",
+    "trace_seeds",
+    "methods",
+    "plugins",
+    "progress",
+    "compile_cache",
+    "cores",
+    "max_result_gb",
+)
+# bytes a row takes in memory, besides its float columns: metrics.parquet's method code (1),
+# seed, step, state, action, next_state (4 each), outcome (1); trace.parquet's method code,
+# seed, step, height, action
+METRICS_ROW_BYTES, METRICS_FLOATS = 22, len(CURVE_METRICS)
+TRACE_ROW_BYTES, TRACE_FLOATS = 17, len(TRACE_VALUES)
+CURVES_ROW_BYTES = 160  # a curves.csv line: 127 bytes on average in the default job
 
 
 def method_column(method: str, n_rows: int, methods: Sequence[str] | None = None) -> pd.Categorical:
@@ -45,13 +65,14 @@ def method_column(method: str, n_rows: int, methods: Sequence[str] | None = None
 def metrics_frame(
     method: str, result: BatchResult, methods: Sequence[str] | None = None
 ) -> pd.DataFrame:
-    """One row per (seed, step) of one method, steps counted from 1 (SPEC §3); `method` is a
-    categorical over `methods` (`method_column`)."""
+    """One row per (seed, step) of one method, steps counted from 1 (SPEC §3; a piece's from
+    its start + 1); `method` is a categorical over `methods` (`method_column`)."""
     seeds, steps = result.records.state.shape
+    first = result.start + 1
     keys = (
         method_column(method, seeds * steps, methods),
         np.repeat(np.arange(seeds, dtype=np.int32), steps),
-        np.tile(np.arange(1, steps + 1, dtype=np.int32), seeds),
+        np.tile(np.arange(first, first + steps, dtype=np.int32), seeds),
     )
     columns = dict(zip(ROW_KEYS, keys, strict=True))
     for name, values in result.records._asdict().items():
@@ -60,22 +81,26 @@ def metrics_frame(
 
 
 def curves_frame(method: str, result: BatchResult) -> pd.DataFrame:
-    """Mean over seeds and 95% normal interval of each metric, per step from 0.
+    """Mean over seeds and 95% normal interval of each metric, per step from 0 (a piece's
+    from its `first_step`: each step's rows are those of the whole run).
 
     With one seed the interval is undefined (no spread to estimate): its bounds are NaN,
-    with a warning, rather than a zero-width interval that would look certain.
+    with a warning (once: in a run's first piece), rather than a zero-width interval that
+    would look certain.
     """
     n_seeds = len(result.initial)
-    if n_seeds < 2:
+    if n_seeds < 2 and not result.start:
         warnings.warn(
             f"{method}: one seed gives no 95% interval; its bounds (_lo, _hi) are NaN. "
             "Run seeds >= 2 for an interval.",
             stacklevel=2,
         )
-    columns: dict[str, Any] = {"step": np.arange(result.records.state.shape[1] + 1)}
+    n_steps = result.records.state.shape[1]
+    step_0 = 0 if result.start else 1  # the step-0 column, in a run's first piece only
+    columns: dict[str, Any] = {"step": result.first_step + np.arange(n_steps + step_0)}
     for i, name in enumerate(CURVE_METRICS):
         values = np.concatenate(
-            [result.initial[:, i : i + 1], getattr(result.records, name)], axis=1
+            [result.initial[:, i : i + step_0], getattr(result.records, name)], axis=1
         ).astype(np.float64)
         band = stats.normal_interval(values)
         columns |= {f"{name}_mean": band.point, f"{name}_lo": band.lo, f"{name}_hi": band.hi}
@@ -89,7 +114,7 @@ def tables_frame(
     method: str, seed_ids: list[int], result: BatchResult, methods: Sequence[str] | None = None
 ) -> pd.DataFrame:
     """Long table of the traced seeds' expected LP, P(stable) and the reward the agent plans
-    on, per (step from 0, height, action).
+    on, per (step from 0, or a piece's from its `first_step`, height, action).
 
     P(stable) is NaN at height N, where nothing can be placed.
     """
@@ -103,7 +128,7 @@ def tables_frame(
     keys = (
         method_column(method, grid.shape[1], methods),
         np.asarray(seed_ids, np.int32)[grid[0]],
-        grid[1].astype(np.int32),
+        (result.first_step + grid[1]).astype(np.int32),
     )
     values = (progress.reshape(-1), p_stable.reshape(-1), reward.reshape(-1))
     return pd.DataFrame(
@@ -111,3 +136,93 @@ def tables_frame(
         | {"height": grid[2].astype(np.int32), "action": grid[3].astype(np.int32)}
         | dict(zip(TRACE_VALUES, values, strict=True))
     )
+
+
+class ResultSize(NamedTuple):
+    """What a fig5 run writes: rows per table and, above what the files take (parquet
+    compresses: the default job's metrics.parquet is a third of it), their bytes."""
+
+    rows: dict[str, int]  # file name -> rows
+    bytes: int
+
+    def describe(self) -> str:
+        """'2.3 GB (metrics.parquet: 75,000,000 rows, ...)'."""
+        tables = ", ".join(f"{name}: {rows:,} rows" for name, rows in self.rows.items())
+        return f"{self.bytes / 1e9:.3g} GB ({tables})"
+
+
+def result_size(config: ExperimentConfig) -> ResultSize:
+    """The rows and bytes of a run's metrics.parquet, trace.parquet and curves.csv."""
+    n_float = np.dtype(config.dtype).itemsize
+    n_methods, steps = len(config.methods), config.steps
+    rows = {
+        "metrics.parquet": n_methods * config.seeds * steps,
+        "trace.parquet": n_methods
+        * len(config.trace_seeds)
+        * (steps + 1)
+        * (config.world.heights + 1)
+        * N_ACTIONS,
+        "curves.csv": n_methods * (steps + 1),
+    }
+    size = (
+        rows["metrics.parquet"] * (METRICS_ROW_BYTES + METRICS_FLOATS * n_float)
+        + rows["trace.parquet"] * (TRACE_ROW_BYTES + TRACE_FLOATS * n_float)
+        + rows["curves.csv"] * CURVES_ROW_BYTES
+    )
+    return ResultSize(rows, size)
+
+
+class ParquetParts:
+    """A parquet file written one frame at a time, each frame its own row group(s), so the
+    whole table is never in memory; it reads back as the frames concatenated. Use it as a
+    context manager (the file is complete once it closes); it writes nothing until a first
+    frame."""
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.path = path
+        self._writer: pq.ParquetWriter | None = None
+
+    def append(self, frame: pd.DataFrame) -> None:
+        """Adds `frame`'s rows; every frame has the first one's columns and dtypes."""
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        table = pa.Table.from_pandas(frame, preserve_index=False)
+        if self._writer is None:
+            self._writer = pq.ParquetWriter(self.path, table.schema)
+        self._writer.write_table(table)
+
+    def __enter__(self) -> ParquetParts:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._writer is not None:
+            self._writer.close()
+
+
+def read_table(path: str | os.PathLike, columns: list[str] | None = None) -> pd.DataFrame:
+    """A run's metrics.parquet or trace.parquet (`files.read_parquet`), rows in the order of
+    their keys (ROW_KEYS, then height and action): a run writes them a chunk of steps at a
+    time, each chunk's rows by seed then step, and this gives one row per method, seed and
+    step in that order (methods in the run's order), as one table would hold them."""
+    frame = files.read_parquet(path, columns=columns)
+    keys = [
+        column.cat.codes.to_numpy()
+        if isinstance(column.dtype, pd.CategoricalDtype)
+        else column.to_numpy()
+        for column in (frame[key] for key in (*ROW_KEYS, "height", "action") if key in frame)
+    ]
+    if _in_order(keys):  # a run of one chunk a method is: no sort
+        return frame
+    return frame.take(np.lexsort(keys[::-1])).reset_index(drop=True)
+
+
+def _in_order(keys: list[np.ndarray]) -> bool:
+    """Whether the rows are in lexicographic order of `keys` (each [rows])."""
+    tied = None  # pairs of neighbouring rows equal in every key so far
+    for key in keys:
+        step = np.diff(key.astype(np.int64))
+        if np.any((step < 0) if tied is None else (step < 0) & tied):
+            return False
+        tied = (step == 0) if tied is None else tied & (step == 0)
+    return True

@@ -26,8 +26,10 @@ set in the environment that names the device count wins over `cores`.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
+import shutil
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
@@ -123,6 +125,34 @@ def identity(config: ExperimentConfig) -> dict:
     return store.identity("fig5", signals.with_sources(dataclasses.asdict(config), config.methods))
 
 
+def check_room(job: Fig5Config, out_dir: Path) -> None:
+    """Refuses a job whose tables (`frames.result_size`) would take more than
+    `max_result_gb`, or more than the disk holding `out_dir` has free, before any work.
+
+    Raises:
+      store.RunRefusedError: naming the estimate and what to change (nothing is written).
+    """
+    from jaxcur.analysis import frames
+
+    size = frames.result_size(job.experiment)
+    if size.bytes > job.max_result_gb * 1e9:
+        raise store.RunRefusedError(
+            f"this job's tables would take up to {size.describe()}, more than "
+            f"max_result_gb={job.max_result_gb:g} allows: lower steps or seeds (or trace_seeds), "
+            "or raise max_result_gb"
+        )
+    disk = out_dir.absolute()
+    while not disk.exists():
+        disk = disk.parent
+    free = shutil.disk_usage(disk).free
+    if size.bytes > free:
+        raise store.RunRefusedError(
+            f"this job's tables would take up to {size.describe()}, and {disk} has "
+            f"{free / 1e9:.3g} GB free: free some space, choose another output directory "
+            "(hydra.run.dir=... or hydra.sweep.dir=...), or lower steps or seeds"
+        )
+
+
 def run(
     config: ExperimentConfig, out_dir: Path, progress: bool = True, overrides: list | None = None
 ) -> pd.DataFrame:
@@ -138,8 +168,7 @@ def run(
     """
     import pandas as pd
 
-    from jaxcur.analysis import frames, plots
-    from jaxcur.engine.experiment import run_batch
+    from jaxcur.analysis import plots
     from jaxcur.io import provenance
 
     started = time.perf_counter()
@@ -147,37 +176,60 @@ def run(
     if writer is None:
         log.info("%s already holds this finished run; skipping it", out_dir)
         return pd.read_csv(out_dir / "curves.csv")
-    metrics_parts, curves, traces = [], [], []
-    for method in config.methods:
-        log.info("%s: %d seeds x %d steps", method, config.seeds, config.steps)
-        # the traced seeds' tables come from the same program as everyone's records
-        result = run_batch(config, method, progress=progress, trace=config.trace_seeds)
-        metrics_parts.append(frames.metrics_frame(method, result, config.methods))
-        curves.append(frames.curves_frame(method, result))
-        if config.trace_seeds:
-            traces.append(
-                frames.tables_frame(method, list(config.trace_seeds), result, config.methods)
-            )
-        final = curves[-1].iloc[-1]
-        log.info(
-            "%s: distance at step %d = %.3f [%.3f, %.3f]",
-            method,
-            config.steps,
-            final["distance_mean"],
-            final["distance_lo"],
-            final["distance_hi"],
-        )
-    metrics = pd.concat(metrics_parts, ignore_index=True)
-    curve_table = pd.concat(curves, ignore_index=True)
-    writer.write("metrics.parquet", lambda tmp: metrics.to_parquet(tmp))
-    writer.write("curves.csv", lambda tmp: curve_table.to_csv(tmp, index=False))
-    if traces:
-        trace = pd.concat(traces, ignore_index=True)
-        writer.write("trace.parquet", lambda tmp: trace.to_parquet(tmp))
+    curve_table = write_tables(writer, config, progress)
     plots.save_png(plots.fig5(curve_table), writer.path("fig5.png"))
     provenance.finish_run(writer, config, started, overrides=overrides or [])
     log.info("wrote %s", out_dir)
     return curve_table
+
+
+def write_tables(writer: store.Run, config: ExperimentConfig, progress: bool) -> pd.DataFrame:
+    """Runs every method, writing metrics.parquet, curves.csv and trace.parquet a chunk of
+    steps at a time (`experiment.stream_batch`), so memory holds one chunk's records whatever
+    the steps; returns the curves (one row per method and step).
+
+    The parquet files hold each chunk's rows by seed then step (`frames.read_table` reads
+    them back in the order of one row per method, seed and step); curves.csv is in step order.
+    """
+    import pandas as pd
+
+    from jaxcur.analysis import frames
+    from jaxcur.engine.experiment import BatchResult, stream_batch
+
+    curves: list[pd.DataFrame] = []
+    with contextlib.ExitStack() as stack:
+        metrics = frames.ParquetParts(stack.enter_context(writer.atomic("metrics.parquet")))
+        stack.enter_context(metrics)
+        curves_path = stack.enter_context(writer.atomic("curves.csv"))
+        curves_file = stack.enter_context(open(curves_path, "w", newline=""))
+        trace = None
+        if config.trace_seeds:
+            trace = frames.ParquetParts(stack.enter_context(writer.atomic("trace.parquet")))
+            stack.enter_context(trace)
+        for method in config.methods:
+            log.info("%s: %d seeds x %d steps", method, config.seeds, config.steps)
+
+            def consume(piece: BatchResult, method: str = method) -> None:
+                metrics.append(frames.metrics_frame(method, piece, config.methods))
+                curve = frames.curves_frame(method, piece)
+                curve.to_csv(curves_file, header=not curves, index=False)
+                curves.append(curve)
+                if trace is not None:
+                    seeds = list(config.trace_seeds)
+                    trace.append(frames.tables_frame(method, seeds, piece, config.methods))
+
+            # the traced seeds' tables come from the same program as everyone's records
+            stream_batch(config, method, consume, progress=progress, trace=config.trace_seeds)
+            final = curves[-1].iloc[-1]
+            log.info(
+                "%s: distance at step %d = %.3f [%.3f, %.3f]",
+                method,
+                config.steps,
+                final["distance_mean"],
+                final["distance_lo"],
+                final["distance_hi"],
+            )
+    return pd.concat(curves, ignore_index=True)
 
 
 @hydra.main(version_base="1.3", config_path="../configs", config_name="fig5")
@@ -196,6 +248,7 @@ def hydra_main(cfg: DictConfig) -> float | None:
         hydra_config = HydraConfig.get()
         out_dir = Path(hydra_config.runtime.output_dir)
         try:
+            check_room(job, out_dir)
             curves = run(config, out_dir, job.progress, list(hydra_config.overrides.task))
         except (store.RunRefusedError, store.CorruptRunError, NumericsError) as error:
             launch.stop(str(error))

@@ -8,7 +8,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from jaxcur.config.experiment import ExperimentConfig, check_methods
-from jaxcur.core.checks import ConfigError, check_bool, check_int, fail, is_int
+from jaxcur.core.checks import ConfigError, check_bool, check_int, fail, is_int, is_real
 from jaxcur.core.constants import DTYPES, METHODS
 from jaxcur.core.params import check_alpha
 
@@ -57,6 +57,29 @@ def check_cache(value: Any, key: str = "compile_cache") -> None:
         fail(key, value, 'expected "auto", "off" or a directory')
 
 
+STEP_LIMIT = 2**31 - 1  # the engine counts steps in int32 (its carry's t, the tables' step)
+
+
+def check_steps(steps: int, chunk: int, dtype: str) -> None:
+    """Refuses a run whose steps no chunk of it could finish exactly: a predictor's count of
+    tries can reach `steps`, and must stay below what `dtype` holds exactly
+    (`numerics.exact_count_limit`), and the step counter, run past the end by up to a chunk,
+    must fit int32."""
+    from jaxcur.engine.numerics import exact_count_limit
+
+    limit = exact_count_limit(dtype)
+    if steps >= limit:
+        fail(
+            "steps",
+            steps,
+            f"expected steps < {limit} with dtype={dtype}: a predictor's count of tries can "
+            f"reach steps, and {dtype} holds counts exactly only below {limit}; lower steps"
+            + (" or set dtype=float64" if dtype != "float64" else ""),
+        )
+    if steps + chunk > STEP_LIMIT:
+        fail("steps", steps, f"expected steps + chunk <= {STEP_LIMIT} (steps count in int32)")
+
+
 @dataclasses.dataclass(frozen=True)
 class JobConfig(ExperimentConfig):
     """An ExperimentConfig run as a job of an entry point, with how it is shown."""
@@ -70,6 +93,7 @@ class JobConfig(ExperimentConfig):
         super().__post_init__()
         check_bool("progress", self.progress)
         check_cache(self.compile_cache)
+        check_steps(self.steps, self.chunk, self.dtype)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,9 +106,14 @@ class Fig5Config(JobConfig):
     objective: ObjectiveConfig = dataclasses.field(default_factory=ObjectiveConfig)
     # a search's re-evaluation of its top trials on fresh seeds (configs/search.yaml)
     reeval: ReevalConfig = dataclasses.field(default_factory=ReevalConfig)
+    # the most the run's tables (metrics.parquet, trace.parquet, curves.csv) may take, in GB
+    # (1e9 bytes; `frames.result_size`): a larger job is refused before it starts
+    max_result_gb: float = 10.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if not is_real(self.max_result_gb) or self.max_result_gb <= 0:
+            fail("max_result_gb", self.max_result_gb, "expected a number > 0 (GB)")
         if self.cores is not None and (not is_int(self.cores) or self.cores < 1):
             fail("cores", self.cores, "expected an integer >= 1 or null")
         method = self.objective.method

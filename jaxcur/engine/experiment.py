@@ -14,6 +14,7 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from functools import partial
+from operator import itemgetter
 from typing import Any, NamedTuple, cast
 
 import jax
@@ -223,13 +224,22 @@ def chunk_keys(key_steps: jax.Array, t: jnp.ndarray, n_steps: int) -> jax.Array:
 
 
 class BatchResult(NamedTuple):
-    """Host arrays for one method: seeds x steps."""
+    """Host arrays for one method: seeds x steps, or one chunk's piece of them
+    (`stream_batch`)."""
 
     initial: np.ndarray  # [seeds, 2], (distance, margin_error) at step 0
-    records: StepRecord  # each field [seeds, steps]
-    # the traced seeds' tables, each field [traced seeds, steps + 1, ...], from step 0
+    records: StepRecord  # each field [seeds, steps], steps start+1..start+steps
+    # the traced seeds' tables, each field [traced seeds, steps (+ 1 from step 0 where
+    # start is 0), ...]
     tables: Tables | None = None
     traced: tuple[int, ...] = ()  # the traced seeds, in the order of `tables`
+    start: int = 0  # the steps before the records: 0 for a whole run and for its first piece
+
+    @property
+    def first_step(self) -> int:
+        """The step of the first row of `tables`, and of the piece's curves: a run's (and
+        its first piece's) start from step 0, a later piece's from start + 1."""
+        return self.start + 1 if self.start else 0
 
 
 def bucket_size(n_local: int) -> int:
@@ -281,11 +291,38 @@ def run_batch(
     trace: bool | Sequence[int] = (),
 ) -> BatchResult:
     """Runs seeds of `method` vmapped, in jitted chunks of about `config.chunk` steps (one
-    compilation), with a progress bar.
+    compilation), with a progress bar: `stream_batch`'s pieces joined into one result, held
+    in memory (seeds x steps); `stream_batch` hands them over one chunk at a time instead.
+
+    Raises:
+      numerics.NumericsError: at the first chunk with a non-finite metric or reward table, or
+        a count past what the dtype holds exactly (`check_chunk`), before anything is
+        returned.
+      ValueError: a traced seed that is not in the batch.
+    """
+    pieces: list[BatchResult] = []
+    stream_batch(config, method, pieces.append, progress, params, seed_ids, trace)
+    return join_pieces(pieces)
+
+
+def stream_batch(
+    config: ExperimentConfig,
+    method: str,
+    consume: Callable[[BatchResult], Any],
+    progress: bool = True,
+    params: AgentParams | None = None,
+    seed_ids: Sequence[int] | None = None,
+    trace: bool | Sequence[int] = (),
+) -> None:
+    """Runs seeds of `method` as `run_batch` does, handing each chunk's piece of the result
+    to `consume` once it is checked, and keeping none: memory holds one chunk, whatever the
+    run's steps.
 
     Args:
       config: the experiment.
       method: one of config.methods.
+      consume: called once a chunk, in step order, with that chunk's BatchResult (`start`:
+        the steps before it; the first piece also holds step 0's tables).
       progress: show a progress bar.
       params: numeric hyperparameters, default from config.agent; each field a scalar or
         one value per seed in `seed_ids` (a vectorized sweep runs grid points as seeds).
@@ -297,8 +334,8 @@ def run_batch(
 
     Raises:
       numerics.NumericsError: at the first chunk with a non-finite metric or reward table, or
-        a count past what the dtype holds exactly (`check_chunk`), before anything is
-        returned.
+        a count past what the dtype holds exactly (`check_chunk`), before that chunk is
+        handed over.
       ValueError: a traced seed that is not in the batch.
     """
     with jax.enable_x64(config.dtype == "float64"):
@@ -323,34 +360,40 @@ def run_batch(
         initial = np.asarray(initial)[: len(ids)]
         named = {name: initial[:, i : i + 1] for i, name in enumerate(CURVE_METRICS)}
         numerics.check_finite(method, named, alpha, config.dtype, ids, first_step=0)
-        chunks = []
         with tqdm(
             total=config.steps, desc=method, unit="step", disable=not progress, leave=False
         ) as bar:
             for i in range(n_chunks):
-                carry, records = advance(carry, params, slots)
-                records = jax.device_get(records)
+                carry, out = advance(carry, params, slots)
+                out = jax.device_get(out)
                 n_steps = min(chunk, config.steps - i * chunk)
-                step_records = records[0] if traced else records
-                check_chunk(
-                    method, config.dtype, carry, step_records, ids, alpha, i * chunk, n_steps
-                )
-                chunks.append(records)
+                records = out[0] if traced else out
+                check_chunk(method, config.dtype, carry, records, ids, alpha, i * chunk, n_steps)
+                records = jax.tree.map(itemgetter((slice(len(ids)), slice(n_steps))), records)
+                step_tables = None
+                if traced:
+                    # each group's slots: [groups, chunk, slots, ...] -> the traced seeds'
+                    # [n_steps, ...], after the step-0 tables in the first piece
+                    traced_rows = itemgetter((where[:, 0], slice(n_steps), where[:, 1]))
+                    step_tables = jax.tree.map(traced_rows, out[1])
+                    if i == 0:
+                        step_tables = jax.tree.map(
+                            lambda start, rest: np.concatenate(
+                                [np.asarray(start)[rows, None], rest], axis=1
+                            ),
+                            first,
+                            step_tables,
+                        )
+                consume(BatchResult(initial, records, step_tables, traced, start=i * chunk))
                 bar.update(n_steps)
-        if not traced:
-            return BatchResult(initial=initial, records=join_chunks(chunks, len(ids), config))
-        records = join_chunks([c[0] for c in chunks], len(ids), config)
-        # each group's slots: [groups, steps, slots, ...] -> the traced seeds' [steps, ...]
-        step_tables = jax.tree.map(
-            lambda *parts: np.concatenate(parts, axis=1)[where[:, 0], : config.steps, where[:, 1]],
-            *[c[1] for c in chunks],
-        )
-        step_tables = jax.tree.map(
-            lambda start, rest: np.concatenate([np.asarray(start)[rows, None], rest], axis=1),
-            first,
-            step_tables,
-        )
-        return BatchResult(initial=initial, records=records, tables=step_tables, traced=traced)
+
+
+def join_pieces(pieces: Sequence[BatchResult]) -> BatchResult:
+    """`stream_batch`'s pieces of one run, in step order, as one BatchResult of the run."""
+    join = partial(jax.tree.map, lambda *parts: np.concatenate(parts, axis=1))
+    head = pieces[0]
+    tables = join(*[p.tables for p in pieces]) if head.traced else None
+    return BatchResult(head.initial, join(*[p.records for p in pieces]), tables, head.traced)
 
 
 _COMPILED: OrderedDict[tuple, Callable] = OrderedDict()  # (program, shapes) -> executable
@@ -444,13 +487,6 @@ def programs(
         while len(_PROGRAMS) > MAX_PROGRAMS:
             _PROGRAMS.popitem(last=False)  # the least recently used, with its executables
     return _PROGRAMS[key]
-
-
-def join_chunks(chunks: list, n_seeds: int, config: ExperimentConfig) -> Any:
-    """The chunks' records [seeds, chunk] as one [seeds, steps], the padding dropped."""
-    return jax.tree.map(
-        lambda *parts: np.concatenate(parts, axis=1)[:n_seeds, : config.steps], *chunks
-    )
 
 
 def group_size(n_local: int) -> int:

@@ -4,7 +4,9 @@ against the NumPy reference: tests/engine/test_replay.py)."""
 from __future__ import annotations
 
 import dataclasses
+import gc
 import logging
+import tracemalloc
 
 import jax
 import jax.numpy as jnp
@@ -14,12 +16,15 @@ import pytest
 from jaxcur.config import ExperimentConfig
 from jaxcur.core.params import AgentConfig, WorldConfig, agent_params
 from jaxcur.engine.experiment import (
+    BatchResult,
     StepRecord,
     bucket_size,
+    join_pieces,
     make_run,
     pad_seeds,
     run_batch,
     seed_keys,
+    stream_batch,
 )
 
 TRAJECTORY = ("state", "action", "outcome", "next_state")
@@ -277,6 +282,60 @@ def test_traced_tables_are_the_same_in_any_batch() -> None:
         alone = run_batch(config, "curiosity", progress=False, seed_ids=[seed], trace=True)
         for a, b in zip(alone.tables, traced.tables, strict=True):
             np.testing.assert_array_equal(a[0], b[k])
+
+
+def test_stream_batch_hands_over_each_chunk_in_step_order() -> None:
+    """Four chunks of 38 steps (the last cut to the run's 150), each checked and handed
+    over; joined, they are the run of one chunk, and traced, `run_batch`'s tables."""
+    config = _float32_config()
+    pieces: list[BatchResult] = []
+    assert stream_batch(config, "curiosity", pieces.append, progress=False) is None
+    assert [p.start for p in pieces] == [0, 38, 76, 114]
+    assert [p.records.state.shape for p in pieces] == [(8, 38)] * 3 + [(8, 36)]
+    whole = run_batch(dataclasses.replace(config, chunk=150), "curiosity", progress=False)
+    joined = join_pieces(pieces)
+    np.testing.assert_array_equal(joined.initial, whole.initial)
+    for a, b in zip(joined.records, whole.records, strict=True):
+        np.testing.assert_array_equal(a, b)
+    traced: list[BatchResult] = []
+    stream_batch(config, "curiosity", traced.append, progress=False, trace=[7, 0, 3, 4])
+    assert [p.first_step for p in traced] == [0, 39, 77, 115]
+    assert [p.tables.reward.shape[1] for p in traced] == [39, 38, 38, 36]
+    batch = run_batch(config, "curiosity", progress=False, trace=[7, 0, 3, 4])
+    for a, b in zip(join_pieces(traced).tables, batch.tables, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def _peak_bytes(work) -> int:
+    """The most memory `work()` held at once above what was held before (tracemalloc:
+    NumPy's arrays and Python's objects)."""
+    gc.collect()
+    tracemalloc.start()
+    try:
+        before = tracemalloc.get_traced_memory()[0]
+        work()
+        return tracemalloc.get_traced_memory()[1] - before
+    finally:
+        tracemalloc.stop()
+
+
+def test_a_streamed_run_holds_one_chunk_whatever_its_steps() -> None:
+    """4 and 16 chunks of 38 steps (one program): streamed, the peak does not grow by the
+    12 chunks' records that `run_batch` holds and joins."""
+    short, long = (_float32_config(steps=38 * k) for k in (4, 16))
+    for config in (short, long):  # compiled and warm before measuring
+        stream_batch(config, "curiosity", lambda piece: None, progress=False)
+    extra = sum(x.nbytes for x in run_batch(long, "curiosity", progress=False).records)
+    extra -= sum(x.nbytes for x in run_batch(short, "curiosity", progress=False).records)
+    streamed = [
+        _peak_bytes(lambda c=c: stream_batch(c, "curiosity", lambda piece: None, progress=False))
+        for c in (short, long)
+    ]
+    kept = [
+        _peak_bytes(lambda c=c: run_batch(c, "curiosity", progress=False)) for c in (short, long)
+    ]
+    assert kept[1] - kept[0] > extra  # the measure sees the records
+    assert streamed[1] - streamed[0] < extra / 4, (streamed, extra)
 
 
 def test_trace_slots_place_each_traced_row_in_its_group() -> None:
