@@ -3,13 +3,18 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow.parquet as pq
 import pytest
 
-from jaxcur.analysis import plots
+from jaxcur.analysis import frames, plots
+from jaxcur.config import ExperimentConfig
+from jaxcur.core.params import WorldConfig
+from jaxcur.engine.experiment import run_batch
 from jaxcur.io import store
 from tests import entry
 
@@ -25,6 +30,11 @@ METRIC_COLUMNS = [
     "distance",
     "margin_error",
 ]
+
+
+def written(root: Path) -> list[Path]:
+    """The files under `root` (Hydra makes the run directory, empty, before the job)."""
+    return [path for path in root.rglob("*") if path.is_file()]
 
 
 def fig5(*overrides: str) -> entry.Done:
@@ -141,3 +151,61 @@ def test_wrong_type_or_unknown_key_is_rejected_at_compose(
     assert done.returncode == 1
     assert named in done.stdout + done.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_tables_are_written_a_chunk_at_a_time_and_read_back_as_one_table(
+    tmp_path: Path,
+) -> None:
+    """3 chunks of 20 steps (the module run's program): each method's chunks are row groups of
+    metrics.parquet and trace.parquet, and the tables read back (`frames.read_table`) equal
+    those built from the whole run in memory; curves.csv is byte for byte the same."""
+    done = fig5("seeds=3", "steps=60", "chunk=20", "world.n_blocks=3", f"hydra.run.dir={tmp_path}")
+    assert done.returncode == 0, done.stderr
+    config = ExperimentConfig(world=WorldConfig(n_blocks=3), seeds=3, steps=60, chunk=20)
+    methods = config.methods
+    results = {m: run_batch(config, m, progress=False, trace=config.trace_seeds) for m in methods}
+    metrics = pd.concat(
+        [frames.metrics_frame(m, r, methods) for m, r in results.items()], ignore_index=True
+    )
+    trace = pd.concat(
+        [frames.tables_frame(m, [0], r, methods) for m, r in results.items()], ignore_index=True
+    )
+    curves = pd.concat([frames.curves_frame(m, r) for m, r in results.items()], ignore_index=True)
+    for name, table in (("metrics.parquet", metrics), ("trace.parquet", trace)):
+        assert pq.ParquetFile(tmp_path / name).num_row_groups == 3 * 3, name
+        pd.testing.assert_frame_equal(frames.read_table(tmp_path / name), table, check_exact=True)
+    assert (tmp_path / "curves.csv").read_text() == curves.to_csv(index=False)
+
+
+def test_a_job_past_the_dtypes_exact_counts_is_refused_at_once(tmp_path: Path) -> None:
+    """steps=1e9 in float32 (counts exact below 2^24) used to start a 10-hour run."""
+    done = fig5("steps=1000000000", f"hydra.run.dir={tmp_path / 'run'}")
+    assert done.returncode == 2
+    assert "steps=1000000000 is not allowed" in done.stderr and "dtype=float32" in done.stderr
+    assert str(2**24) in done.stderr and "dtype=float64" in done.stderr
+    assert not written(tmp_path)
+
+
+def test_a_job_larger_than_max_result_gb_is_refused_with_its_estimate(tmp_path: Path) -> None:
+    """500 seeds x 3 methods x 1,000,000 steps: 1.5e9 rows of metrics (45 GB), 1.6e8 of trace (4.7 GB)."""
+    done = fig5("steps=1000000", f"hydra.run.dir={tmp_path / 'run'}")
+    assert done.returncode == 2
+    assert "max_result_gb=10 allows" in done.stderr, done.stderr
+    assert "metrics.parquet: 1,500,000,000 rows" in done.stderr
+    assert "curves.csv: 3,000,003 rows" in done.stderr and "50.2 GB" in done.stderr
+    assert not written(tmp_path)
+    done = fig5("max_result_gb=0", f"hydra.run.dir={tmp_path / 'run'}")
+    assert done.returncode == 2 and "max_result_gb=0.0 is not allowed" in done.stderr
+    assert not written(tmp_path)
+
+
+def test_a_job_the_disk_cannot_hold_is_refused_naming_the_disk(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    usage = shutil.disk_usage(tmp_path)
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: usage._replace(free=10_000))
+    done = fig5("seeds=3", "steps=20", "world.n_blocks=3", f"hydra.run.dir={tmp_path / 'run'}")
+    assert done.returncode == 2
+    assert f"{tmp_path / 'run'} has 1e-05 GB free" in done.stderr, done.stderr
+    assert "metrics.parquet: 180 rows" in done.stderr and "hydra.run.dir" in done.stderr
+    assert not written(tmp_path)
