@@ -10,7 +10,7 @@ from typing import Any
 from jaxcur.config.experiment import ExperimentConfig, check_methods
 from jaxcur.core.checks import ConfigError, check_bool, check_int, fail, is_int, is_real
 from jaxcur.core.constants import DTYPES, METHODS
-from jaxcur.core.params import check_alpha
+from jaxcur.core.params import check_alpha, check_steps
 
 # ----- the entry points' configs: the Hydra schemas themselves (`schema`) ----------------------
 
@@ -55,29 +55,6 @@ def check_cache(value: Any, key: str = "compile_cache") -> None:
     """A compile-cache setting: "auto", "off" or a directory (`jaxcur.engine.compile_cache`)."""
     if not isinstance(value, str) or not value.strip():
         fail(key, value, 'expected "auto", "off" or a directory')
-
-
-STEP_LIMIT = 2**31 - 1  # the engine counts steps in int32 (its carry's t, the tables' step)
-
-
-def check_steps(steps: int, chunk: int, dtype: str) -> None:
-    """Refuses a run whose steps no chunk of it could finish exactly: a predictor's count of
-    tries can reach `steps`, and must stay below what `dtype` holds exactly
-    (`numerics.exact_count_limit`), and the step counter, run past the end by up to a chunk,
-    must fit int32."""
-    from jaxcur.engine.numerics import exact_count_limit
-
-    limit = exact_count_limit(dtype)
-    if steps >= limit:
-        fail(
-            "steps",
-            steps,
-            f"expected steps < {limit} with dtype={dtype}: a predictor's count of tries can "
-            f"reach steps, and {dtype} holds counts exactly only below {limit}; lower steps"
-            + (" or set dtype=float64" if dtype != "float64" else ""),
-        )
-    if steps + chunk > STEP_LIMIT:
-        fail("steps", steps, f"expected steps + chunk <= {STEP_LIMIT} (steps count in int32)")
 
 
 @dataclasses.dataclass(frozen=True)

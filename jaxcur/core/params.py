@@ -118,6 +118,37 @@ def check_alpha(alpha: float, dtype: str, key: str = "agent.alpha") -> None:
         )
 
 
+def exact_count_limit(dtype: str) -> int:
+    """The first count the float dtype cannot hold exactly after an increment: 2^24 for
+    float32, 2^53 for float64 (n + 1 rounds back to n from there)."""
+    return 2 ** (int(np.finfo(np.dtype(dtype)).nmant) + 1)
+
+
+STEP_LIMIT = 2**31 - 1  # the engine counts steps in int32 (its carry's t, the tables' step)
+
+
+def check_steps(steps: int, chunk: int, dtype: str) -> None:
+    """Refuses a run's `steps` before it starts where a chunk could not finish exactly: a
+    predictor's count of tries can reach `steps`, and must stay below what `dtype` holds
+    exactly (`exact_count_limit`, which `engine.numerics.check_counts` checks at each chunk's
+    end), and the step counter, run past the end by up to a chunk, must fit int32.
+
+    Raises:
+      ConfigError: naming steps, the dtype and the limit.
+    """
+    limit = exact_count_limit(dtype)
+    if steps >= limit:
+        fail(
+            "steps",
+            steps,
+            f"expected steps < {limit} with dtype={dtype}: a predictor's count of tries can "
+            f"reach steps, and {dtype} holds counts exactly only below {limit}; lower steps"
+            + (" or set dtype=float64" if dtype != "float64" else ""),
+        )
+    if steps + chunk > STEP_LIMIT:
+        fail("steps", steps, f"expected steps + chunk <= {STEP_LIMIT} (steps count in int32)")
+
+
 class AgentParams(NamedTuple):
     """The agent's numeric hyperparameters as data, so a sweep can vmap over them.
 

@@ -7,7 +7,8 @@ host):
   seed, the first step where it was not; a signal of one's own is the usual cause).
 - `check_finite`: every metric (distance, margin error) is finite.
 - `check_counts`: every predictor's counts are below the dtype's exact-integer limit
-  (`exact_count_limit`, 2^24 in float32). The predictors are kept as counts and label sums
+  (`core.params.exact_count_limit`, 2^24 in float32; `core.params.check_steps` refuses a
+  config whose steps could reach it). The predictors are kept as counts and label sums
   (`core.rls.RLSCounts`, SPEC §2), integers, and everything else is a closed form of them
   with no cancelling term, so nothing accumulates rounding from step to step: the one way
   to lose precision is a count past that limit.
@@ -28,6 +29,8 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
+
+from jaxcur.core.params import exact_count_limit
 
 SeedIds = Sequence[int] | np.ndarray | None  # the batch's seed indices; None = 0..n-1
 
@@ -109,12 +112,6 @@ def check_reward(method: str, first_bad: np.ndarray, seed_ids: SeedIds = None) -
         "on it; a signal's table must be finite for every pair (NaN or inf from its own "
         "state or from the learner)"
     )
-
-
-def exact_count_limit(dtype: str) -> int:
-    """The first count the float dtype cannot hold exactly after an increment: 2^24 for
-    float32, 2^53 for float64 (n + 1 rounds back to n from there)."""
-    return 2 ** (int(np.finfo(np.dtype(dtype)).nmant) + 1)
 
 
 def check_counts(

@@ -187,7 +187,8 @@ def test_a_job_past_the_dtypes_exact_counts_is_refused_at_once(tmp_path: Path) -
 
 
 def test_a_job_larger_than_max_result_gb_is_refused_with_its_estimate(tmp_path: Path) -> None:
-    """500 seeds x 3 methods x 1,000,000 steps: 1.5e9 rows of metrics (45 GB), 1.6e8 of trace (4.7 GB)."""
+    """500 seeds x 3 methods x 1,000,000 steps: 1.5e9 rows of metrics (45 GB), 1.6e8 of
+    trace (4.7 GB)."""
     done = fig5("steps=1000000", f"hydra.run.dir={tmp_path / 'run'}")
     assert done.returncode == 2
     assert "max_result_gb=10 allows" in done.stderr, done.stderr

@@ -26,7 +26,7 @@ from jaxcur.config import (
 )
 from jaxcur.config.hydra import schema
 from jaxcur.core.checks import ConfigError, fail
-from jaxcur.core.params import AgentConfig, WorldConfig, agent_params
+from jaxcur.core.params import AgentConfig, WorldConfig, agent_params, check_steps
 
 CONFIGS = Path(__file__).resolve().parents[2] / "jaxcur" / "configs"
 
@@ -176,6 +176,9 @@ BAD_JOBS = [  # (config, override, named): out of range, refused by the dataclas
     ("fig5", "objective.metric=speed", "objective.metric='speed'"),
     ("fig5", "objective.method=kl", "objective.method='kl'"),
     ("fig5", "+stepz=3", "unknown config key 'stepz'"),
+    ("fig5", "steps=16777216", "steps=16777216"),  # float32 counts are exact below 2^24
+    ("fig5", "max_result_gb=-1", "max_result_gb=-1.0"),
+    ("sweep", "steps=16777216", "steps=16777216"),
     ("search", "agent.gamma=1.0", "agent.gamma=1.0"),
     ("search", "objective.method=random", "objective.method='random'"),
     ("search", "+objective.goal=1", "unknown config key 'objective.goal'"),
@@ -204,6 +207,15 @@ def test_a_bad_job_value_is_refused_by_name(name: str, override: str, named: str
         from_mapping(JOBS[name], raw)
     assert named in str(error.value)
     assert "allowed" in str(error.value)
+
+
+def test_steps_stop_below_the_dtypes_exact_counts_and_int32() -> None:
+    check_steps(2**24 - 1, 250, "float32")
+    with pytest.raises(ConfigError, match=r"steps=16777216 .*dtype=float32.*dtype=float64"):
+        check_steps(2**24, 250, "float32")
+    check_steps(2**31 - 1 - 250, 250, "float64")
+    with pytest.raises(ConfigError, match=r"steps=2147483398 .*steps \+ chunk <= 2147483647"):
+        check_steps(2**31 - 250, 250, "float64")
 
 
 @pytest.mark.parametrize(
