@@ -4,10 +4,10 @@ The public API, what a notebook needs (docs/api.md):
 
 - configs: `ExperimentConfig`, `WorldConfig`, `AgentConfig`, `from_mapping`, `ConfigError`;
 - the engine: `make_run` (one seed, pure: `run(key, params)`), `run_batch` (seeds vmapped,
-  host arrays back: `BatchResult`), `seed_keys`, `agent_params`, and the vectorized sweep
-  `grid_points` / `run_grid`;
+  host arrays back: `BatchResult`), `stream_batch` (the same, a chunk at a time), `seed_keys`,
+  `agent_params`, and the vectorized sweep `grid_points` / `run_grid`;
 - the signals: `signals` (the registry: `signals.register`, `signals.names()`, ...);
-- the results store's reader: `finished_runs`, `verify`, `read_parquet`;
+- the results store's reader: `finished_runs`, `verify`, `read_parquet`, `read_table`;
 - the NumPy reference: `replay`.
 
 Names load on first use (PEP 562), so `import jaxcur.core` stays JAX-and-NumPy only and
@@ -20,11 +20,18 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from jaxcur.analysis.frames import read_table
     from jaxcur.config import ExperimentConfig, from_mapping, grid_points
     from jaxcur.core import signals
     from jaxcur.core.checks import ConfigError
     from jaxcur.core.params import AgentConfig, AgentParams, WorldConfig, agent_params
-    from jaxcur.engine.experiment import BatchResult, make_run, run_batch, seed_keys
+    from jaxcur.engine.experiment import (
+        BatchResult,
+        make_run,
+        run_batch,
+        seed_keys,
+        stream_batch,
+    )
     from jaxcur.engine.sweep import run_grid
     from jaxcur.io.files import read_parquet
     from jaxcur.io.store import finished_runs, verify
@@ -43,11 +50,13 @@ _API = {  # name -> the module that defines it (a module's own name: the module 
     "run_batch": "jaxcur.engine.experiment",
     "BatchResult": "jaxcur.engine.experiment",
     "seed_keys": "jaxcur.engine.experiment",
+    "stream_batch": "jaxcur.engine.experiment",
     "run_grid": "jaxcur.engine.sweep",
     "signals": "jaxcur.core.signals",
     "finished_runs": "jaxcur.io.store",
     "verify": "jaxcur.io.store",
     "read_parquet": "jaxcur.io.files",
+    "read_table": "jaxcur.analysis.frames",
     "replay": "jaxcur.reference.replay",
 }
 
@@ -64,11 +73,13 @@ __all__ = [  # every name of _API
     "grid_points",
     "make_run",
     "read_parquet",
+    "read_table",
     "replay",
     "run_batch",
     "run_grid",
     "seed_keys",
     "signals",
+    "stream_batch",
     "verify",
 ]
 

@@ -201,20 +201,21 @@ class ParquetParts:
 
 
 def read_table(path: str | os.PathLike, columns: list[str] | None = None) -> pd.DataFrame:
-    """A run's metrics.parquet or trace.parquet (`files.read_parquet`), rows in the order of
-    their keys (ROW_KEYS, then height and action): a run writes them a chunk of steps at a
-    time, each chunk's rows by seed then step, and this gives one row per method, seed and
-    step in that order (methods in the run's order), as one table would hold them."""
-    frame = files.read_parquet(path, columns=columns)
+    """A run's metrics.parquet or trace.parquet (`files.read_parquet`), its rows in the order
+    of one table: by method (in the run's order), seed and step, then as written (a trace's
+    height and action). A run writes them a chunk of steps at a time, each chunk's rows by
+    seed then step; the sort key columns are read even where `columns` leaves them out."""
+    wanted = None if columns is None else [*columns, *(k for k in ROW_KEYS if k not in columns)]
+    frame = files.read_parquet(path, columns=wanted)
     keys = [
-        column.cat.codes.to_numpy()
-        if isinstance(column.dtype, pd.CategoricalDtype)
-        else column.to_numpy()
-        for column in (frame[key] for key in (*ROW_KEYS, "height", "action") if key in frame)
+        frame[key].cat.codes.to_numpy()
+        if isinstance(frame[key].dtype, pd.CategoricalDtype)
+        else frame[key].to_numpy()
+        for key in ROW_KEYS
     ]
-    if _in_order(keys):  # a run of one chunk a method is: no sort
-        return frame
-    return frame.take(np.lexsort(keys[::-1])).reset_index(drop=True)
+    if not _in_order(keys):  # a run of one chunk a method is in order: no sort
+        frame = frame.take(np.lexsort(keys[::-1])).reset_index(drop=True)  # stable
+    return frame if columns is None else frame[columns]
 
 
 def _in_order(keys: list[np.ndarray]) -> bool:

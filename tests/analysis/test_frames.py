@@ -1,4 +1,5 @@
-"""Reading a parquet file while another thread keeps replacing it atomically; the learning
+"""Reading a parquet file while another thread keeps replacing it atomically, and one written
+in parts (row-key order); the learning
 curves' interval, undefined (NaN) for one seed."""
 
 import threading
@@ -7,10 +8,11 @@ import warnings
 
 import numpy as np
 import pandas as pd
+import pyarrow.parquet as pq
 import pytest
 
 from jaxcur.analysis import plots
-from jaxcur.analysis.frames import curves_frame
+from jaxcur.analysis.frames import ParquetParts, curves_frame, method_column, read_table
 from jaxcur.core.constants import CURVE_METRICS
 from jaxcur.io.files import read_parquet, write_atomic
 
@@ -54,7 +56,8 @@ def batch(seeds: int, steps: int = 5) -> types.SimpleNamespace:
         distance=rng.uniform(0, 1, (seeds, steps)),
         margin_error=rng.uniform(0, 1, (seeds, steps)),
     )
-    return types.SimpleNamespace(initial=rng.uniform(0, 1, (seeds, 2)), records=records)
+    initial = rng.uniform(0, 1, (seeds, 2))
+    return types.SimpleNamespace(initial=initial, records=records, start=0, first_step=0)
 
 
 def test_one_seed_has_no_interval_and_says_so():
@@ -104,3 +107,34 @@ def test_method_column_is_a_categorical_over_the_jobs_methods():
     assert list(alone.categories) == ["kl"] and alone.tolist() == ["kl", "kl"]
     with pytest.raises(ValueError, match="'kl' is not one of the job's methods"):
         method_column("kl", 2, methods)
+
+
+def test_a_table_written_in_parts_reads_back_in_row_key_order(tmp_path):
+    """Two chunks of steps of two seeds: parts of one file, read back by method, seed, step."""
+    methods = ["random", "curiosity"]
+
+    def part(method: str, steps: list[int]) -> pd.DataFrame:
+        seeds, step = np.repeat([0, 1], len(steps)), np.tile(steps, 2)
+        return pd.DataFrame(
+            {
+                "method": method_column(method, len(step), methods),
+                "seed": seeds.astype(np.int32),
+                "step": np.asarray(step, np.int32),
+                "distance": (10 * seeds + step).astype(np.float32),
+            }
+        )
+
+    path = tmp_path / "metrics.parquet"
+    parts = [part(m, steps) for m in methods for steps in ([1, 2], [3])]
+    with ParquetParts(path) as table:
+        for frame in parts:
+            table.append(frame)
+    assert pq.ParquetFile(path).num_row_groups == 4
+    whole = pd.concat(parts, ignore_index=True)
+    order = whole.sort_values(["method", "seed", "step"]).index
+    pd.testing.assert_frame_equal(
+        read_table(path), whole.loc[order].reset_index(drop=True), check_exact=True
+    )
+    pd.testing.assert_frame_equal(
+        read_table(path, ["seed"]), whole[["seed"]].loc[order].reset_index(drop=True)
+    )
