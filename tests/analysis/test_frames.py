@@ -1,6 +1,6 @@
 """Reading a parquet file while another thread keeps replacing it atomically, and one written
-in parts (row-key order); the learning
-curves' interval, undefined (NaN) for one seed."""
+in parts (read back in row-key order); the learning curves' interval, undefined (NaN) for
+one seed."""
 
 import threading
 import types
