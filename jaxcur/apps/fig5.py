@@ -6,8 +6,11 @@
 Writes into the run directory: metrics.parquet (one row per method, seed and step),
 curves.csv (mean and 95% interval per method and step), trace.parquet (the traced seeds'
 tables, Fig. 7), fig5.png, config.yaml, meta.json (package versions, git commit, JAX backend,
-wall time) and, last, DONE.json (the manifest: jaxcur.io.store). A directory holding another
-run is refused with exit 2 before anything is written; one holding a killed run is cleared.
+wall time) and, last, DONE.json (the manifest: jaxcur.io.store). The tables are written a
+chunk of steps at a time (`write_tables`), so memory does not grow with `steps`. A directory
+holding another run, or a job whose tables would take more than `max_result_gb` or the free
+disk (`check_room`), is refused with exit 2 before anything is written; a directory holding
+a killed run is cleared.
 
 Sweeps run one job per combination of overrides (`-m`), one after another by default or
 through a launcher: `hydra/launcher=joblib` (parallel processes on this machine),
