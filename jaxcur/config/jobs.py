@@ -17,9 +17,10 @@ from jaxcur.core.checks import (
     fail,
     host_cores,
     is_int,
+    is_real,
 )
 from jaxcur.core.constants import DTYPES, METHODS
-from jaxcur.core.params import check_alpha
+from jaxcur.core.params import check_alpha, check_steps
 
 # ----- the entry points' configs: the Hydra schemas themselves (`schema`) ----------------------
 
@@ -80,6 +81,7 @@ class JobConfig(ExperimentConfig):
         super().__post_init__()
         check_bool("progress", self.progress)
         check_cache(self.compile_cache)
+        check_steps(self.steps, self.chunk, self.dtype)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -93,9 +95,14 @@ class Fig5Config(JobConfig):
     objective: ObjectiveConfig = dataclasses.field(default_factory=ObjectiveConfig)
     # a search's re-evaluation of its top trials on fresh seeds (configs/search.yaml)
     reeval: ReevalConfig = dataclasses.field(default_factory=ReevalConfig)
+    # the most the run's tables (metrics.parquet, trace.parquet, curves.csv) may take, in GB
+    # (1e9 bytes; `frames.result_size`): a larger job is refused before it starts
+    max_result_gb: float = 10.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if not is_real(self.max_result_gb) or self.max_result_gb <= 0:
+            fail("max_result_gb", self.max_result_gb, "expected a number > 0 (GB)")
         if self.cores is not None and (not is_int(self.cores) or self.cores < 1):
             fail("cores", self.cores, "expected an integer >= 1 or null")
         if self.cores is not None and self.cores > (cpus := host_cores()):
