@@ -176,10 +176,12 @@ class ParquetParts:
     """A parquet file written one frame at a time, each frame its own row group(s), so the
     whole table is never in memory; it reads back as the frames concatenated. Use it as a
     context manager (the file is complete once it closes); it writes nothing until a first
-    frame."""
+    frame. A full disk or a permission error names `name` (default: `path`; for a temporary
+    path, the file it becomes), as `files.WriteError`."""
 
-    def __init__(self, path: str | os.PathLike) -> None:
+    def __init__(self, path: str | os.PathLike, name: str | os.PathLike | None = None) -> None:
         self.path = path
+        self.name = path if name is None else name
         self._writer: pq.ParquetWriter | None = None
 
     def append(self, frame: pd.DataFrame) -> None:
@@ -188,16 +190,18 @@ class ParquetParts:
         import pyarrow.parquet as pq
 
         table = pa.Table.from_pandas(frame, preserve_index=False)
-        if self._writer is None:
-            self._writer = pq.ParquetWriter(self.path, table.schema)
-        self._writer.write_table(table)
+        with files.naming(self.name):
+            if self._writer is None:
+                self._writer = pq.ParquetWriter(self.path, table.schema)
+            self._writer.write_table(table)
 
     def __enter__(self) -> ParquetParts:
         return self
 
     def __exit__(self, *exc: object) -> None:
         if self._writer is not None:
-            self._writer.close()
+            with files.naming(self.name):
+                self._writer.close()
 
 
 def read_table(path: str | os.PathLike, columns: list[str] | None = None) -> pd.DataFrame:

@@ -49,7 +49,7 @@ from jaxcur.core.checks import ConfigError
 from jaxcur.engine import compile_cache
 from jaxcur.engine.numerics import NumericsError
 from jaxcur.io import store
-from jaxcur.io.files import WriteError
+from jaxcur.io.files import WriteError, naming
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -203,13 +203,17 @@ def write_tables(writer: store.Run, config: ExperimentConfig, progress: bool) ->
 
     curves: list[pd.DataFrame] = []
     with contextlib.ExitStack() as stack:
-        metrics = frames.ParquetParts(stack.enter_context(writer.atomic("metrics.parquet")))
+        metrics = frames.ParquetParts(
+            stack.enter_context(writer.atomic("metrics.parquet")), writer.dir / "metrics.parquet"
+        )
         stack.enter_context(metrics)
         curves_path = stack.enter_context(writer.atomic("curves.csv"))
         curves_file = stack.enter_context(open(curves_path, "w", newline=""))
         trace = None
         if config.trace_seeds:
-            trace = frames.ParquetParts(stack.enter_context(writer.atomic("trace.parquet")))
+            trace = frames.ParquetParts(
+                stack.enter_context(writer.atomic("trace.parquet")), writer.dir / "trace.parquet"
+            )
             stack.enter_context(trace)
         for method in config.methods:
             log.info("%s: %d seeds x %d steps", method, config.seeds, config.steps)
@@ -217,7 +221,8 @@ def write_tables(writer: store.Run, config: ExperimentConfig, progress: bool) ->
             def consume(piece: BatchResult, method: str = method) -> None:
                 metrics.append(frames.metrics_frame(method, piece, config.methods))
                 curve = frames.curves_frame(method, piece)
-                curve.to_csv(curves_file, header=not curves, index=False)
+                with naming(writer.dir / "curves.csv"):
+                    curve.to_csv(curves_file, header=not curves, index=False)
                 curves.append(curve)
                 if trace is not None:
                     seeds = list(config.trace_seeds)

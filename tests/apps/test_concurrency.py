@@ -93,10 +93,12 @@ def test_a_sweep_refused_in_every_job_changes_no_file(tmp_path: Path) -> None:
 
 
 def test_a_full_disk_names_the_file_and_leaves_the_run_to_resume(tmp_path, monkeypatch):
+    import pyarrow.parquet as pq
+
     def full(*args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(pd.DataFrame, "to_parquet", full)
+    monkeypatch.setattr(pq.ParquetWriter, "write_table", full)
     done = fig5(f"hydra.run.dir={tmp_path}")
     assert done.returncode == 2, done.stdout + done.stderr
     assert f"error: cannot write {tmp_path / 'metrics.parquet'}: the disk is full" in done.stderr

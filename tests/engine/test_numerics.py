@@ -191,7 +191,9 @@ def test_grid_points_refuse_alpha_outside_the_dtype_range() -> None:
     config = ExperimentConfig(methods=("curiosity",), seeds=2, steps=10, trace_seeds=())
     with pytest.raises(ConfigError) as error:
         grid_points(config, {"alpha": [1.0, 1e-46]})
-    assert "agent.alpha=1e-46" in str(error.value) and "dtype=float32" in str(error.value)
+    message = str(error.value)
+    assert "grid.alpha=[1.0, 1e-46] is not allowed: its value 1e-46" in message
+    assert "dtype=float32" in message
 
 
 def test_n_blocks_bound() -> None:

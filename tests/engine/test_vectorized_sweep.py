@@ -50,8 +50,8 @@ def test_grid_points_equal_separate_runs() -> None:
     ("grid", "named"),
     [
         ({"beta": [1.0]}, "unknown grid key 'beta'"),
-        ({"alpha": [1.0, -1.0]}, "agent.alpha=-1.0"),
-        ({"gamma": [1.0]}, "agent.gamma=1.0"),
+        ({"alpha": [1.0, -1.0]}, "grid.alpha=[1.0, -1.0] is not allowed: its value -1.0"),
+        ({"gamma": [1.0]}, "grid.gamma=[1.0] is not allowed: its value 1.0"),
         ({"alpha": []}, "grid.alpha=[]"),
     ],
 )
