@@ -52,6 +52,24 @@ def test_resume_under_another_config_names_the_differing_keys(killed: Path) -> N
     assert snapshot(killed) == before
 
 
+def test_a_second_play_run_into_a_live_runs_directory_is_refused(tmp_path: Path) -> None:
+    """Before the lock, both ran and one log survived; now the second is refused at once,
+    fresh or resuming, naming the live run, and the directory is the live run's."""
+    live = started(PlayConfig(interactions=3, seed=1), tmp_path)
+    live.interact()
+    before = snapshot(tmp_path)
+    for config, resume in ((PlayConfig(interactions=3, seed=1), True), (PlayConfig(), False)):
+        with pytest.raises(
+            store.RunLockedError, match=rf"in use by another run \(pid {os.getpid()}"
+        ):
+            started(config, tmp_path, resume)
+    assert snapshot(tmp_path) == before
+    live.run()
+    live.rig.sim.close()
+    live.writer.finish()
+    assert len(read_log(tmp_path)) == 3 and store.verify(tmp_path)
+
+
 def test_resume_without_a_checkpoint_is_an_error(tmp_path: Path) -> None:
     with pytest.raises(store.RunRefusedError, match="no play run to resume"):
         started(PlayConfig(interactions=2), tmp_path, resume=True)
