@@ -175,6 +175,7 @@ class DirectoryLock:
         self.dir = Path(run_dir)
         self.path = self.dir / LOCK
         self._fd: int | None = None
+        self._found = b""  # the lock file's content when taken (a stale holder's, or none)
         self.stale: dict | None = None  # the holder a dead process left in the file, if any
 
     @property
@@ -224,6 +225,7 @@ class DirectoryLock:
             if same:
                 break
             os.close(fd)  # its holder released and removed the file meanwhile: try again
+        self._found = os.pread(fd, 1 << 16, 0)  # what `abandon` puts back
         self.stale = _read_holder(fd) or None
         if self.stale:
             log.info("%s: took over the stale lock of %s", self.dir, describe_holder(self.stale))
@@ -251,11 +253,24 @@ class DirectoryLock:
         os.close(self._fd)
         self._fd = None
 
+    def abandon(self) -> None:
+        """Drops the lock leaving the directory as it was found: a stale lock file (a killed
+        run's) gets its old content back, a new one is removed. For a start that is refused
+        or finds nothing to do, which must change no byte."""
+        if self._fd is None or not self._found:
+            self.release()
+            return
+        with contextlib.suppress(OSError):
+            os.ftruncate(self._fd, 0)
+            os.pwrite(self._fd, self._found, 0)
+        os.close(self._fd)
+        self._fd = None
+
     def __enter__(self) -> DirectoryLock:
         return self.acquire()
 
-    def __exit__(self, *exc: object) -> None:
-        self.release()
+    def __exit__(self, kind: type[BaseException] | None, *exc: object) -> None:
+        self.abandon() if kind is not None else self.release()
 
     def __del__(self) -> None:  # an abandoned lock is released as its process's death would
         self.release()
@@ -572,19 +587,18 @@ def begin(
     try:
         return _begin(run_dir, ident, held, advice)
     except BaseException:
-        held.release()
+        held.abandon()
         raise
 
 
 def _begin(run_dir: Path, ident: dict, held: DirectoryLock, advice: str) -> Run | None:
     state, marker = read_marker(run_dir)
-    for name in _marker_leftovers(run_dir, state):
-        (run_dir / name).unlink()
     if state == "finished":
         assert marker is not None  # a finished run has its marker
         if same_identity(marker, ident):
             verify(run_dir)
-            held.release()
+            _clear_marker_leftovers(run_dir, state)
+            held.abandon()
             return None
         raise RunRefusedError(
             f"{run_dir} holds a finished run of another config "
@@ -596,14 +610,19 @@ def _begin(run_dir: Path, ident: dict, held: DirectoryLock, advice: str) -> Run 
     if state == "running":
         assert marker is not None  # a running run has its marker
         remove_run_files(run_dir, marker)
+    _clear_marker_leftovers(run_dir, state)
     return Run(run_dir, ident, held=held)
 
 
-def _marker_leftovers(run_dir: Path, state: str) -> list[str]:
-    """What a kill while writing a marker left: cut-short marker writes, and the RUN.json of a
-    run killed after its DONE.json was written (DONE.json wins)."""
-    names = [p.name for p in run_dir.glob(".*.tmp") if MARKER_TEMPORARY.match(p.name)]
-    return names + ([RUNNING] if state == "finished" and (run_dir / RUNNING).exists() else [])
+def _clear_marker_leftovers(run_dir: Path, state: str) -> None:
+    """Removes what a kill while writing a marker left (once the directory is ours to write,
+    never on a refusal): cut-short marker writes, and the RUN.json of a run killed after its
+    DONE.json was written (DONE.json wins)."""
+    for path in run_dir.glob(".*.tmp"):
+        if MARKER_TEMPORARY.match(path.name):
+            path.unlink()
+    if state == "finished":
+        (run_dir / RUNNING).unlink(missing_ok=True)
 
 
 def _foreign_message(run_dir: Path) -> str:

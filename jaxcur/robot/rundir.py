@@ -73,10 +73,10 @@ def open_player(
     try:
         player = _open(run_dir, config, robot, resume, make_rig, on_frame, dir_lock)
     except BaseException:
-        dir_lock.release()
+        dir_lock.abandon()  # refused: the directory as it was, a killed run's lock included
         raise
     if player is None:
-        dir_lock.release()
+        dir_lock.abandon()
     return player
 
 

@@ -276,3 +276,17 @@ def test_a_kill_while_writing_a_marker_leaves_nothing_in_the_way(tmp_path: Path)
     (both / store.RUNNING).write_text(json.dumps({**IDENT, "files": ["a.txt"]}))
     assert store.begin(both, IDENT) is None
     assert set(snapshot(both)) == {store.DONE, "a.txt"}
+
+
+def test_a_refused_start_leaves_a_killed_runs_stale_lock_as_it_was(tmp_path: Path) -> None:
+    run_dir = finished(tmp_path / "run")
+    stale = json.dumps({"pid": 2**22 + 1, "host": "elsewhere", "started": 0.0}) + "\n"
+    (run_dir / store.LOCK).write_text(stale)
+    before = snapshot(run_dir)
+    with pytest.raises(store.RunRefusedError, match="another config"):
+        store.begin(run_dir, store.identity("fig5", {"seeds": 8}))
+    assert store.begin(run_dir, IDENT) is None  # nothing to do changes nothing either
+    assert snapshot(run_dir) == before
+    with store.begin(tmp_path / "new", IDENT):
+        pass
+    assert not (tmp_path / "new" / store.LOCK).exists()  # a lock it made goes with it
