@@ -197,60 +197,98 @@ def sweep_points(run_dir: Path) -> list[tuple[str, dict[str, Any], pd.DataFrame]
     return points
 
 
+class GridTables:
+    """A vectorized sweep's table and curves for one method, built a chunk of steps at a
+    time from `jaxcur.engine.sweep.stream_grid`'s pieces (call it with each), so memory
+    holds one chunk's records and the curves, whatever the steps.
+
+    `frame()`: one row per grid point and seed, with the swept values, method, seed, the
+    final distance and margin error, and the area under each per-seed curve (trapezoid over
+    steps 1..T, unit spacing, in float64: each chunk's area from the step before it).
+    `curves()`: `frames.curves_frame` (mean over seeds and 95% normal interval per step, from
+    step 0) of every grid point, with the point's alpha, gamma and transition_lr first (a
+    null transition_lr is None: the config's 1/n).
+    """
+
+    def __init__(self, config: ExperimentConfig, method: str, points: list[dict]) -> None:
+        from jaxcur.engine.sweep import grid_agents
+
+        self.config, self.method = config, method
+        self.agents = grid_agents(config, points)
+        self.last: dict[str, np.ndarray] = {}  # each metric's previous step, per row
+        self.final: dict[str, np.ndarray] = {}
+        self.area = {name: np.zeros(len(points) * config.seeds) for name in CURVE_METRICS}
+        self.parts: list[list[pd.DataFrame]] = [[] for _ in points]  # each point's curves
+
+    def __call__(self, piece: BatchResult) -> None:
+        from jaxcur.analysis.frames import curves_frame
+
+        for name in CURVE_METRICS:
+            curve = np.asarray(getattr(piece.records, name))
+            self.final[name] = curve[:, -1]  # in the run's dtype, as the records hold it
+            curve = curve.astype(np.float64)
+            if name in self.last:  # the area between this chunk and the one before
+                curve = np.concatenate([self.last[name][:, None], curve], axis=1)
+            self.area[name] += stats.trapezoid(curve, axis=1)
+            self.last[name] = curve[:, -1]
+        n = self.config.seeds
+        for g, part in enumerate(self.parts):
+            rows = slice(g * n, (g + 1) * n)
+            point = piece._replace(
+                initial=piece.initial[rows],
+                records=type(piece.records)(*(field[rows] for field in piece.records)),
+                tables=None,
+                traced=(),
+            )
+            part.append(curves_frame(self.method, point))
+
+    def frame(self) -> pd.DataFrame:
+        n = self.config.seeds
+        # floats and None as objects: a null (transition_lr's 1/n) is a null in the parquet
+        # file (and None in the frame), not NaN
+        values_of = {key: [getattr(agent, key) for agent in self.agents] for key in SWEPT}
+        frame = pd.DataFrame(
+            {
+                key: pd.Series(np.repeat(values, n).tolist(), dtype=object)
+                for key, values in values_of.items()
+            }
+        )
+        frame["method"] = self.method
+        frame["seed"] = np.tile(np.arange(n), len(self.agents)).astype(np.int32)
+        values = {}
+        for name in CURVE_METRICS:
+            values[f"final_{name}"] = self.final[name]
+            values[f"{name}_auc"] = self.area[name]
+        for key in SWEEP_VALUES:
+            frame[key] = values[key]
+        return frame
+
+    def curves(self) -> pd.DataFrame:
+        frames = []
+        for agent, part in zip(self.agents, self.parts, strict=True):
+            frame = pd.concat(part, ignore_index=True)
+            for i, key in enumerate(SWEPT):
+                frame.insert(i, key, pd.Series([getattr(agent, key)] * len(frame), dtype=object))
+            frames.append(frame)
+        return pd.concat(frames, ignore_index=True)
+
+
 def grid_frame(
     config: ExperimentConfig, method: str, points: list[dict], result: BatchResult
 ) -> pd.DataFrame:
-    """A vectorized sweep's rows (`jaxcur.engine.sweep.run_grid`'s `result`): one per grid
-    point and seed, with the swept values, method, seed, the final distance and margin error,
-    and the area under each per-seed curve (trapezoid over steps 1..T)."""
-    from jaxcur.engine.sweep import grid_agents
-
-    agents = grid_agents(config, points)
-    records = result.records
-    # floats and None as objects: a null (transition_lr's 1/n) is a null in the parquet
-    # file (and None in the frame), not NaN
-    frame = pd.DataFrame(
-        {
-            key: pd.Series(
-                [getattr(agent, key) for agent in agents for _ in range(config.seeds)], dtype=object
-            )
-            for key in SWEPT
-        }
-    )
-    frame["method"] = method
-    frame["seed"] = np.tile(np.arange(config.seeds), len(points)).astype(np.int32)
-    values = {}
-    for name in CURVE_METRICS:
-        curve = getattr(records, name)
-        values[f"final_{name}"] = curve[:, -1]
-        values[f"{name}_auc"] = stats.trapezoid(curve, axis=1)  # steps 1..T, unit spacing
-    for key in SWEEP_VALUES:
-        frame[key] = values[key]
-    return frame
+    """`GridTables.frame` of a whole sweep held in memory (`jaxcur.engine.sweep.run_grid`)."""
+    tables = GridTables(config, method, points)
+    tables(result)
+    return tables.frame()
 
 
 def grid_curves(
     config: ExperimentConfig, method: str, points: list[dict], result: BatchResult
 ) -> pd.DataFrame:
-    """A vectorized sweep's learning curves: `frames.curves_frame` (mean over seeds and 95%
-    normal interval per step, from step 0) of every grid point, with the point's alpha, gamma
-    and transition_lr first (a null transition_lr is None: the config's 1/n)."""
-    from jaxcur.analysis.frames import curves_frame
-    from jaxcur.engine.sweep import grid_agents
-
-    n = config.seeds
-    parts = []
-    for g, agent in enumerate(grid_agents(config, points)):
-        rows = slice(g * n, (g + 1) * n)
-        point = type(result)(
-            initial=result.initial[rows],
-            records=type(result.records)(*(field[rows] for field in result.records)),
-        )
-        frame = curves_frame(method, point)
-        for i, key in enumerate(SWEPT):
-            frame.insert(i, key, pd.Series([getattr(agent, key)] * len(frame), dtype=object))
-        parts.append(frame)
-    return pd.concat(parts, ignore_index=True)
+    """`GridTables.curves` of a whole sweep held in memory (`run_grid`)."""
+    tables = GridTables(config, method, points)
+    tables(result)
+    return tables.curves()
 
 
 # --- A study's answer: comparable groups, and the best configuration in each ------------------

@@ -103,9 +103,10 @@ def run(
     log.info("%d grid points x %d seeds x %d steps", len(points), config.seeds, config.steps)
     tables, curves = [], []
     for method in config.methods:
-        result = sweep.run_grid(config, method, points, progress)
-        tables.append(sweep_tables.grid_frame(config, method, points, result))
-        curves.append(sweep_tables.grid_curves(config, method, points, result))
+        built = sweep_tables.GridTables(config, method, points)  # a chunk at a time
+        sweep.stream_grid(config, method, points, built, progress)
+        tables.append(built.frame())
+        curves.append(built.curves())
     table = pd.concat(tables, ignore_index=True)
     curve_table = pd.concat(curves, ignore_index=True)
     keys = list(grid)  # the swept keys, in SWEPT order

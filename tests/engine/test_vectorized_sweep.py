@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from jaxcur.analysis import sweep_tables
@@ -41,9 +42,32 @@ def test_grid_points_equal_separate_runs() -> None:
         np.testing.assert_array_equal(rows["seed"], np.arange(CONFIG.seeds))
         np.testing.assert_array_equal(rows["final_distance"], alone.records.distance[:, -1])
         np.testing.assert_array_equal(rows["final_margin_error"], alone.records.margin_error[:, -1])
-        np.testing.assert_allclose(
-            rows["distance_auc"], np.trapezoid(alone.records.distance, axis=1), rtol=1e-12
-        )
+        area = np.trapezoid(alone.records.distance.astype(np.float64), axis=1)
+        np.testing.assert_allclose(rows["distance_auc"], area, rtol=1e-12)
+
+
+def test_a_streamed_sweep_gives_the_tables_of_one_held_in_memory() -> None:
+    """stream_grid hands GridTables one chunk at a time (2 here) and keeps no records: the
+    same rows (areas summed a chunk at a time, to rounding) and the same curves."""
+    points = grid_points(CONFIG, {"alpha": [0.5, 2.0], "gamma": [0.9]})
+    held = sweep.run_grid(CONFIG, "curiosity", points, progress=False)
+    pieces = []
+
+    class Counting(sweep_tables.GridTables):
+        def __call__(self, piece):
+            pieces.append(piece.records.distance.shape)
+            super().__call__(piece)
+
+    streamed = Counting(CONFIG, "curiosity", points)
+    sweep.stream_grid(CONFIG, "curiosity", points, streamed, progress=False)
+    assert pieces == [(len(points) * CONFIG.seeds, CONFIG.chunk)] * 2
+    expected = sweep_tables.grid_frame(CONFIG, "curiosity", points, held)
+    got = streamed.frame()
+    auc = ["distance_auc", "margin_error_auc"]
+    pd.testing.assert_frame_equal(got.drop(columns=auc), expected.drop(columns=auc))
+    np.testing.assert_allclose(got[auc], expected[auc], rtol=1e-12)
+    curves = sweep_tables.grid_curves(CONFIG, "curiosity", points, held)
+    pd.testing.assert_frame_equal(streamed.curves(), curves)
 
 
 @pytest.mark.parametrize(
