@@ -49,12 +49,16 @@ class Checkpoint:
     log: str  # `log.digest` of the `step` log rows it was written after
 
 
-def run_id(ident: Mapping[str, Any]) -> str:
-    """The SHA-256 of a run's identity (`store.identity`) without the keys a resume may
-    change (`GROWS_ON_RESUME`): the run a checkpoint belongs to."""
+def fixed_identity(ident: Mapping[str, Any]) -> dict:
+    """A run's identity (`store.identity`) without the keys a resume may change
+    (`GROWS_ON_RESUME`)."""
     config = {k: v for k, v in ident["config"].items() if k not in GROWS_ON_RESUME}
-    fixed = {"kind": ident["kind"], "stream": ident.get("stream"), "config": config}
-    return hashlib.sha256(json.dumps(fixed, sort_keys=True).encode()).hexdigest()
+    return {"kind": ident.get("kind"), "stream": ident.get("stream"), "config": config}
+
+
+def run_id(ident: Mapping[str, Any]) -> str:
+    """The SHA-256 of a run's `fixed_identity`: the run a checkpoint belongs to."""
+    return hashlib.sha256(json.dumps(fixed_identity(ident), sort_keys=True).encode()).hexdigest()
 
 
 def save(writer: store.Run, checkpoint: Checkpoint) -> None:
@@ -120,7 +124,7 @@ def _meta(text: str) -> dict:
         raise CheckpointError(f"its meta is {type(meta).__name__}, not a JSON object")
     for key, (kind, want) in META.items():
         if key not in meta:
-            old = " (a jaxcur before 2026-12-24 did not record the run and log it belongs to)"
+            old = " (a jaxcur before 2026-12-23 did not record the run and log it belongs to)"
             raise CheckpointError(f"its meta has no {key!r}" + (old if kind is str else ""))
         value = meta[key]
         natural = isinstance(value, int) and not isinstance(value, bool) and value >= 0

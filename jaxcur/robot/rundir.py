@@ -18,7 +18,7 @@ import numpy as np
 
 from jaxcur.core import signals
 from jaxcur.io import store
-from jaxcur.robot.checkpoint import CHECKPOINT_NAME, GROWS_ON_RESUME
+from jaxcur.robot.checkpoint import CHECKPOINT_NAME, GROWS_ON_RESUME, fixed_identity
 from jaxcur.robot.log import LOG_NAME
 from jaxcur.robot.play import PlayConfig, Player, Rig
 
@@ -127,7 +127,7 @@ def _open(
         )
     assert marker is not None  # `read_marker` gives it for "running" and "finished"
     if not _extends(marker, ident) and not store.same_identity(marker, ident):
-        saved, wanted = (_fixed(m) for m in (marker, ident))
+        saved, wanted = (fixed_identity(m) for m in (marker, ident))
         raise store.RunRefusedError(
             f"{run_dir} holds a play run of another config "
             f"({store.describe_difference(saved, wanted)}); resume=true continues only the "
@@ -198,14 +198,7 @@ def _lost_message(run_dir: Path) -> str:
     )
 
 
-def _fixed(ident: Mapping[str, Any]) -> dict:
-    """An identity without the keys that may grow on resume."""
-    config = {k: v for k, v in ident["config"].items() if k not in GROWS_ON_RESUME}
-    return {"kind": ident.get("kind"), "stream": ident.get("stream"), "config": config}
-
-
 def _extends(marker: Mapping[str, Any], ident: Mapping[str, Any]) -> bool:
     """Whether `ident` is the run of `marker` with other `interactions`."""
-    return store.same_identity(_fixed(marker), _fixed(ident)) and not store.same_identity(
-        marker, ident
-    )
+    fixed = store.same_identity(fixed_identity(marker), fixed_identity(ident))
+    return fixed and not store.same_identity(marker, ident)

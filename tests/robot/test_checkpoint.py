@@ -116,7 +116,7 @@ def _meta(arrays: dict, drop: tuple[str, ...] = (), **changes: object) -> dict:
         ("no meta", r"cannot be read \(KeyError: 'meta is not a file"),
         ("meta not JSON", r"cannot be used: its meta is not JSON"),
         ("meta a list", r"cannot be used: its meta is list, not a JSON object"),
-        ("no run", r"its meta has no 'run' \(a jaxcur before 2026-12-24 did not record"),
+        ("no run", r"its meta has no 'run' \(a jaxcur before 2026-12-23 did not record"),
         ("step -1", r"its meta's 'step' is -1, expected an integer >= 0"),
         ("step true", r"its meta's 'step' is True, expected an integer >= 0"),
         ("n_leaves text", r"its meta's 'n_leaves' is '6', expected an integer >= 0"),
