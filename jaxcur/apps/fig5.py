@@ -49,7 +49,7 @@ from jaxcur.core.checks import ConfigError
 from jaxcur.engine import compile_cache
 from jaxcur.engine.numerics import NumericsError
 from jaxcur.io import store
-from jaxcur.io.files import WriteError, naming
+from jaxcur.io.files import naming
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -260,7 +260,7 @@ def hydra_main(cfg: DictConfig) -> float | None:
         try:
             check_room(job, out_dir)
             curves = run(config, out_dir, job.progress, list(hydra_config.overrides.task))
-        except (store.RunRefusedError, store.CorruptRunError, NumericsError, WriteError) as error:
+        except (store.RunRefusedError, store.CorruptRunError, NumericsError) as error:
             launch.stop(str(error))
         value = objective.value(curves)
         log.info("objective: %s of %s = %.6g", objective.metric, objective.method, value)

@@ -166,9 +166,10 @@ def job_records(sweep_dir: Path) -> list[dict]:
     )
 
 
-def wrote_nothing(sweep_dir: Path) -> bool:
-    """Whether no job of this multirun wrote a run (each refused, or skipped as finished)."""
-    return not any(record["wrote"] for record in job_records(sweep_dir))
+def wrote_nothing(records: list[dict]) -> bool:
+    """Whether no job of a multirun (its `job_records`) wrote a run (each refused, or
+    skipped as finished)."""
+    return not any(record["wrote"] for record in records)
 
 
 class FailedJobs(Callback):
@@ -189,9 +190,9 @@ class FailedJobs(Callback):
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         sweep_dir = Path(config.hydra.sweep.dir)
         records = job_records(sweep_dir)
-        if wrote_nothing(sweep_dir):
-            self._put_back(sweep_dir)
         shutil.rmtree(sweep_dir / JOBS_DIR, ignore_errors=True)
+        if wrote_nothing(records):
+            self._put_back(sweep_dir)
         if _interrupts:
             interrupted()
         records = [record for record in records if record["error"] is not None]
@@ -215,7 +216,6 @@ class FailedJobs(Callback):
             os.utime(saved, ns=(stat.st_atime_ns, stat.st_mtime_ns))
         else:
             saved.unlink(missing_ok=True)
-        shutil.rmtree(sweep_dir / JOBS_DIR, ignore_errors=True)
         for folder in sorted(folders(sweep_dir) - self.folders, key=lambda p: -len(p.parts)):
             if not any(folder.iterdir()):  # the jobs' folders, made by Hydra, left empty
                 folder.rmdir()
@@ -251,7 +251,8 @@ class StudySummary(Callback):
         from jaxcur.apps import aggregate
 
         sweep_dir = Path(config.hydra.sweep.dir)
-        if wrote_nothing(sweep_dir) and any(r["error"] for r in job_records(sweep_dir)):
+        records = job_records(sweep_dir)
+        if wrote_nothing(records) and any(record["error"] for record in records):
             print("\n(no study summary: no job of this multirun ran)")
             return
         print(f"\n== the study: {aggregate.PROG} {sweep_dir}")

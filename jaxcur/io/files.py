@@ -30,7 +30,7 @@ class WriteError(OSError):
 def cannot_write(path: str | os.PathLike, error: OSError) -> str:
     """What went wrong writing `path` and what to do, for a user (no traceback)."""
     code = error.errno
-    if code in (errno.ENOSPC, errno.EDQUOT) or "No space left" in str(error):
+    if _disk_full(error):
         return (
             f"cannot write {path}: the disk is full (or over quota); free some space, or choose "
             "an output directory on another disk, and run the same command again"
@@ -44,6 +44,12 @@ def cannot_write(path: str | os.PathLike, error: OSError) -> str:
     return f"cannot write {path}: {error.strerror or error}"
 
 
+def _disk_full(error: OSError) -> bool:
+    """Whether `error` is a full disk or quota (pyarrow's IO errors carry no errno, only its
+    text)."""
+    return error.errno in (errno.ENOSPC, errno.EDQUOT) or "No space left" in str(error)
+
+
 @contextlib.contextmanager
 def naming(path: str | os.PathLike) -> Iterator[None]:
     """Turns a full disk or a permission error inside the block into a `WriteError` naming
@@ -53,7 +59,7 @@ def naming(path: str | os.PathLike) -> Iterator[None]:
     except WriteError:
         raise
     except OSError as error:
-        if error.errno in USER_ERRORS or "No space left" in str(error):
+        if error.errno in USER_ERRORS or _disk_full(error):
             named = WriteError(cannot_write(path, error))
             named.errno = error.errno
             raise named from error

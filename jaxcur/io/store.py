@@ -203,7 +203,7 @@ class DirectoryLock:
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
-                holder = _read_holder(fd)
+                holder = _holder_in(os.pread(fd, 1 << 16, 0))
                 os.close(fd)
                 raise RunLockedError(
                     f"{self.dir} is in use by another run ({describe_holder(holder)}); "
@@ -226,7 +226,7 @@ class DirectoryLock:
                 break
             os.close(fd)  # its holder released and removed the file meanwhile: try again
         self._found = os.pread(fd, 1 << 16, 0)  # what `abandon` puts back
-        self.stale = _read_holder(fd) or None
+        self.stale = _holder_in(self._found) or None
         if self.stale:
             log.info("%s: took over the stale lock of %s", self.dir, describe_holder(self.stale))
         holder = {
@@ -291,7 +291,9 @@ def holder(run_dir: Path) -> dict | None:
     except OSError:
         return None
     try:
-        found = _read_holder(fd)
+        found = _holder_in(os.pread(fd, 1 << 16, 0))
+    except OSError:
+        return None
     finally:
         os.close(fd)
     pid = found.get("pid")
@@ -306,10 +308,11 @@ def holder(run_dir: Path) -> dict | None:
     return found
 
 
-def _read_holder(fd: int) -> dict:
+def _holder_in(data: bytes) -> dict:
+    """The holder a lock file's bytes name ({} where they name none)."""
     try:
-        holder = json.loads(os.pread(fd, 1 << 16, 0) or b"{}")
-    except (OSError, ValueError):
+        holder = json.loads(data or b"{}")
+    except ValueError:
         return {}
     return holder if isinstance(holder, dict) else {}
 
@@ -716,9 +719,10 @@ def add_outputs(run_dir: Path, outputs: Mapping[str, Callable[[Path], Any]], by:
     with lock(run_dir):
         marker = verify(run_dir)
         for name, write in outputs.items():
-            path = confined(run_dir, output_name(name))
+            name = output_name(name)
+            path = confined(run_dir, name)
             write_atomic(path, write)
-            marker["files"][output_name(name)] = file_record(path) | {"by": by}
+            marker["files"][name] = file_record(path) | {"by": by}
         write_json(run_dir / DONE, marker)
 
 

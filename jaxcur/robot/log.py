@@ -141,13 +141,19 @@ def frame(records: Iterable[Record]) -> pd.DataFrame:
     return table
 
 
-def digest(records: Iterable[Record]) -> str:
-    """The SHA-256 of log rows without their `TIMINGS`, the same for records as played and as
-    read back from the log (`read_records`), and for a resumed run as for the uninterrupted
-    one: what a checkpoint records of the log it was written after."""
-    rows = [{k: v for k, v in record.to_row().items() if k not in TIMINGS} for record in records]
-    text = json.dumps(rows, sort_keys=True, default=_plain)
-    return hashlib.sha256(text.encode()).hexdigest()
+def digest(records: Iterable[Record], before: str = "") -> str:
+    """The SHA-256 chain of log rows without their `TIMINGS` ("" for none): each row's JSON
+    hashed with the digest of the rows before it, so the loop extends it a row at a time
+    (`digest([record], before)`) instead of hashing the whole log at every interaction. The
+    same for records as played and as read back from the log (`read_records`), and for a
+    resumed run as for the uninterrupted one: what a checkpoint records of the log it was
+    written after."""
+    value = before
+    for record in records:
+        row = {k: v for k, v in record.to_row().items() if k not in TIMINGS}
+        text = value + json.dumps(row, sort_keys=True, default=_plain)
+        value = hashlib.sha256(text.encode()).hexdigest()
+    return value
 
 
 def write(put: Callable[[str, Callable[[Path], Any]], Any], records: Sequence[Record]) -> None:

@@ -171,6 +171,7 @@ class Player:
         self.safety = SafetyMonitor(rig.arm.workspace, config.safety, config.motor)
         self.teacher = Teacher(rig.teacher, rig.calibration, config.play_area)
         self.rows: list[Record] = []
+        self.log_digest = ""  # `log.digest(self.rows)`, extended a row at a time
         self.step = 0
         self.agent_state: AgentState | None = None
         self.model: WorldModel | None = None
@@ -216,6 +217,7 @@ class Player:
         self.agent_state, self.model, self.step = saved.agent_state, saved.model, saved.step
         self.rig.restore_physics(saved.physics)
         self.rows = rows[: self.step]  # drop a row the checkpoint lacks
+        self.log_digest = saved.log  # `_foreign` checked it is these rows'
         if self.step > self.config.interactions:
             raise store.RunRefusedError(
                 f"{self.run_dir} holds {self.step} interactions, more than "
@@ -335,6 +337,7 @@ class Player:
         )
         self.agent_state, self.model = agent_state, new_model
         self.rows.append(record)
+        self.log_digest = log.digest([record], self.log_digest)
         self.step = k + 1
         self._save()
         return record
@@ -572,7 +575,7 @@ class Player:
             self.model,
             self.rig.physics_state(),
             run=checkpoint.run_id(self.writer.identity),
-            log=log.digest(self.rows),
+            log=self.log_digest,
         )
         checkpoint.save(self.writer, state)
 
