@@ -71,15 +71,17 @@ def measure(case: Case) -> dict[str, Any]:
         slots, _ = trace_slots([], len(seed_ids) // n_devices, n_devices)  # nothing traced
         alpha = np.asarray(params.alpha)[: case.seeds]
         keys = seed_keys(config.seed, seed_ids)
-        carry, _, _ = jax.block_until_ready(init(keys, params, case.steps))
+        which = np.int32(0)  # the case's one method
+        carry, _, _ = jax.block_until_ready(init(keys, params, case.steps, which))
         start = time.perf_counter()
         # `batched` gives jax.jit functions, typed as plain callables there
-        compiled = cast("jax.stages.Wrapped", advance).lower(carry, params, slots).compile()
+        program = cast("jax.stages.Wrapped", advance)
+        compiled = program.lower(carry, params, slots, which).compile()
         compile_s = time.perf_counter() - start
         times, checks = [], []
         for _ in range(case.repeats):
             start = time.perf_counter()
-            done, records = jax.block_until_ready(compiled(carry, params, slots))
+            done, records = jax.block_until_ready(compiled(carry, params, slots, which))
             checked = time.perf_counter()
             check_chunk(case.method, case.dtype, done, records, ids, alpha, 0, case.steps)
             checks.append(time.perf_counter() - checked)

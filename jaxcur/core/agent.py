@@ -2,13 +2,16 @@
 rewarded by any registered signal (`jaxcur.core.signals`, SPEC §5).
 
 `make_agent(...)` fixes the static choices (sizes, method, reward kind) and returns pure
-functions for one agent; the experiment vmaps them over seeds.
+functions for one agent; the experiment vmaps them over seeds. Given several methods it
+returns one agent for all of them, the method chosen at call time (`which`), so that one
+compiled program serves every method of a job (`make_agent`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any, NamedTuple
+from collections.abc import Callable, Sequence
+from functools import partial
+from typing import Any, NamedTuple, cast
 
 import jax
 import jax.numpy as jnp
@@ -29,7 +32,9 @@ class AgentState(NamedTuple):
     predictors: RLSCounts  # counts [N, 6], b [N, 7], alpha [N]: one predictor per height
     model: TransitionModel  # probs [N+1, 6, N+1], counts [N+1, 6]
     policy: jnp.ndarray  # [N+1] int32, the last LSPI policy (warm start)
-    signal: Any  # the signal's own state (a NamedTuple; `jaxcur.core.signals`)
+    # the signal's own state (a NamedTuple; `jaxcur.core.signals`); an agent of several
+    # methods keeps a tuple of them, one per method
+    signal: Any
 
 
 class Tables(NamedTuple):
@@ -91,10 +96,15 @@ class Decision(NamedTuple):
 
 
 class Agent(NamedTuple):
+    """An agent's pure functions. `act`, `observe` and `reward` take the method as a last
+    argument `which` (an int32 scalar, the method's index in `methods`; default 0); an
+    agent of one method ignores it."""
+
     init: Callable[..., AgentState]
-    act: Callable[[jnp.ndarray, AgentState, jnp.ndarray, AgentParams], tuple[AgentState, Decision]]
+    act: Callable[..., tuple[AgentState, Decision]]
     observe: Callable[..., AgentState]
-    reward: Callable[[AgentState], jnp.ndarray]  # the table R[N+1, 6] the agent plans on now
+    reward: Callable[..., jnp.ndarray]  # the table R[N+1, 6] the agent plans on now
+    methods: tuple[str, ...] = ()
 
 
 def select(noise: jnp.ndarray, q: jnp.ndarray, available: jnp.ndarray) -> tuple:
@@ -114,62 +124,95 @@ def select(noise: jnp.ndarray, q: jnp.ndarray, available: jnp.ndarray) -> tuple:
     return flat // N_ACTIONS, flat % N_ACTIONS
 
 
-def make_agent(n_blocks: int, config: AgentConfig, method: str, dtype: str = "float32") -> Agent:
-    """Builds the agent for one method.
+def make_agent(
+    n_blocks: int, config: AgentConfig, method: str | Sequence[str], dtype: str = "float32"
+) -> Agent:
+    """Builds the agent for one method, or one agent for several.
+
+    Several methods share everything but their signal: the predictors, the model, LSPI and
+    selection are one computation, and each signal's table and update are computed and the
+    one of method `which` kept by a select (exact), so one program runs any of them with the
+    same bits as the method's own agent. Planning is skipped, by a `lax.cond` on `which`
+    (unbatched), for the methods that do not plan (`random`).
 
     Args:
       n_blocks: N; predictors for heights 0..N-1, states 0..N.
       config: its static fields (reward kind, LSPI cap) are read here; the numeric ones
         come in as AgentParams at call time.
-      method: a registered signal (`jaxcur.core.signals.names()`).
+      method: a registered signal (`jaxcur.core.signals.names()`), or a sequence of them.
       dtype: float dtype of all learned quantities.
 
     Raises:
-      ConfigError: `method` is not a registered signal.
+      ConfigError: a method is not a registered signal.
     """
+    methods = (method,) if isinstance(method, str) else tuple(method)
+    if not methods or len(set(methods)) != len(methods):
+        raise ValueError(f"methods {list(methods)}: expected one or more distinct signals")
     n_states = n_blocks + 1
-    signal = signals.get(method).make(config)
+    made = [signals.get(name).make(config) for name in methods]
+    alone = len(methods) == 1
+    plans = [signal.plans for signal in made]
 
     def init(params: AgentParams, true_model: jnp.ndarray | None = None) -> AgentState:
         """The agent before any data; `true_model` (simulation only) is for oracle signals."""
         predictor = rls.rls_counts(params.alpha, dtype).init()
         predictors = jax.tree.map(lambda leaf: jnp.stack([leaf] * n_blocks), predictor)
         context = signals.Context(n_blocks, dtype, params.alpha, true_model)
+        states = tuple(signal.init(context) for signal in made)
         return AgentState(
             predictors=predictors,
             model=transition.init(n_states, N_ACTIONS, dtype),
             policy=jnp.zeros(n_states, jnp.int32),
-            signal=signal.init(context),
+            signal=states[0] if alone else states,
         )
 
-    def reward_table(state: AgentState) -> jnp.ndarray:
-        table = signal.table(signals.Learner(state.predictors, state.model), state.signal)
-        check_table(method, table, n_states)
-        return table
+    def own_states(state: AgentState) -> tuple:
+        return (state.signal,) if alone else state.signal
+
+    def reward_table(state: AgentState, which: jnp.ndarray | int = 0) -> jnp.ndarray:
+        learner = signals.Learner(state.predictors, state.model)
+        table = None
+        for i, (name, signal, own) in enumerate(zip(methods, made, own_states(state), strict=True)):
+            mine = signal.table(learner, own)
+            check_table(name, mine, n_states)
+            table = mine if table is None else jnp.where(which == i, mine, table)
+        return cast("jnp.ndarray", table)
 
     def act(
-        noise: jnp.ndarray, state: AgentState, available: jnp.ndarray, params: AgentParams
+        noise: jnp.ndarray,
+        state: AgentState,
+        available: jnp.ndarray,
+        params: AgentParams,
+        which: jnp.ndarray | int = 0,
     ) -> tuple[AgentState, Decision]:
         """Plans with LSPI on the current model and reward and picks a transition.
 
         Args:
           noise: [] uniform, this step's selection draw.
           available: [N+1, 6] bool, the available transitions.
+          which: the method, its index in `methods` (unbatched).
         """
         if jnp.shape(noise) != ():
             raise ValueError(
                 f"the selection noise is one uniform (shape ()), got shape {jnp.shape(noise)}: "
                 "stream 2 draws one number per choice (SPEC §1)"
             )
-        reward = reward_table(state)
-        if not signal.plans:
-            q = jnp.zeros_like(reward)
+        reward = reward_table(state, which)
+
+        def planned(policy: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
+            plan = lspi.plan(state.model.probs, reward, params.gamma, policy, config.lspi_max_iter)
+            return plan.q, plan.policy
+
+        def unplanned(policy: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
+            return jnp.zeros_like(reward), policy
+
+        if all(plans):
+            q, policy = planned(state.policy)
+        elif not any(plans):
+            q, policy = unplanned(state.policy)
         else:
-            plan = lspi.plan(
-                state.model.probs, reward, params.gamma, state.policy, config.lspi_max_iter
-            )
-            q = plan.q
-            state = state._replace(policy=plan.policy)
+            q, policy = jax.lax.cond(jnp.asarray(plans)[which], planned, unplanned, state.policy)
+        state = state._replace(policy=policy)
         s, a = select(noise, q, available)
         return state, Decision(state=s, action=a, q=q, reward=reward)
 
@@ -180,6 +223,7 @@ def make_agent(n_blocks: int, config: AgentConfig, method: str, dtype: str = "fl
         stable: jnp.ndarray,
         s_next: jnp.ndarray,
         params: AgentParams,
+        which: jnp.ndarray | int = 0,
     ) -> AgentState:
         """Updates the predictor of height s with (x_a, y) and the model with (s, a, s')."""
         x = features(a, dtype)
@@ -193,10 +237,19 @@ def make_agent(n_blocks: int, config: AgentConfig, method: str, dtype: str = "fl
         at_s = (jnp.arange(n_blocks) == s).astype(dtype)[:, None]
         predictors = predictor.update(state.predictors, at_s * x, y)
         seen = signals.Transition(x, y, s, a, s_next, own, updated, state.model.counts)
+        if alone:
+            signal_state = made[0].update(state.signal, seen)
+        else:
+            # every method's update computed, the one of `which` kept (the others' states
+            # are never read by this run)
+            signal_state = tuple(
+                jax.tree.map(partial(jnp.where, which == i), signal.update(old, seen), old)
+                for i, (signal, old) in enumerate(zip(made, state.signal, strict=True))
+            )
         return state._replace(
             predictors=predictors,
             model=transition.update(state.model, s, a, s_next, params.transition_lr),
-            signal=signal.update(state.signal, seen),
+            signal=signal_state,
         )
 
-    return Agent(init=init, act=act, observe=observe, reward=reward_table)
+    return Agent(init=init, act=act, observe=observe, reward=reward_table, methods=methods)

@@ -38,7 +38,7 @@ MIN_BUCKET = 32  # the fewest seeds a device's program is compiled for (see `buc
 MAX_PROGRAMS = 32  # batched programs `programs` keeps per process
 
 log = logging.getLogger(__name__)
-_PROGRAMS: OrderedDict[tuple, tuple[Callable, Callable]] = OrderedDict()
+_PROGRAMS: OrderedDict[tuple, tuple[Callable, Callable]] = OrderedDict()  # (init, advance)
 # the AgentConfig fields that are data (AgentParams), not part of a program: their defaults
 NUMERIC_DEFAULTS = {name: getattr(AgentConfig(), name) for name in AgentParams._fields}
 
@@ -67,14 +67,18 @@ class StepRecord(NamedTuple):
 
 
 class Run(NamedTuple):
+    """One seed's experiment. `step`, `advance` and `tables` take the method last, as
+    `which` (its index in `methods`, unbatched; default: the method `make_run` was given)."""
+
     # (key, params[, end]): the carry before step 0 of a run of `end` steps (default
     # config.steps); the end is data, so one program serves runs of any length
     init: Callable[..., Carry]
     # one step from the step's key; steps past the carry's `end` leave the carry as it is
-    step: Callable[[Carry, jax.Array, AgentParams], tuple[Carry, StepRecord]]
-    advance: Callable[[Carry, AgentParams, int], tuple[Carry, StepRecord]]
+    step: Callable[..., tuple[Carry, StepRecord]]
+    advance: Callable[..., tuple[Carry, StepRecord]]
     run: Callable[[jax.Array, AgentParams], tuple[jnp.ndarray, StepRecord]]
-    tables: Callable[[AgentState], Tables]
+    tables: Callable[..., Tables]
+    methods: tuple[str, ...] = ()  # the methods the experiment runs, `which` indexes them
 
 
 def seed_keys(base_seed: int, seed_ids: int | Sequence[int] | np.ndarray) -> jax.Array:
@@ -142,8 +146,12 @@ def evaluate(agent: AgentState, true_model: jnp.ndarray) -> tuple[jnp.ndarray, j
     return metrics.distance(w, true_model), metrics.margin_error(w, true_model)
 
 
-def make_run(config: ExperimentConfig, method: str) -> Run:
+def make_run(config: ExperimentConfig, method: str, family: Sequence[str] = ()) -> Run:
     """Builds the pure one-seed experiment for `method` (sizes and method are static).
+
+    With a `family` of methods (`method` among them), one experiment runs any of them,
+    chosen by `which` at call time (`agent.make_agent` of several methods), with the bits
+    of the method's own experiment; `method` is then the default `which`.
 
     Its draws compile with Threefry unrolled on CPU (`lowering.unroll_threefry`, set up here,
     before anything is traced): the same bits; `init` compiles in half the time.
@@ -151,10 +159,14 @@ def make_run(config: ExperimentConfig, method: str) -> Run:
     lowering.unroll_threefry()
     n_blocks, max_height, dtype = config.world.n_blocks, config.world.max_height, config.dtype
     n_heights = config.world.heights  # H: the agent's placement heights (SPEC §1)
-    agent = make_agent(n_heights, config.agent, method, dtype)
+    methods = tuple(family) or (method,)
+    if method not in methods:
+        raise ValueError(f"method {method!r} is not in the family {list(methods)}")
+    agent = make_agent(n_heights, config.agent, methods, dtype)
+    default = methods.index(method)
 
-    def agent_tables(state: AgentState) -> Tables:
-        return tables(state, agent.reward)
+    def agent_tables(state: AgentState, which: jnp.ndarray | int = default) -> Tables:
+        return tables(state, partial(agent.reward, which=which))
 
     def init(key: jax.Array, params: AgentParams, end: jnp.ndarray | int | None = None) -> Carry:
         key_model, key_steps = split_seed_key(key)
@@ -170,13 +182,17 @@ def make_run(config: ExperimentConfig, method: str) -> Run:
             bad_reward=jnp.full((), -1, jnp.int32),
         )
 
-    def step(carry: Carry, key_t: jax.Array, params: AgentParams) -> tuple[Carry, StepRecord]:
+    def step(
+        carry: Carry, key_t: jax.Array, params: AgentParams, which: jnp.ndarray | int = default
+    ) -> tuple[Carry, StepRecord]:
         noise, select_noise = step_noise(key_t, n_blocks, dtype)
         available = world.available_transitions(carry.world, max_height)
-        agent_state, decision = agent.act(select_noise, carry.agent, available, params)
+        agent_state, decision = agent.act(select_noise, carry.agent, available, params, which)
         s, a = decision.state, decision.action
         world_state, outcome = world.step(noise, carry.world, s, a, carry.true_model)
-        agent_state = agent.observe(agent_state, s, a, outcome.stable, outcome.next_state, params)
+        agent_state = agent.observe(
+            agent_state, s, a, outcome.stable, outcome.next_state, params, which
+        )
         distance, margin_error = evaluate(agent_state, carry.true_model)
         record = StepRecord(
             state=s,
@@ -197,11 +213,13 @@ def make_run(config: ExperimentConfig, method: str) -> Run:
         active = carry.t < carry.end
         return jax.tree.map(lambda new, old: jnp.where(active, new, old), stepped, carry), record
 
-    def advance(carry: Carry, params: AgentParams, n_steps: int) -> tuple[Carry, StepRecord]:
+    def advance(
+        carry: Carry, params: AgentParams, n_steps: int, which: jnp.ndarray | int = default
+    ) -> tuple[Carry, StepRecord]:
         """`n_steps` more steps of one seed."""
         # All the chunk's step keys at once: one generator call instead of one a step.
         keys = chunk_keys(carry.key, carry.t, n_steps)
-        return jax.lax.scan(lambda c, key_t: step(c, key_t, params), carry, keys)
+        return jax.lax.scan(lambda c, key_t: step(c, key_t, params, which), carry, keys)
 
     def run(key: jax.Array, params: AgentParams) -> tuple[jnp.ndarray, StepRecord]:
         """The whole experiment for one seed: (step-0 metrics [2], records [steps]).
@@ -214,7 +232,7 @@ def make_run(config: ExperimentConfig, method: str) -> Run:
         initial = jnp.stack(evaluate(carry.agent, carry.true_model))
         return initial, advance(carry, params, config.steps)[1]
 
-    return Run(init=init, step=step, advance=advance, run=run, tables=agent_tables)
+    return Run(init, step, advance, run, agent_tables, methods)
 
 
 def chunk_keys(key_steps: jax.Array, t: jnp.ndarray, n_steps: int) -> jax.Array:
@@ -351,11 +369,13 @@ def stream_batch(
         padded, params = pad_seeds(ids, params, n_devices)
         rows = [position[seed] for seed in traced]
         slots, where = trace_slots(rows, len(padded) // n_devices, n_devices)
-        init, advance = programs(config, method, chunk, slots.shape[1] if traced else 0)
-        carry, initial, first = init(seed_keys(config.seed, padded), params, config.steps)
+        init, advance, which = programs(config, method, chunk, slots.shape[1] if traced else 0)
+        carry, initial, first = init(seed_keys(config.seed, padded), params, config.steps, which)
         # compiled (or loaded) here, before the progress bar starts, so that its estimate
         # counts steps only, and the log says which of the two it was
-        advance = compiled(advance, (carry, params, slots), method, len(padded), chunk)
+        advance = compiled(
+            advance, (carry, params, slots, which), family(config, method), len(padded), chunk
+        )
         alpha = np.asarray(params.alpha)[: len(ids)]
         initial = np.asarray(initial)[: len(ids)]
         named = {name: initial[:, i : i + 1] for i, name in enumerate(CURVE_METRICS)}
@@ -364,7 +384,7 @@ def stream_batch(
             total=config.steps, desc=method, unit="step", disable=not progress, leave=False
         ) as bar:
             for i in range(n_chunks):
-                carry, out = advance(carry, params, slots)
+                carry, out = advance(carry, params, slots, which)
                 out = jax.device_get(out)
                 n_steps = min(chunk, config.steps - i * chunk)
                 records = out[0] if traced else out
@@ -418,7 +438,9 @@ class _CacheHits:
             cls.count += 1
 
 
-def compiled(program: Callable, args: tuple, method: str, n_seeds: int, chunk: int) -> Callable:
+def compiled(
+    program: Callable, args: tuple, methods: Sequence[str], n_seeds: int, chunk: int
+) -> Callable:
     """The executable of the jitted `program` for `args`' shapes: built once per process,
     logging first what is being compiled, then whether XLA compiled it or it was loaded from
     the persistent compile cache (`jaxcur.engine.compile_cache`), and how long that took.
@@ -426,18 +448,23 @@ def compiled(program: Callable, args: tuple, method: str, n_seeds: int, chunk: i
     Args:
       program: a jitted function (`programs`'s advance).
       args: the arguments it will be called with (their shapes, dtypes and shardings).
-      method, n_seeds, chunk: for the message (the padded seeds, the steps a call).
+      methods, n_seeds, chunk: for the message (the methods the program runs, the padded
+        seeds, the steps a call).
     """
     shapes = jax.tree.map(lambda x: (x.shape, str(x.dtype), str(getattr(x, "sharding", ""))), args)
     key = (program, jax.tree.structure(args), tuple(jax.tree.leaves(shapes)))
+    label = ", ".join(methods)
     if key in _COMPILED:
         _COMPILED.move_to_end(key)
+        log.debug("%s: the step is compiled already", label)
         return _COMPILED[key]
     _CacheHits.listen()
     n_devices = len(seed_devices())
+    what = "the step" if len(methods) == 1 else f"one step for its {len(methods)} methods"
     log.info(
-        "%s: compiling the step for %d seeds (%d a device) x %d steps a chunk",
-        method,
+        "%s: compiling %s for %d seeds (%d a device) x %d steps a chunk",
+        label,
+        what,
         n_seeds,
         n_seeds // n_devices,
         chunk,
@@ -446,35 +473,45 @@ def compiled(program: Callable, args: tuple, method: str, n_seeds: int, chunk: i
     executable = cast("jax.stages.Wrapped", program).lower(*args).compile()
     took = time.perf_counter() - start
     if _CacheHits.count > hits:
-        log.info("%s: step loaded from the compile cache in %.1f s", method, took)
+        log.info("%s: step loaded from the compile cache in %.1f s", label, took)
     else:
-        log.info("%s: step compiled in %.1f s (cached for later runs)", method, took)
+        log.info("%s: step compiled in %.1f s (cached for later runs)", label, took)
     _COMPILED[key] = executable
     while len(_COMPILED) > MAX_PROGRAMS:
         _COMPILED.popitem(last=False)
     return executable
 
 
+def family(config: ExperimentConfig, method: str) -> tuple[str, ...]:
+    """The methods whose runs share `method`'s program: the job's methods (`config.methods`,
+    in order), or `method` alone if it is not one of them."""
+    methods = tuple(dict.fromkeys(config.methods))
+    return methods if method in methods else (method,)
+
+
 def programs(
     config: ExperimentConfig, method: str, chunk: int, n_slots: int = 0
-) -> tuple[Callable, Callable]:
-    """`batched(make_run(config, method), chunk, n_slots)`, built once per process for each
-    program: a later batch of the same program (any seeds, base seed, traced seeds or numeric
-    hyperparameters, run length) reuses the jitted functions, and with them every shape they
-    compiled.
+) -> tuple[Callable, Callable, jnp.ndarray]:
+    """`batched(make_run(config, method, family(config, method)), chunk, n_slots)`, built
+    once per process for each program, and `which`, the method's index in it: every method
+    of a job runs one program (`agent.make_agent` of several methods), so a job compiles
+    once, not once a method. A later batch of the same program (any of its methods, seeds,
+    base seed, traced seeds or numeric hyperparameters, run length) reuses the jitted
+    functions, and with them every shape they compiled.
 
     The key is everything the program is built from: the world, the agent's static fields
     (its numeric ones, alpha, gamma and transition_lr, reach the program as `AgentParams` at
-    call time, as in the vectorized sweep), the dtype, the method's registered signal, the
+    call time, as in the vectorized sweep), the dtype, the family's registered signals, the
     chunk, the traced slots per group and the devices. The run's steps are data (the
     carry's `end`), not part of the program.
     """
     static = dataclasses.replace(config.agent, **NUMERIC_DEFAULTS)
+    methods = family(config, method)
     key = (
         config.world,
         static,
         config.dtype,
-        signals.get(method),
+        tuple(signals.get(name) for name in methods),
         chunk,
         n_slots,
         tuple(seed_devices()),
@@ -482,11 +519,12 @@ def programs(
     if key in _PROGRAMS:
         _PROGRAMS.move_to_end(key)
     else:
-        built = make_run(dataclasses.replace(config, agent=static, steps=chunk), method)
+        built = make_run(dataclasses.replace(config, agent=static, steps=chunk), method, methods)
         _PROGRAMS[key] = batched(built, chunk, n_slots)
         while len(_PROGRAMS) > MAX_PROGRAMS:
             _PROGRAMS.popitem(last=False)  # the least recently used, with its executables
-    return _PROGRAMS[key]
+    init, advance = _PROGRAMS[key]
+    return init, advance, jnp.asarray(methods.index(method), jnp.int32)
 
 
 def group_size(n_local: int) -> int:
@@ -552,38 +590,47 @@ def batched(experiment: Run, chunk: int, n_slots: int = 0) -> tuple[Callable, Ca
     """jit(vmap(...)) of `init` and of `advance` by `chunk` steps, over seeds with one
     AgentParams each, split into one shard per device (`jaxcur.engine.devices`).
 
-    `init(keys, params, end)` -> (carry of runs of `end` steps, step-0 metrics [seeds, 2],
-    step-0 tables of every seed or None). `advance(carry, params, slots)` -> (carry,
+    `init(keys, params, end, which)` -> (carry of runs of `end` steps, step-0 metrics
+    [seeds, 2], step-0 tables of every seed or None). `advance(carry, params, slots, which)`
+    -> (carry,
     records [seeds, chunk]), or with `n_slots` traced seeds per group (carry, (records,
     tables [groups, chunk, n_slots, ...])) where `slots` [groups, n_slots] (`trace_slots`)
-    says which rows of each group are traced.
+    says which rows of each group are traced, and `which` (int32 []) is the method, its
+    index in `experiment.methods`: one program for all of them.
     The traced tables come from the batch's own steps, so tracing adds no second program.
     """
 
-    def init(keys: jax.Array, params: AgentParams, end: jnp.ndarray) -> tuple[Carry, Any, Any]:
+    def init(
+        keys: jax.Array, params: AgentParams, end: jnp.ndarray, which: jnp.ndarray
+    ) -> tuple[Carry, Any, Any]:
         carry = jax.vmap(experiment.init, in_axes=(0, 0, None))(keys, params, end)
         initial = jax.vmap(lambda c: jnp.stack(evaluate(c.agent, c.true_model)))(carry)
-        first = jax.vmap(experiment.tables)(carry.agent) if n_slots else None
-        return carry, initial, first
+        tabulate = jax.vmap(partial(experiment.tables, which=which))
+        return carry, initial, tabulate(carry.agent) if n_slots else None
 
-    def run_group(carry: Carry, params: AgentParams, slots: jnp.ndarray) -> tuple[Carry, Any]:
+    def run_group(
+        carry: Carry, params: AgentParams, slots: jnp.ndarray, which: jnp.ndarray
+    ) -> tuple[Carry, Any]:
         """`chunk` steps of one group of seeds: a scan over steps of the vmapped step."""
         keys = jax.vmap(chunk_keys, in_axes=(0, 0, None))(carry.key, carry.t, chunk)
-        step = jax.vmap(experiment.step)
+        step = jax.vmap(partial(experiment.step, which=which))
+        tabulate = jax.vmap(partial(experiment.tables, which=which))
 
         def body(carry: Carry, keys_t: jax.Array) -> tuple[Carry, Any]:
             carry, record = step(carry, keys_t, params)
             if not n_slots:
                 return carry, record
             agents = jax.tree.map(lambda x: x[slots], carry.agent)
-            return carry, (record, jax.vmap(experiment.tables)(agents))
+            return carry, (record, tabulate(agents))
 
         carry, out = jax.lax.scan(body, carry, jnp.swapaxes(keys, 0, 1))
         records = out[0] if n_slots else out
         records = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), records)  # [group, chunk]
         return carry, (records, out[1]) if n_slots else records
 
-    def advance(carry: Carry, params: AgentParams, slots: jnp.ndarray) -> tuple[Carry, Any]:
+    def advance(
+        carry: Carry, params: AgentParams, slots: jnp.ndarray, which: jnp.ndarray
+    ) -> tuple[Carry, Any]:
         # Run the device's seeds as consecutive groups of at most SEED_GROUP: a vmapped
         # policy iteration loops until its slowest seed converges, and a small group's
         # working set stays in cache.
@@ -592,7 +639,7 @@ def batched(experiment: Run, chunk: int, n_slots: int = 0) -> tuple[Callable, Ca
         grouped = jax.tree.map(
             lambda x: x.reshape((n_seeds // group, group, *x.shape[1:])), (carry, params)
         )
-        carry, out = jax.lax.map(lambda c_p_s: run_group(*c_p_s), (*grouped, slots))
+        carry, out = jax.lax.map(lambda c_p_s: run_group(*c_p_s, which), (*grouped, slots))
         records = out[0] if n_slots else out
         flat = jax.tree.map(lambda x: x.reshape((n_seeds, *x.shape[2:])), (carry, records))
         return (flat[0], (flat[1], out[1])) if n_slots else flat
@@ -602,9 +649,8 @@ def batched(experiment: Run, chunk: int, n_slots: int = 0) -> tuple[Callable, Ca
         return jax.jit(init), jax.jit(advance)
     mesh = Mesh(np.array(devices), ("seeds",))
     spread = partial(jax.shard_map, mesh=mesh, check_vma=False)
+    seeds = P("seeds")
     return (
-        jax.jit(spread(init, in_specs=(P("seeds"), P("seeds"), P()), out_specs=P("seeds"))),
-        jax.jit(
-            spread(advance, in_specs=(P("seeds"), P("seeds"), P("seeds")), out_specs=P("seeds"))
-        ),
+        jax.jit(spread(init, in_specs=(seeds, seeds, P(), P()), out_specs=seeds)),
+        jax.jit(spread(advance, in_specs=(seeds, seeds, seeds, P()), out_specs=seeds)),
     )

@@ -354,3 +354,58 @@ def test_trace_slots_place_each_traced_row_in_its_group() -> None:
 def test_a_seed_outside_the_batch_cannot_be_traced() -> None:
     with pytest.raises(ValueError, match=r"traced seeds \[7\] are not in the batch"):
         run_batch(_float32_config(seeds=4, steps=10), "curiosity", progress=False, trace=[7])
+
+
+def _same_bits(a: object, b: object) -> None:
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def _family_against_alone(methods: tuple[str, ...]) -> None:
+    """Each method of a job runs the job's one program (`experiment.family`), with the bits
+    of its own program: records, traced tables and step-0 metrics."""
+    from jaxcur.engine import experiment
+
+    config = ExperimentConfig(
+        methods=methods, world=WorldConfig(n_blocks=3), seeds=5, steps=30, chunk=30
+    )
+    for method in methods:
+        assert experiment.family(config, method) == methods
+        shared = run_batch(config, method, progress=False, trace=[1, 3])
+        alone_config = dataclasses.replace(config, methods=(method,))
+        assert experiment.family(alone_config, method) == (method,)
+        alone = run_batch(alone_config, method, progress=False, trace=[1, 3])
+        _same_bits(shared.initial, alone.initial)
+        _same_bits(shared.records, alone.records)
+        _same_bits(shared.tables, alone.tables)
+
+
+def test_a_job_compiles_one_program_for_its_methods(caplog: pytest.LogCaptureFixture) -> None:
+    """The job's methods share one program: the first names them all and compiles, the
+    others compile nothing; and each gets the bits of its own program (a planner skipped
+    for `random`, the observed, expected and KL signal states side by side)."""
+    from jaxcur.engine import experiment
+
+    methods = ("random", "optimistic", "curiosity", "kl")
+    config = ExperimentConfig(
+        methods=methods, world=WorldConfig(n_blocks=3), seeds=2, steps=8, chunk=8
+    )
+    experiment._PROGRAMS.clear()
+    experiment._COMPILED.clear()
+    with caplog.at_level(logging.INFO, logger="jaxcur.engine.experiment"):
+        for method in methods:
+            run_batch(config, method, progress=False)
+    said = [r.getMessage() for r in caplog.records if r.name == "jaxcur.engine.experiment"]
+    assert said[0].startswith(
+        "random, optimistic, curiosity, kl: compiling one step for its 4 methods for "
+    )
+    assert len(said) == 2 and said[1].startswith("random, optimistic, curiosity, kl: step ")
+    _family_against_alone(methods)
+
+
+@pytest.mark.slow
+def test_every_signal_in_one_program_gets_its_own_bits() -> None:
+    """All of SPEC §5's signals in one program, each against its own."""
+    from jaxcur.core import signals
+
+    _family_against_alone(tuple(signals.names()))
