@@ -639,7 +639,11 @@ def batched(experiment: Run, chunk: int, n_slots: int = 0) -> tuple[Callable, Ca
         grouped = jax.tree.map(
             lambda x: x.reshape((n_seeds // group, group, *x.shape[1:])), (carry, params)
         )
-        carry, out = jax.lax.map(lambda c_p_s: run_group(*c_p_s, which), (*grouped, slots))
+        group_carry, group_params = grouped
+        carry, out = jax.lax.map(
+            lambda c_p_s: run_group(c_p_s[0], c_p_s[1], c_p_s[2], which),
+            (group_carry, group_params, slots),
+        )
         records = out[0] if n_slots else out
         flat = jax.tree.map(lambda x: x.reshape((n_seeds, *x.shape[2:])), (carry, records))
         return (flat[0], (flat[1], out[1])) if n_slots else flat
