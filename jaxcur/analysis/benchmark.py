@@ -35,6 +35,7 @@ class Case:
     repeats: int
     devices: int | None  # CPU devices to spread the seeds over; None = one per core
     plugins: tuple[str, ...] = ()  # modules that register signals of their own
+    family: tuple[str, ...] = ()  # the methods of the case's program (`method` among them)
 
 
 def measure(case: Case) -> dict[str, Any]:
@@ -55,8 +56,9 @@ def measure(case: Case) -> dict[str, Any]:
         trace_slots,
     )
 
+    family = case.family or (case.method,)
     config = ExperimentConfig(
-        methods=(case.method,),
+        methods=family,
         seeds=case.seeds,
         steps=case.steps,
         dtype=case.dtype,
@@ -64,14 +66,14 @@ def measure(case: Case) -> dict[str, Any]:
     )
     with jax.enable_x64(case.dtype == "float64"):
         params = agent_params(config.agent, case.dtype)
-        init, advance = batched(make_run(config, case.method), case.steps)
+        init, advance = batched(make_run(config, case.method, family), case.steps)
         n_devices = len(seed_devices())
         ids = np.arange(case.seeds)
         seed_ids, params = pad_seeds(ids, params, n_devices)
         slots, _ = trace_slots([], len(seed_ids) // n_devices, n_devices)  # nothing traced
         alpha = np.asarray(params.alpha)[: case.seeds]
         keys = seed_keys(config.seed, seed_ids)
-        which = np.int32(0)  # the case's one method
+        which = np.int32(family.index(case.method))
         carry, _, _ = jax.block_until_ready(init(keys, params, case.steps, which))
         start = time.perf_counter()
         # `batched` gives jax.jit functions, typed as plain callables there
@@ -98,6 +100,8 @@ def measure(case: Case) -> dict[str, Any]:
         "devices": n_devices,
         "seed_steps_per_s": case.seeds * case.steps / statistics.median(times),
         "compile_s": compile_s,
+        "program_methods": len(family),
+        "compile_per_method_s": compile_s / len(family),
         "check_share": n_checks * check_s / (statistics.median(times) - check_s),
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
@@ -186,7 +190,8 @@ def peer_rate(method: str, seeds: int, steps: int) -> float | None:
 def table(rows: list[dict[str, Any]]) -> str:
     """The rows as a Markdown table."""
     columns = ["method", "seeds", "steps", "devices", "seed-steps/s", "reference", "speedup"]
-    columns += ["NumPy peer", "vs peer", "compile s", "checks", "peak RSS MB", "vs curiosity"]
+    columns += ["NumPy peer", "vs peer", "compile s", "methods", "compile s/method", "checks"]
+    columns += ["peak RSS MB", "vs curiosity"]
     lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
 
     def show(value: float | None, form: str, suffix: str = "") -> str:
@@ -199,7 +204,9 @@ def table(rows: list[dict[str, Any]]) -> str:
             f"| {show(r.get('speedup'), ',.0f', 'x')} "
             f"| {show(r.get('peer_seed_steps_per_s'), ',.0f')} "
             f"| {show(r.get('vs_peer'), ',.1f', 'x')} "
-            f"| {r['compile_s']:.1f} | {100 * r['check_share']:.1f}% | {r['peak_rss_mb']:,.0f} "
+            f"| {r['compile_s']:.1f} | {r.get('program_methods', 1)} "
+            f"| {r.get('compile_per_method_s', r['compile_s']):.1f} "
+            f"| {100 * r['check_share']:.1f}% | {r['peak_rss_mb']:,.0f} "
             f"| {show(r.get('vs_curiosity'), '.2f')} |"
         )
     return "\n".join(lines)
@@ -228,12 +235,16 @@ def run(
     peer_steps: int = 100,
     job: bool = True,
     job_args: list[str] | tuple[str, ...] = (),
+    shared: bool = True,
     log: Any = print,
 ) -> dict[str, Any]:
     """Every (method, seeds) case, with the reference rate and speedup added, the batched
     NumPy peer's rate at the same seeds and the ratio to it, and each case's throughput
     relative to curiosity's at the same seeds (`vs_curiosity`) when curiosity is measured
-    too; then, with `job`, the default job end to end, cold and warm (`job_times`).
+    too; then, with `job`, the default job end to end, cold and warm (`job_times`). With
+    `shared`, every case runs its method in the one program of all `methods`, as a job of
+    those methods does; its compile time is that program's (`compile_per_method_s`: over the
+    methods).
 
     With `rounds` > 1 every case is measured that many times, the cases alternating (round 1
     of every case, then round 2, ...), and a case reports the median over its rounds (each
@@ -251,7 +262,8 @@ def run(
     for round_ in range(rounds):
         for method in methods:
             for n in seeds:
-                case = Case(method, n, steps, dtype, repeats, devices, tuple(plugins))
+                family = tuple(methods) if shared else ()
+                case = Case(method, n, steps, dtype, repeats, devices, tuple(plugins), family)
                 row = measure_in_child(case)
                 measured.setdefault((method, n), []).append(row)
                 log(
@@ -293,6 +305,7 @@ def summary(measured: dict[str, Any]) -> dict[str, Any]:
     keys = (
         *("method", "seeds", "steps", "seed_steps_per_s", "reference_seed_steps_per_s"),
         *("speedup", "peer_seed_steps_per_s", "vs_peer", "compile_s", "vs_curiosity"),
+        *("program_methods", "compile_per_method_s"),
         *("check_share", "peak_rss_mb"),
     )
     out = {k: top.get(k) for k in keys}

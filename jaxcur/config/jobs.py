@@ -206,10 +206,14 @@ class BenchConfig:
     peer_steps: int = 100  # steps of the batched NumPy peer, at each case's seeds
     job: bool = True  # also time the default job end to end, cold and warm
     job_args: tuple[str, ...] = ()  # jaxcur-fig5 overrides of the timed job; () = the default job
+    # true: each case runs its method in the one program of all `methods`, as a job of those
+    # methods does (`experiment.family`); false: in a program of its own
+    shared: bool = True
 
     def __post_init__(self) -> None:
         check_bool("quick", self.quick)
         check_bool("job", self.job)
+        check_bool("shared", self.shared)
         if isinstance(self.job_args, str) or not all(isinstance(a, str) for a in self.job_args):
             fail("job_args", self.job_args, "expected a list of jaxcur-fig5 overrides (key=value)")
         check_methods(self.methods, self.plugins)

@@ -88,8 +88,9 @@ def test_wrong_type_or_unknown_key_is_rejected_at_compose(
 
 @pytest.mark.slow  # about 40 s: each case is measured in a fresh process by design
 def test_bench_measures_any_signal_against_curiosity() -> None:
-    """A plug-in signal is benchmarked like a built-in (no NumPy reference: shown as —), and
-    each case's throughput is given relative to curiosity's at the same seed count."""
+    """A plug-in signal is benchmarked like a built-in (no NumPy reference: shown as —), in
+    the one program of the benchmark's methods (`shared`, as a job of them runs), and each
+    case's throughput is given relative to curiosity's at the same seed count."""
     from jaxcur.analysis import benchmark
 
     measured = benchmark.run(
@@ -112,6 +113,9 @@ def test_bench_measures_any_signal_against_curiosity() -> None:
     assert surprise["speedup"] is None and curiosity["speedup"] > 0
     assert surprise["peer_seed_steps_per_s"] is None and curiosity["vs_peer"] > 0
     assert curiosity["vs_curiosity"] == 1.0
+    for row in rows:  # both ran the program of both methods
+        assert row["program_methods"] == 2
+        assert row["compile_per_method_s"] == row["compile_s"] / 2
     ratio = surprise["seed_steps_per_s"] / curiosity["seed_steps_per_s"]
     assert surprise["vs_curiosity"] == ratio
     table = benchmark.table(rows)
