@@ -179,7 +179,8 @@ def main(cfg: DictConfig) -> None:
         if job.dry_run:
             dry_run(job)
             return
-        play(cfg, job, Path(HydraConfig.get().run.dir))
+        # the job's own directory: hydra.run.dir, or in a multirun the sweep's subdirectory
+        play(cfg, job, Path(HydraConfig.get().runtime.output_dir))
 
 
 def dry_run(job: PlayJob) -> None:

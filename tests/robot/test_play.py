@@ -451,3 +451,22 @@ def test_the_floor_fallback_tries_free_floor_farther_out(tmp_path):
     assert any(i["kind"] == "veto_clearance" for i in interventions)  # the near ones, logged
     assert choose_floor(model, [(1, 5)], scene, rig.calibration, player.safety, rng, []) is None
     rig.sim.close()
+
+
+def test_a_multirun_over_seeds_gives_each_seed_its_own_run(tmp_path):
+    """`jaxcur-play -m seed=0,1` (a population, as Hydra's launchers run it): each job plays
+    in its own subdirectory of the sweep, not in one shared `hydra.run.dir`."""
+    done = jaxcur_play(
+        "-m",
+        "seed=0,1",
+        "interactions=2",
+        "video=false",
+        "progress=false",
+        "frames=[]",
+        f"hydra.sweep.dir={tmp_path}",
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    logs = [read_log(tmp_path / job) for job in ("0", "1")]
+    assert [len(log) for log in logs] == [2, 2]
+    for job in (0, 1):
+        assert f"seed: {job}\n" in (tmp_path / str(job) / "config.yaml").read_text()
