@@ -28,7 +28,8 @@ from jaxcur.robot.geometry import MAX_HEIGHT
 LOG_NAME = "interactions.parquet"
 HEIGHTS = tuple(range(MAX_HEIGHT))  # the heights placed upon: 0 (the floor) .. MAX_HEIGHT - 1
 ACTIONS = tuple(range(N_ACTIONS))  # action = number of on-bits of the placement's features
-TABLES = {"lp": "learning_progress", "p": "p_stable"}  # column prefix -> Record field
+# column prefix -> Record field ("adm": 1.0 where the scene admitted the pair, else 0.0)
+TABLES = {"lp": "learning_progress", "p": "p_stable", "adm": "admitted"}
 TIMINGS = ("host_ms", "wall_s")  # wall-clock columns: they differ from run to run
 
 
@@ -62,6 +63,10 @@ class Record:
     [height][action] tables (`TABLES`). interventions, faults: the safety monitor's and
     the teacher's interventions, the faults seen and how each was handled; injected: the
     fault the stand-in's injector armed, if any. host_ms, wall_s: host compute and wall time.
+    chosen_state, chosen_action: the agent's choice among the admitted pairs, before the
+    ranking fell through to another (rank > 0); admitted: 1.0 for every (height, action) the
+    scene admitted (`Player._available`), else 0.0. A log written before these columns
+    existed reads back -1 and NaN.
     """
 
     step: int
@@ -84,6 +89,9 @@ class Record:
     injected: dict[str, Any] | None
     host_ms: float
     wall_s: float
+    chosen_state: int = -1
+    chosen_action: int = -1
+    admitted: Table = ()
 
     def to_row(self) -> dict[str, Any]:
         """The record as a log row: column name -> plain value."""
@@ -93,8 +101,8 @@ class Record:
             if field.name in TABLES.values():
                 prefix = next(p for p, name in TABLES.items() if name == field.name)
                 for h in HEIGHTS:
-                    for a in ACTIONS:
-                        row[column(prefix, h, a)] = float(value[h][a])
+                    for a in ACTIONS:  # an empty table (not recorded) as NaN
+                        row[column(prefix, h, a)] = float(value[h][a]) if value else math.nan
             elif field.name in ("interventions", "faults"):
                 row[field.name] = json.dumps(value)
                 row[f"n_{field.name}"] = len(value)
@@ -113,12 +121,15 @@ class Record:
             if name in TABLES.values():
                 prefix = next(p for p, table in TABLES.items() if table == name)
                 values[name] = tuple(
-                    tuple(float(row[column(prefix, h, a)]) for a in ACTIONS) for h in HEIGHTS
+                    tuple(float(row.get(column(prefix, h, a), math.nan)) for a in ACTIONS)
+                    for h in HEIGHTS
                 )
             elif name in ("interventions", "faults", "injected"):
                 values[name] = json.loads(row[name])
             elif name == "below":
                 values[name] = None if _missing(row[name]) else str(row[name])
+            elif name not in row:  # a column added later (`chosen_*`): its "unknown"
+                values[name] = field.default
             else:
                 values[name] = _plain(row[name])
         return cls(**values)

@@ -331,7 +331,9 @@ class Player:
                 label=f"{k}: {outcome} -> s'={inference.next_state}",
             )
         )
-        record = self._record(k, choice, prediction, inference, planned, after, now, injected)
+        record = self._record(
+            k, choice, prediction, inference, planned, after, now, injected, chosen, available
+        )
         record = dataclasses.replace(
             record, host_ms=now.host.ms, wall_s=time.perf_counter() - started
         )
@@ -509,6 +511,8 @@ class Player:
         after: Any,
         now: Notes,
         injected: dict | None,
+        chosen: tuple[int, int],
+        admitted: np.ndarray,
     ) -> Record:
         """The interaction's log record (its timings are filled in by the caller)."""
         placement, target = choice.placement, choice.target
@@ -533,6 +537,9 @@ class Player:
             injected=injected,
             host_ms=0.0,
             wall_s=0.0,
+            chosen_state=chosen[0],
+            chosen_action=chosen[1],
+            admitted=log.as_table(admitted.astype(float)),
         )
 
     def _floor_mask(self) -> np.ndarray:

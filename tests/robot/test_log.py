@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -38,6 +39,9 @@ def record(step: int, below: str | None = "red") -> Record:
         injected=None if step else {"kind": "grasp_slip"},
         host_ms=1.5,
         wall_s=0.25,
+        chosen_state=2,
+        chosen_action=0,
+        admitted=log.as_table(np.eye(MAX_HEIGHT, N_ACTIONS)),
     )
 
 
@@ -75,3 +79,15 @@ def test_the_report_reads_the_columns_the_loop_writes() -> None:
     assert len(trace) == 2 * MAX_HEIGHT * N_ACTIONS
     at = trace[(trace["step"] == 1) & (trace["height"] == 2) & (trace["action"] == 3)]
     assert at["learning_progress"].item() == record(1).learning_progress[2][3]
+
+
+def test_a_log_from_before_the_choice_columns_reads_back_unknown() -> None:
+    """Logs written before `chosen_*` and `adm_*` existed read back -1 and NaN."""
+    row = record(3).to_row()
+    old = {k: v for k, v in row.items() if not k.startswith(("chosen_", "adm_"))}
+    back = Record.from_row(old)
+    assert back.chosen_state == -1 and back.chosen_action == -1
+    assert np.isnan(np.asarray(back.admitted)).all()
+    assert dataclasses.replace(
+        back, chosen_state=2, chosen_action=0, admitted=record(3).admitted
+    ) == record(3)
