@@ -399,7 +399,11 @@ class FeetechBus:
             port = serial.Serial(path, baudrate=baudrate, timeout=min(timeout, POLL_S))
         except (OSError, ValueError) as error:
             raise BusError(f"cannot open the servo bus on {path}: {error}") from error
-        return cls(port, name=path, timeout=timeout, retries=retries)
+        try:
+            return cls(port, name=path, timeout=timeout, retries=retries)
+        except ValueError:
+            port.close()
+            raise
 
     def close(self) -> None:
         """Closes the port; torque stays as it is. Idempotent."""

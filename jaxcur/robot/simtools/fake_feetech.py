@@ -224,11 +224,18 @@ class _Servo:
             self.model.write_goal(GOAL_POSITION.decode(bytes(self.table[start : start + 2])))
 
     def read(self, address: int, size: int) -> bytes:
+        """The table's bytes, with what the model measures now (each value held to what
+        its register can hold)."""
         velocity = self.model.present_velocity()
-        self.store(PRESENT_POSITION, self.model.present_position())
-        self.store(PRESENT_VELOCITY, velocity)
-        self.store(PRESENT_LOAD, self.model.present_load())
-        self.store(MOVING, int(velocity != 0))
+        measured = (
+            (PRESENT_POSITION, self.model.present_position()),
+            (PRESENT_VELOCITY, velocity),
+            (PRESENT_LOAD, self.model.present_load()),
+            (MOVING, int(velocity != 0)),
+        )
+        for register, value in measured:
+            low, high = register.bounds
+            self.store(register, min(max(value, low), high))
         return bytes(self.table[address : address + size])
 
     def answer(self, params: bytes = b"") -> bytes | None:
