@@ -7,8 +7,8 @@ Written from the protocol's documentation, without the vendor SDK. Where each fa
   CHECKSUM = ~(ID + LEN + INSTR + PARAMS...) & 0xFF. A status packet (a servo's answer)
   has the servo's error byte where an instruction packet has its instruction. Sources:
   Feetech's "SCS communication protocol" manual, §2-3 (its examples are the tests' bytes);
-  FTServo_Python `scservo_sdk/protocol_packet_handler.py` (`txPacket`, `rxPacket`, the
-  PKT_* indices, packets of at most 250 bytes).
+  Feetech's Python SDK, `scservo_sdk/protocol_packet_handler.py` (`txPacket`, `rxPacket`,
+  the PKT_* indices, packets of at most 250 bytes).
 - Instructions: PING 0x01, READ 0x02, WRITE 0x03, SYNC_READ 0x82, SYNC_WRITE 0x83. The
   broadcast id is 0xFE, and servo ids run 0-0xFC (`scservo_sdk/scservo_def.py`:
   BROADCAST_ID, MAX_ID, INST_*; FTServo `src/INST.h`). No servo answers a broadcast. A
@@ -278,10 +278,10 @@ OPERATING_MODE = Register("Operating_Mode", 33, 1)  # 0: position servo
 TORQUE_ENABLE = Register("Torque_Enable", 40, 1)
 ACCELERATION = Register("Acceleration", 41, 1)
 GOAL_POSITION = Register("Goal_Position", 42, 2, sign_bit=15)
-GOAL_VELOCITY = Register("Goal_Velocity", 46, 2, sign_bit=15)  # FTServo: GOAL_SPEED; steps/s
+GOAL_VELOCITY = Register("Goal_Velocity", 46, 2, sign_bit=15)  # FTServo: GOAL_SPEED; ticks/s
 LOCK = Register("Lock", 55, 1)  # 0: EEPROM writes are kept through a power cycle
 PRESENT_POSITION = Register("Present_Position", 56, 2, sign_bit=15)
-PRESENT_VELOCITY = Register("Present_Velocity", 58, 2, sign_bit=15)  # steps/s
+PRESENT_VELOCITY = Register("Present_Velocity", 58, 2, sign_bit=15)  # ticks/s
 PRESENT_LOAD = Register("Present_Load", 60, 2, sign_bit=10)  # 0.1 % of the drive, 0-1000
 PRESENT_VOLTAGE = Register("Present_Voltage", 62, 1)  # 0.1 V
 PRESENT_TEMPERATURE = Register("Present_Temperature", 63, 1)  # degrees C
@@ -297,7 +297,7 @@ class Feedback:
     table's units; `faults` is the error byte of its answer."""
 
     position: int  # ticks, as the servo reports them (its Homing_Offset applied)
-    velocity: int  # steps/s, signed
+    velocity: int  # ticks/s, signed
     load: int  # 0.1 % of the drive, signed with the direction it pushes
     voltage: int  # 0.1 V
     temperature: int  # degrees C
@@ -331,6 +331,14 @@ class Feedback:
 
 
 # --- the bus ------------------------------------------------------------------------------
+
+
+def _check_id(servo_id: int) -> int:
+    """`servo_id`, if a servo can have it; ValueError otherwise (the broadcast id included:
+    no servo answers it)."""
+    if isinstance(servo_id, bool) or not isinstance(servo_id, int) or not 0 <= servo_id <= MAX_ID:
+        raise ValueError(f"servo id {servo_id!r}: expected an integer in [0, {MAX_ID}]")
+    return servo_id
 
 
 class SerialPort(Protocol):
@@ -378,7 +386,7 @@ class FeetechBus:
         self._port, self._clock = port, clock
         self._buffer = bytearray()
         self._closed = False
-        self._lost: PortLostError | None = None
+        self._lost: OSError | None = None  # why the port failed, once it has
 
     @classmethod
     def open(
@@ -452,7 +460,7 @@ class FeetechBus:
     def sync_write(self, register: Register, values: Mapping[int, int]) -> None:
         """Writes the register on several servos (id -> value) in one packet. No servo
         answers a SYNC WRITE, so nothing confirms it: read back what matters."""
-        data = b"".join(bytes((i,)) + register.encode(v) for i, v in values.items())
+        data = b"".join(bytes((_check_id(i),)) + register.encode(v) for i, v in values.items())
         header = bytes((register.address, register.size))
         self._send(Packet(BROADCAST_ID, Instruction.SYNC_WRITE, header + data))
 
@@ -473,7 +481,7 @@ class FeetechBus:
     def _sync_read(
         self, register: Register, servo_ids: Sequence[int], raise_faults: bool
     ) -> list[Packet]:
-        params = bytes((register.address, register.size, *servo_ids))
+        params = bytes((register.address, register.size, *map(_check_id, servo_ids)))
         answers = self._transact(
             Packet(BROADCAST_ID, Instruction.SYNC_READ, params), servo_ids, raise_faults
         )
@@ -494,6 +502,8 @@ class FeetechBus:
     ) -> list[Packet]:
         """Sends `request` and returns the answers of `answering`, in order; sends it again
         when one does not come or is corrupt, `retries` times."""
+        for servo_id in answering:
+            _check_id(servo_id)
         failure: NoResponseError | ChecksumError | None = None
         for attempt in range(1, self.retries + 2):
             self._drain()
@@ -536,9 +546,9 @@ class FeetechBus:
         if self._closed:
             raise BusError(f"the servo bus on {self.name} is closed")
         if self._lost is not None:
-            raise self._lost
+            raise PortLostError(self.name, self._lost)
         try:
             return operation()
         except OSError as error:  # pyserial's SerialException is an OSError
-            self._lost = PortLostError(self.name, error)
-            raise self._lost from error
+            self._lost = error
+            raise PortLostError(self.name, error) from error

@@ -289,7 +289,14 @@ def test_a_closed_bus_refuses_requests(fake):
         bus.ping(1)
 
 
-def test_the_bus_checks_its_settings(fake):
+def test_the_bus_checks_its_settings_and_ids(fake, bus):
     for bad in ({"timeout": 0}, {"retries": -1}, {"retries": 1.5}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             FeetechBus.open(fake.port, **bad)
+    with pytest.raises(ValueError, match=r"servo id 254: expected an integer in \[0, 252\]"):
+        bus.read(BROADCAST_ID, PRESENT_POSITION)  # no servo answers the broadcast id
+    with pytest.raises(ValueError, match="servo id 300"):
+        bus.sync_write(GOAL_POSITION, {1: 10, 300: 10})
+    with pytest.raises(ValueError, match="servo id -1"):
+        bus.feedback([1, -1])
+    assert fake.received() == []  # nothing was sent
