@@ -198,13 +198,13 @@ class _Servo:
     """One fake servo: its control table, its model and the faults injected into it."""
 
     def __init__(self, servo_id: int, model: ServoModel) -> None:
-        self.model = model
+        self.servo_id, self.model = servo_id, model
         self.table = bytearray(TABLE_SIZE)
         self.silent = 0.0  # answers to drop (math.inf: all)
         self.corrupt = 0.0  # answers to send with a wrong checksum
         self.faults = ServoError(0)
         self.store(MODEL_NUMBER, STS3215_MODEL_NUMBER)
-        self.table[5] = servo_id  # ID
+        self.table[5] = servo_id  # ID (read back as written; the servo keeps answering to this)
         self.store(MAX_POSITION_LIMIT, RESOLUTION - 1)
         self.store(PRESENT_VOLTAGE, VOLTAGE)
         self.store(PRESENT_TEMPERATURE, TEMPERATURE)
@@ -243,7 +243,7 @@ class _Servo:
         if self.silent > 0:
             self.silent -= 1
             return None
-        packet = Packet(self.table[5], int(self.faults), params).encode()
+        packet = Packet(self.servo_id, int(self.faults), params).encode()
         if self.corrupt > 0:
             self.corrupt -= 1
             packet = packet[:-1] + bytes((packet[-1] ^ 0xFF,))
