@@ -26,7 +26,7 @@ def start(script: str, *args: str) -> subprocess.CompletedProcess:
 
 
 def test_the_console_scripts_are_installed() -> None:
-    assert len(SCRIPTS) == 10 and all(name.startswith("jaxcur-") for name in SCRIPTS)
+    assert len(SCRIPTS) == 11 and all(name.startswith("jaxcur-") for name in SCRIPTS)
 
 
 @pytest.mark.parametrize("script", sorted(SCRIPTS))
