@@ -45,7 +45,7 @@ def parse(cfg: DictConfig) -> dict:
 
 @hydra.main(version_base="1.3", config_path="../configs", config_name="bench")
 def hydra_main(cfg: DictConfig) -> None:
-    logging.getLogger("jax._src.xla_bridge").setLevel(logging.WARNING)
+    launch.quiet_libraries()
     with launch.job():
         try:
             settings = parse(cfg)

@@ -246,7 +246,7 @@ def write_tables(writer: store.Run, config: ExperimentConfig, progress: bool) ->
 def hydra_main(cfg: DictConfig) -> float | None:
     """Runs the job; returns its objective (`Objective`: what an Optuna search minimises),
     or None for a multirun job that failed (the search records the trial as failed)."""
-    logging.getLogger("jax._src.xla_bridge").setLevel(logging.WARNING)  # no TPU-probe noise
+    launch.quiet_libraries()
     with launch.job():
         try:
             job = parse(cfg)

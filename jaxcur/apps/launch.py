@@ -44,6 +44,16 @@ class JobStoppedError(Exception):
     """Raised by `stop` in a multirun job, so the job's function returns at once."""
 
 
+# libraries whose INFO lines are noise to a user: JAX's TPU probe, PyOpenGL's accelerate note
+NOISY_LOGGERS = ("jax._src.xla_bridge", "OpenGL")
+
+
+def quiet_libraries() -> None:
+    """Keeps `NOISY_LOGGERS` below INFO: a run's log is its own lines."""
+    for name in NOISY_LOGGERS:
+        logging.getLogger(name).setLevel(logging.WARNING)
+
+
 def in_multirun() -> bool:
     return HydraConfig.get().mode == RunMode.MULTIRUN
 

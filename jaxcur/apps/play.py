@@ -170,6 +170,7 @@ def write_frame(path: Path, image: np.ndarray) -> None:
 
 @hydra.main(version_base=None, config_path="../configs", config_name="play")
 def main(cfg: DictConfig) -> None:
+    launch.quiet_libraries()
     with launch.job():
         try:
             job = parse(cfg)
@@ -229,6 +230,13 @@ def play(cfg: DictConfig, job: PlayJob, run_dir: Path) -> None:
         return
     writer = player.writer
     assert writer is not None  # `open_player` gives a started player
+    log.info(
+        "playing interactions %d..%d of %s into %s",
+        player.step,
+        config.interactions - 1,
+        config.method,
+        run_dir,
+    )
     video.run = writer
     writer.write_text("config.yaml", OmegaConf.to_yaml(cfg))
 
@@ -236,8 +244,10 @@ def play(cfg: DictConfig, job: PlayJob, run_dir: Path) -> None:
         video.interaction_done(step)
         if job.progress:
             outcome = "stable" if record.stable else "falling"
-            log.info(
-                "%d/%d s=%d a=%d %s P=%.2f faults=%d interventions=%d host=%.1f ms wall=%.2f s",
+            log.info(  # counted as the log, the frames and the labels count: from 0
+                "interaction %d (%d of %d done): s=%d a=%d %s P=%.2f faults=%d "
+                "interventions=%d host=%.1f ms wall=%.2f s",
+                record.step,
                 step,
                 config.interactions,
                 record.state,

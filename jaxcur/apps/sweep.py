@@ -57,7 +57,7 @@ def parse(cfg: DictConfig) -> tuple[SweepConfig, list[dict]]:
 
 @hydra.main(version_base="1.3", config_path="../configs", config_name="sweep")
 def hydra_main(cfg: DictConfig) -> None:
-    logging.getLogger("jax._src.xla_bridge").setLevel(logging.WARNING)
+    launch.quiet_libraries()
     with launch.job():
         try:
             job, points = parse(cfg)

@@ -175,6 +175,7 @@ class Player:
         self.step = 0
         self.agent_state: AgentState | None = None
         self.model: WorldModel | None = None
+        self._area = self._area_pixels()
         self._floor = self._floor_mask()
         self._attended: tuple[WorldModel | None, frame.Attended | None] = (None, None)
         self._last_detections: dict[str, Detection] = {}
@@ -299,6 +300,7 @@ class Player:
                 choice.placement,
                 self._attend(model).surfaces,
                 label=f"{k}: place {choice.picked} s={s} a={a} P(stable)={prediction:.2f}",
+                area=self._area,
             )
         )
         model = self._pick(model, choice.picked, choice.pick, now)  # step 7
@@ -329,6 +331,7 @@ class Player:
                 image,
                 list(self._last_detections.values()),
                 label=f"{k}: {outcome} -> s'={inference.next_state}",
+                area=self._area,
             )
         )
         record = self._record(
@@ -542,13 +545,16 @@ class Player:
             admitted=log.as_table(admitted.astype(float)),
         )
 
-    def _floor_mask(self) -> np.ndarray:
-        """Pixels where a floor placement may be centred: the play area on the table."""
+    def _area_pixels(self) -> np.ndarray:
+        """The play area's corners on the table, in pixels [4, 2] (outlined in the overlays)."""
         ax, ay = self.config.play_area
         corners = np.array([[-ax, -ay, 0.0], [ax, -ay, 0.0], [ax, ay, 0.0], [-ax, ay, 0.0]])
-        uv = self.rig.calibration.table_to_pixel(corners)
+        return np.asarray(self.rig.calibration.table_to_pixel(corners), dtype=float)
+
+    def _floor_mask(self) -> np.ndarray:
+        """Pixels where a floor placement may be centred: the play area on the table."""
         mask = np.zeros(IMAGE_HW, dtype=np.uint8)
-        cv2.fillConvexPoly(mask, np.rint(uv).astype(np.int32), 1)
+        cv2.fillConvexPoly(mask, np.rint(self._area).astype(np.int32), 1)
         return mask.astype(bool)
 
     def _emit(self, image: np.ndarray) -> None:

@@ -164,6 +164,11 @@ def test_entry_point_writes_the_run_directory(tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
     figures = json.loads(done.stdout.strip().splitlines()[-1])
     assert figures["interactions"] == 3 and figures["host_ms_median"] > 0
+    # it says where it plays, counting interactions from 0 as the log and frames do, and
+    # keeps the libraries' INFO lines (PyOpenGL, JAX's TPU probe) out of its log
+    said = done.stdout + done.stderr
+    assert f"playing interactions 0..2 of curiosity into {tmp_path}" in said
+    assert "OpenGL" not in said and "tpu" not in said
     for name in ("fig6.png", "fig7.png", "play.mp4", "summary.json", LOG_NAME, "calibration.json"):
         assert (tmp_path / name).exists(), name
     assert len(list((tmp_path / "frames").glob("*.png"))) == 4  # plan + outcome, 2 steps

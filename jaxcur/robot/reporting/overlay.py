@@ -56,6 +56,9 @@ class Detection(Protocol):
     def corners(self) -> np.ndarray: ...  # [4, 2] float (u, v), the minimum-area rectangle
 
 
+_AREA_COLOUR = (255, 255, 255)  # the play area's outline
+
+
 def _text(image: np.ndarray, text: str, origin: tuple[int, int], colour=_TEXT) -> None:
     """Text with a dark outline, readable on any background."""
     u, v = origin
@@ -104,6 +107,7 @@ def draw_overlay(
     field: int = FIELD,
     shift: int = SHIFT,
     label: str = "",
+    area: np.ndarray | None = None,
 ) -> np.ndarray:
     """A copy of the RGB uint8 `image` with detections, a placement and a label drawn on it.
 
@@ -116,11 +120,15 @@ def draw_overlay(
         surfaces: the surfaces the placement was searched on, for its hull.
         field, shift: the receptive field's side and shift, as in `attention`.
         label: optional text for the top-left corner.
+        area: if given, the play area's corners in pixels [k, 2], outlined (thin, white).
 
     Returns:
         [H, W, 3] uint8, the annotated copy.
     """
     out = np.array(image, dtype=np.uint8, copy=True)
+    if area is not None:
+        corners = np.rint(np.asarray(area, dtype=float)).astype(np.int32).reshape(-1, 1, 2)
+        cv2.polylines(out, [corners], True, _AREA_COLOUR, 1, cv2.LINE_AA)
     for detection in detections:
         _draw_detection(out, detection)
     if placement is not None:

@@ -101,3 +101,12 @@ def test_the_heading_line_runs_along_the_detected_edge():
     along = (round(u + 9 * np.cos(angle)), round(v - 9 * np.sin(angle)))
     mirrored = (round(u + 9 * np.cos(angle)), round(v + 9 * np.sin(angle)))
     assert out[along[1], along[0]] and not out[mirrored[1], mirrored[0]]
+
+
+def test_the_play_area_is_outlined() -> None:
+    """`area`: a thin white outline through the corners, nothing drawn inside it."""
+    image = np.zeros((480, 640, 3), np.uint8)
+    corners = np.array([[100.0, 100.0], [300.0, 100.0], [300.0, 200.0], [100.0, 200.0]])
+    out = draw_overlay(image, area=corners)
+    assert (out[100, 200] > 200).all() and (out[150, 300] > 200).all()  # on two edges
+    assert not out[150, 200].any() and not out[300, 400].any()  # inside, outside
