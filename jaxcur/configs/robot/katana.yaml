@@ -3,7 +3,7 @@
 # katana: jaxcur.robot.backends.katana.KatanaConfig (library, config_file, ip_address, ...).
 # The pose, box, pitch and park pose below are for a Katana 6M180 standing on the table 0.18 m
 # behind the play area's centre; tests/robot/backends/test_katana_reach.py checks them with a port of
-# KNI's IK (tests/robot/backends/katana6m.py). Measure your own rig and set them to match it.
+# KNI's IK (jaxcur/robot/kinematics/katana.py). Measure your own rig and set them to match it.
 kind: katana
 calibration: ???         # path to calibration.json (jaxcur.robot.pipeline.calibration.calibrate)
 katana:

@@ -1,10 +1,11 @@
-"""What a Katana 6M180 can reach, through a port of KNI's own IK (tests/robot/backends/katana6m.py).
+"""What a Katana 6M180 can reach, through a port of KNI's own IK (robot/kinematics/katana.py).
 
-Checks the port on hand-computed and random poses, then the Katana section of
-jaxcur/configs/robot/katana.yaml: its workspace box and park pose must be reachable with its
-base, pitch and yaw offset, for every yaw the play loop sends (or yaw + pi, which
-`KatanaArm` retries). It also pins down why the config tilts the gripper: no configuration
-covers the whole play area straight down from grasp height to travel height.
+Checks the Katana section of jaxcur/configs/robot/katana.yaml: its workspace box and park pose
+must be reachable with its base, pitch and yaw offset, for every yaw the play loop sends (or
+yaw + pi, which `KatanaArm` retries), and the adapter's table frame round-trips through the
+port. It also pins down why the config tilts the gripper: no configuration covers the whole
+play area straight down from grasp height to travel height. The port itself is tested in
+tests/robot/kinematics/test_katana_kinematics.py.
 """
 
 from __future__ import annotations
@@ -20,26 +21,24 @@ import yaml
 
 from jaxcur.config import from_mapping
 from jaxcur.robot.backends.katana import BasePose, KatanaConfig, arm_to_table, table_to_arm
-from jaxcur.robot.pipeline.motor import MotorConfig
-from tests.robot.backends import katana6m
-from tests.robot.backends.katana6m import (
+from jaxcur.robot.kinematics import katana
+from jaxcur.robot.kinematics.katana import (
     KATANA_6M180,
-    LENGTHS,
     LIMITS,
+    Joints,
     Limits,
     Model,
     dk,
     ik,
     ik_solutions,
     reachable,
-    solve_table,
 )
+from jaxcur.robot.pipeline.motor import MotorConfig
 
 ROOT = Path(__file__).resolve().parents[3]
 PLAY_X, PLAY_Y = 0.14, 0.10  # the play area: |x| <= 0.14, |y| <= 0.10 (table metres)
 GRASP_Z, TRAVEL_Z = 0.0125, 0.15  # a 25 mm cube's centre on the floor; travel height and above
 YAWS = (-math.pi / 4, -math.pi / 8, 0.0, math.pi / 8, math.pi / 4)
-D5 = LENGTHS[2] + LENGTHS[3]  # joint 4 axis to the tool centre point, mm
 
 
 def config() -> KatanaConfig:
@@ -70,52 +69,21 @@ def wrapped(a: float) -> float:
     return math.remainder(a, 2.0 * math.pi)
 
 
-def random_joints(rng: np.random.Generator, n: int) -> list[katana6m.Joints]:
-    low = np.minimum(LIMITS.offset, LIMITS.stop)
-    high = np.maximum(LIMITS.offset, LIMITS.stop)
-    return [tuple(float(v) for v in rng.uniform(low, high)) for _ in range(n)]
+def solve_table(
+    x: float,
+    y: float,
+    z: float,
+    yaw: float,
+    base: BasePose,
+    pitch: float = math.pi,
+    yaw_offset: float = 0.0,
+    model: Model = KATANA_6M180,
+) -> Joints | None:
+    """IK for a table pose (metres, gripper yaw) as `KatanaArm` sends it (`table_to_arm`)."""
+    return ik(table_to_arm(x, y, z, yaw, base, pitch, yaw_offset), model)
 
 
-# --- the kinematics port ------------------------------------------------------------------
-
-
-def test_dk_of_hand_computed_poses():
-    up = dk((1.0, math.pi / 2, math.pi, math.pi, 1.0))  # every link straight up
-    assert up[:3] == pytest.approx((0.0, 0.0, 190.0 + 139.0 + D5), abs=1e-9)
-    assert up[4] == pytest.approx(0.0, abs=1e-9)
-    # upper arm vertical, forearm horizontal along +y (motor 1 at pi/2), gripper straight down
-    q = (math.pi / 2, math.pi / 2, 3 * math.pi / 2, math.pi / 2, 1.0)
-    assert dk(q) == pytest.approx((0.0, 139.0, 190.0 - D5, math.pi, math.pi, -1.0), abs=1e-9)
-    assert any(np.allclose(s, q, atol=1e-9) for s in ik_solutions(dk(q)))
-    # the whole arm horizontal along -y (motor 2 at 0), tool pointing the same way
-    flat = dk((math.pi / 2, 0.0, math.pi, math.pi, 1.0))
-    expected = (0.0, -(190.0 + 139.0 + D5), 0.0, 0.0, math.pi / 2, math.pi - 1.0)
-    assert flat == pytest.approx(expected, abs=1e-9)
-
-
-def test_ik_of_dk_holds_the_joint_angles_and_every_candidate_reaches_the_pose():
-    rng = np.random.default_rng(0)
-    tested = mirrored = 0
-    for q in random_joints(rng, 400):
-        pose = dk(q)
-        if abs(math.sin(pose[4])) < 1e-3:  # theta near 0 or pi: phi/psi are not unique
-            continue
-        tested += 1
-        candidates = ik_solutions(pose)
-        assert any(np.allclose(s, q, atol=1e-9) for s in candidates), (q, candidates)
-        chosen = ik(pose, current=q)
-        assert chosen is not None and np.allclose(chosen, q, atol=1e-9)
-        assert dk(chosen) == pytest.approx(pose, abs=1e-6)
-        for s in candidates:
-            got = dk(s)
-            assert got[:3] == pytest.approx(pose[:3], abs=1e-6)  # mm
-            assert got[4] == pytest.approx(pose[4], abs=1e-6)
-            assert wrapped(got[5] - pose[5]) == pytest.approx(0.0, abs=1e-6)
-            # KNI checks the position only: other candidates tilt the tool the mirrored way
-            dphi = abs(wrapped(got[3] - pose[3]))
-            assert min(dphi, abs(dphi - math.pi)) < 1e-6
-            mirrored += dphi > 1.0
-    assert tested > 350 and mirrored > 0
+# --- the adapter's frame through the port ---------------------------------------------------
 
 
 def test_top_down_ik_keeps_the_yaw_and_round_trips_through_the_table_frame():
@@ -132,18 +100,6 @@ def test_top_down_ik_keeps_the_yaw_and_round_trips_through_the_table_frame():
             assert back[:3] == pytest.approx((x, y, z), abs=1e-9)
             assert wrapped(back[3] - yaw) == pytest.approx(0.0, abs=1e-6)
     assert solved > 150
-
-
-def test_ik_refuses_what_the_arm_cannot_reach():
-    assert not reachable((700.0, 0.0, 0.0, 0.0, math.pi / 2, 0.0))  # beyond the 631.8 mm arm
-    assert not reachable((0.0, 400.0, -300.0, 0.0, math.pi, 0.0))  # wrist 400 mm out: > 329
-    # along +x motor 1 would sit at 0, below its range (0.116, 6.033): only pi is left
-    along_x = ik_solutions((250.0, 0.0, -200.0, 0.0, math.pi, 0.0))
-    assert along_x and all(q[0] == pytest.approx(math.pi) for q in along_x)
-    # the wrist 69 mm from the shoulder: the lengths allow it (> 190 - 139), the elbow does not
-    folded = (0.0, 50.0, -350.0, 0.0, math.pi, 0.0)
-    unlimited = Limits(offset=(-7.0, 7.0, -7.0, -7.0, -7.0), stop=(7.0, -7.0, 7.0, 7.0, 7.0))
-    assert not reachable(folded) and reachable(folded, Model(limits=unlimited))
 
 
 # --- the configured rig ---------------------------------------------------------------------
@@ -179,7 +135,7 @@ def test_the_box_holds_the_play_area_and_the_park_pose_is_at_its_near_edge():
     assert ws.x[0] <= -PLAY_X and ws.x[1] >= PLAY_X
     assert ws.y[0] <= -PLAY_Y and ws.y[1] >= PLAY_Y
     assert ws.z[0] <= GRASP_Z and ws.z[1] >= MotorConfig().travel_height
-    assert cfg.base.z == pytest.approx(katana6m.BASE_HEIGHT)  # standing on the table
+    assert cfg.base.z == pytest.approx(katana.BASE_HEIGHT)  # standing on the table
     assert cfg.base.y < ws.y[0]  # the arm stands outside the box
     px, py, pz, _ = cfg.park
     assert ws.contains(px, py, pz)
@@ -235,7 +191,7 @@ def test_no_base_pose_reaches_the_whole_play_area_reaches():
 def test_standing_on_the_table_the_travel_height_ends_022_m_out():
     """Why the config tilts the gripper: straight down, with the shoulder 0.2015 m above the
     table, the travel height ends 0.22 m out, and the grasp height starts 0.105 m out."""
-    base = BasePose(0.0, 0.0, katana6m.BASE_HEIGHT, 0.0)
+    base = BasePose(0.0, 0.0, katana.BASE_HEIGHT, 0.0)
     yaws = np.linspace(0.0, 2 * math.pi, 8, endpoint=False)
     for r, expected in ((0.20, True), (0.22, True), (0.23, False), (0.28, False)):
         assert any(reachable(table_to_arm(0.0, r, 0.12, yaw, base)) for yaw in yaws) == expected
@@ -256,13 +212,6 @@ def test_the_old_defaults_reach_nothing():
     assert not reaches(cfg, *cfg.park)
 
 
-def test_the_model_is_katana_6m180():
-    assert KATANA_6M180.lengths == (190.0, 139.0, 147.3, 155.5)
-    assert sum(KATANA_6M180.lengths[2:]) == pytest.approx(1000 * (0.1523 + 0.1505))
-    spans = [math.degrees(abs(s - o)) for o, s in zip(LIMITS.offset, LIMITS.stop, strict=True)]
-    assert spans == pytest.approx([339.0, 132.0, 245.0, 224.0, 336.0], abs=0.1)
-
-
 def test_the_adapters_atan1_is_knis():
     """`table_to_arm` sends phi = atan1(X, Y) + pi/2 as KNI's IK imposes it; both agree,
     at the origin (0) and on the axes included."""
@@ -272,4 +221,4 @@ def test_the_adapters_atan1_is_knis():
     points = [(0.0, 0.0), (0.0, 1.0), (0.0, -1.0), (1.0, 0.0), (-1.0, 0.0)]
     points += [tuple(p) for p in rng.normal(size=(200, 2))]
     for x, y in points:
-        assert _kni_atan1(x, y) == katana6m.atan1(x, y)
+        assert _kni_atan1(x, y) == katana.atan1(x, y)

@@ -1,4 +1,4 @@
-"""The Katana 6M180's kinematics as KNI 4.3 computes them, in plain Python, for the tests.
+"""The Katana 6M180's kinematics as KNI 4.3 computes them, in plain Python.
 
 A line-by-line port of KNI 4.3.0's analytical `KNI::KatanaKinematics6M180` (`DK`, `IK`,
 `IK_b1b2costh3_6M180`, `thetacomp`, `PositionTest6M180`, `angledef`, `AnglePositionTest`;
@@ -48,8 +48,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-
-from jaxcur.robot.backends.katana import BasePose, table_to_arm
+from collections.abc import Iterable
 
 Joints = tuple[float, float, float, float, float]  # KNI motor angles 1-5, radians
 Pose = tuple[float, float, float, float, float, float]  # X, Y, Z mm; phi, theta, psi rad
@@ -81,7 +80,14 @@ _URDF = [  # katana_400_6m180.urdf.xacro: katana_motor{1..5}_*_joint lower, uppe
     _urdf(-2.033309, 1.876133, True),
     _urdf(-2.993240, 2.870985, True),
 ]
-LIMITS = Limits(offset=tuple(lo for lo, _ in _URDF), stop=tuple(hi for _, hi in _URDF))
+
+
+def _joints(values: Iterable[float]) -> Joints:
+    q1, q2, q3, q4, q5 = values
+    return q1, q2, q3, q4, q5
+
+
+LIMITS = Limits(offset=_joints(lo for lo, _ in _URDF), stop=_joints(hi for _, hi in _URDF))
 ANAGUESS_LIMITS = Limits(  # AnaGuess::Kinematics6M180::initialize, mAngleOffset/mAngleStop
     offset=(0.116064, 2.168572, 0.919789, 1.108284, 0.148353),
     stop=(6.154904, -0.274889, 5.283112, 5.122541, 6.117379),
@@ -307,17 +313,3 @@ def ik(pose: Pose, model: Model = KATANA_6M180, current: Joints | None = None) -
 def reachable(tpos: Pose, model: Model = KATANA_6M180) -> bool:
     """Whether KNI's IK has a solution for this `TPos` (moveToPos would not return -1)."""
     return bool(ik_solutions(tpos, model))
-
-
-def solve_table(
-    x: float,
-    y: float,
-    z: float,
-    yaw: float,
-    base: BasePose,
-    pitch: float = math.pi,
-    yaw_offset: float = 0.0,
-    model: Model = KATANA_6M180,
-) -> Joints | None:
-    """IK for a table pose (metres, gripper yaw) as `KatanaArm` sends it (`table_to_arm`)."""
-    return ik(table_to_arm(x, y, z, yaw, base, pitch, yaw_offset), model)
