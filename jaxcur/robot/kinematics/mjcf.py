@@ -38,12 +38,12 @@ stall torque over no-load speed, which caps a saturated joint's speed at the no-
   links and no motor rating is in the sources, so each pitch motor gets twice the torque that
   holds what lies beyond it stretched out horizontally (`_katana_forces`: 14.8, 6.5, 2.5 N m),
   motor 1 motor 2's and motor 5 motor 4's; kp saturates at the SO-101's error (2.94 / 998.22
-  = 2.9 mrad), kv damps critically (MuJoCo's `dampratio` 1), and each joint carries the
-  STS3215's armature for want of the Katana's own. The bodies are gravity-compensated
-  (`gravcomp`), standing in for the Katana's controllers, which hold a pose; the SO-101's
-  servos hold theirs with their P gain alone (LeRobot sets I_Coefficient 0), sagging a
-  fraction of a milliradian. Fingers: the URDF's 0.5 N m and 0.718834 rad/s through a
-  0.0842 m lever (finger hinge 0.0663 m, tool 0.1505 m past motor 5): 5.9 N each.
+  = 2.9 mrad), kv damps critically (MuJoCo's `dampratio` 1), and each motor, the fingers'
+  too, carries the STS3215's armature for want of the Katana's. The bodies are
+  gravity-compensated (`gravcomp`), standing in for the Katana's controllers, which hold a
+  pose; the SO-101's servos hold theirs with their P gain alone (LeRobot sets I_Coefficient
+  0), sagging a fraction of a milliradian. Fingers: the URDF's 0.5 N m and 0.718834 rad/s
+  through a 0.0842 m lever (finger hinge 0.0663 m, tool 0.1505 m past motor 5): 5.9 N each.
 
 Contacts: arm geoms collide with the world and the blocks, not with one another; the pads
 (priority 1) have `condim` 4 (torsional friction, so a held cube does not spin) and friction
@@ -65,14 +65,15 @@ FINGER_JOINTS = ("finger_left", "finger_right")
 _ARM = 'contype="2" conaffinity="1"'  # touches the world and blocks, not the arm itself
 _PAD = 'condim="4" friction="1 0.005 0.0001" priority="1"'
 _PALM = (0.028, 0.012, 0.01)  # m, the palm's half sizes, just above the pads
-_PALM_TOP = FINGER_Z + FINGER[2] + 0.002 + 2 * _PALM[2]  # m above the grasp point
+_PALM_TOP = FINGER_Z + FINGER[2] + 0.002 + 2 * _PALM[2]  # m above the grasp point: 2 mm
+# above the pads, the palm's bottom clears a held cube's top by 9.5 mm
 _SATURATION = 2.94 / 998.22  # rad: the SO-101 servo's error at which its torque saturates
 
 
 class ArmModel(NamedTuple):
     """An arm's MJCF fragments and the names that drive it."""
 
-    name: str
+    name: str  # the model's name
     body: str  # the body tree, for <worldbody>
     tendon: str  # for <tendon>: the fingers' gap
     equality: str  # for <equality>: the fingers move together
@@ -123,7 +124,9 @@ def _gripper(gripper: Gripper, mass: float, gravcomp: float) -> tuple[str, str, 
     """The grasp site, palm and fingers (for the tool body), and the tendon, equality and
     actuator that close them: the servo seen at its fingertip, shared by the two fingers."""
     servo, lever = gripper
-    # per finger: the gap is the two slides' sum, so each slide carries twice the gap's share
+    # The servo, seen at the jaw's tip, drives the gap (the two slides' sum): the gap gets its
+    # kp, kv and force through the lever. Each slide moves half as fast as the gap, so it
+    # carries twice the gap's damping and armature, and the whole of its friction.
     finger = Servo(
         kp=servo.kp / lever**2,
         force=servo.force / lever,
@@ -150,8 +153,7 @@ def _gripper(gripper: Gripper, mass: float, gravcomp: float) -> tuple[str, str, 
     slides = "".join(f'<joint joint="{name}" coef="1"/>' for name in FINGER_JOINTS)
     tendon = f'<fixed name="gap">{slides}</fixed>'
     equality = f'<joint joint1="{left}" joint2="{right}" polycoef="0 1 0 0 0"/>'
-    gap = Servo(finger.kp, finger.force, 0.0, finger.kv)
-    actuator = _actuator("gripper", 'tendon="gap"', 0.0, GAP_MAX, gap)
+    actuator = _actuator("gripper", 'tendon="gap"', 0.0, GAP_MAX, finger)
     return body, tendon, equality, actuator
 
 
@@ -180,22 +182,21 @@ def so101(pos: tuple[float, float, float] = (0.0, 0.0, 0.0), yaw: float = 0.0) -
     children = [f.pos for f in so101_kinematics.FRAMES[1:]]
     children.append((0.0, 0.0, _PALM_TOP + _SO101_RADIUS - so101_kinematics.FINGERTIP))
     limits = so101_kinematics.LIMITS
-    opened = []
-    for frame, child, mass, name, lo, hi in zip(
-        so101_kinematics.FRAMES,
-        children,
-        SO101_MASSES,
-        so101_kinematics.JOINTS,
-        limits.lower,
-        limits.upper,
-        strict=True,
-    ):
-        opened.append(
-            f'<body name="{frame.name}" pos="{_vec(frame.pos)}" quat="{_vec(frame.quat)}">'
-            f"{_joint(name, 'hinge', '0 0 1', lo, hi, SO101_SERVO, 0.0)}"
-            f'<geom type="capsule" fromto="0 0 0 {_vec(child)}" size="{_SO101_RADIUS}" '
-            f'mass="{mass:.10g}" {_ARM}/>'
+    opened = [
+        f'<body name="{frame.name}" pos="{_vec(frame.pos)}" quat="{_vec(frame.quat)}">'
+        f"{_joint(name, 'hinge', '0 0 1', lo, hi, SO101_SERVO, 0.0)}"
+        f'<geom type="capsule" fromto="0 0 0 {_vec(child)}" size="{_SO101_RADIUS}" '
+        f'mass="{mass:.10g}" {_ARM}/>'
+        for frame, child, mass, name, lo, hi in zip(
+            so101_kinematics.FRAMES,
+            children,
+            SO101_MASSES,
+            so101_kinematics.JOINTS,
+            limits.lower,
+            limits.upper,
+            strict=True,
         )
+    ]
     tool_body = f'<body name="tool" pos="0 0 {-so101_kinematics.FINGERTIP:.10g}">{tool}</body>'
     pan_x, pan_y = so101_kinematics.PAN_AXIS
     base = (
@@ -225,12 +226,13 @@ KATANA_SPEED = (2.208932, 1.190799, 1.190799, 2.208932, 2.208932)  # rad/s, the 
 KATANA_MASSES = (0.74793301875, 0.80174941875, 0.79241664375, 0.69149323125, 0.25622555625)
 KATANA_GRIPPER_MASS = 0.0552136183596  # kg, katana_gripper_link (fixed to motor 5's link)
 KATANA_FINGER_MASS = 0.0251722230462  # kg, each finger
+KATANA_ARMATURE = 0.028  # kg m^2, a geared servo's rotor: the SO-101's STS3215, for want of one
 KATANA_GRIPPER = Gripper(
-    Servo(kp=0.5 / _SATURATION, force=0.5, damping=0.5 / 0.718834), lever=0.0842
+    Servo(kp=0.5 / _SATURATION, force=0.5, damping=0.5 / 0.718834, armature=KATANA_ARMATURE),
+    lever=0.0842,
 )
 KATANA_WRIST = 0.1523  # m, motor 4's axis to motor 5's link (URDF link4_length)
 KATANA_TOOL = 0.1505  # m, motor 5's link to the tool frame (URDF link5_length)
-KATANA_ARMATURE = 0.028  # kg m^2, a geared servo's rotor: the SO-101's STS3215, for want of one
 # KNI's angles of the drawn pose (every link straight up, the tool x axis along the arm's y
 # axis at motor 1 = 0) and each hinge's axis: `katana.dk` turns links by these differences
 _KATANA_REF = (0.0, math.pi / 2, math.pi, math.pi, 0.0)

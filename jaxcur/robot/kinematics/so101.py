@@ -4,15 +4,19 @@ top-down grasp: forward kinematics of the grasp point and an analytic inverse.
 Joints, in order: `shoulder_pan` (base yaw), the pitch joints `shoulder_lift`, `elbow_flex`,
 `wrist_flex`, then `wrist_roll`; radians, zero and sign as in the published MJCF (its "new
 calibration"). The gripper takes no part. Positions are metres in the arm's base frame, the
-published model's `base` body (its `baseframe` site): z up the pan axis's direction, x
-forward at zero pan, the base's underside at about z = 0. A grasp point's `yaw` is the
-heading of the fingers' closing axis (the gripper frame's x axis) in the base's xy plane.
+published model's `base` body (its `baseframe` site; menagerie's scenes stand it on the
+floor at z = 0): z up, x forward at zero pan. A grasp point's `yaw` is the heading of the
+fingers' closing axis (the gripper frame's x axis) in the base's xy plane.
 
 The chain: the pan axis is vertical (pointing down: a positive pan turns the arm clockwise,
 seen from above); the three pitch axes are parallel and horizontal, so with the tool
 pointing straight down the pitch joints solve a planar 2-link problem for the wrist-flex
 axis, which sits `TOOL` straight above the grasp point; the roll axis is the tool axis, so
 the roll sets the yaw and leaves the point where it is.
+
+Straight down, every yaw is reached (at yaw or yaw + pi) from 0.055 to 0.27 m from the pan
+axis at a floor block's centre (z = 12.5 mm), from 0.09 to 0.24 m at a 2-stack's top block
+(62.5 mm), and nowhere above about 0.09 m: the wrist flexes 95 degrees at most.
 
 Where every number comes from:
 

@@ -175,3 +175,24 @@ def test_the_model_is_the_published_so101():
     assert math.degrees(so101.ROLL_TWIST) == pytest.approx(2.789, abs=1e-3)
     # the gripper's quaternion turns its z axis onto the wrist's y axis: the tool's direction
     assert quat_matrix(FRAMES[4].quat)[:, 2] == pytest.approx((0.0, 1.0, 0.0), abs=1e-9)
+
+
+def test_the_top_down_workspace_is_a_ring_below_009_m():
+    """The module docstring's reach: every yaw (or yaw + pi) from 0.055 to 0.27 m from the
+    pan axis at a floor block's centre, 0.09 to 0.24 m at a 2-stack's top block, none at
+    0.1 m and above."""
+    yaws = np.linspace(-math.pi, math.pi, 13)
+
+    def ring(z: float, radii: np.ndarray) -> list[bool]:
+        pan_x, pan_y = so101.PAN_AXIS
+        return [all(so101.reachable(pan_x + r, pan_y, z, yaw) for yaw in yaws) for r in radii]
+
+    assert ring(0.0125, np.array([0.05, 0.055, 0.15, 0.27, 0.28])) == [
+        False,
+        True,
+        True,
+        True,
+        False,
+    ]
+    assert ring(0.0625, np.array([0.085, 0.09, 0.2375, 0.245])) == [False, True, True, False]
+    assert not any(any(ring(z, np.arange(0.0, 0.45, 0.005))) for z in (0.1, 0.12))
