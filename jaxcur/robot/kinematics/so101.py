@@ -84,9 +84,10 @@ LIMITS = Limits(
     upper=(1.91986, 1.74533, 1.45, 1.65806, 2.84121),
 )
 
-# The chain in the plane of the pitch joints, read off `FRAMES` (the shoulder body is flipped
-# about y, the upper arm, forearm and wrist bodies are quarter turns of one another, and the
-# gripper's z axis is the wrist's y axis): a pitch joint at zero and its link's direction.
+# The chain in the pitch joints' plane, read off `FRAMES`: the shoulder body is half a turn
+# about y from the base, the upper arm, forearm and wrist bodies quarter turns about z from
+# one another, and the gripper's z axis is the wrist's y axis (tests/robot/kinematics/
+# test_so101.py checks `forward` against the frames composed one by one).
 _SHOULDER, _UPPER, _LOWER, _WRIST, _GRIPPER = (f.pos for f in FRAMES)
 PAN_AXIS = (_SHOULDER[0], _SHOULDER[1])  # m, where the pan axis meets the base plane
 SHOULDER_FORWARD = -_UPPER[0]  # m, the lift axis ahead of the pan axis

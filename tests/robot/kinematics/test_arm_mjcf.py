@@ -3,8 +3,9 @@ their servos reach what the inverse kinematics asks, and their fingers hold a cu
 
 The grasp site, with the joints set directly, is where `so101.forward` and `katana.dk` say
 it is; the position actuators, given the joint angles of a target, bring the site there
-within a few hundred 1 ms steps; and the fingers close on a 25 mm cube on the floor and lift
-it 5 cm without a weld, the cube moving with the grasp site.
+once the slowest joint has travelled at its speed limit (a few hundred 1 ms steps); and the
+fingers close on a 25 mm cube on the floor and lift it 5 cm without a weld, the cube moving
+with the grasp site.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -177,9 +179,8 @@ def test_the_gripper_ctrl_is_the_gap_between_the_fingers(name: str) -> None:
         rig.data.ctrl[rig.ctrl[-1]] = gap
         rig.step(800)  # the Katana's fingers close at 6 cm/s
         left, right = rig.data.qpos[rig.fingers]
-        assert left + right == pytest.approx(gap, abs=2e-4) and left == pytest.approx(
-            right, abs=1e-6
-        )
+        assert left + right == pytest.approx(gap, abs=2e-4)
+        assert left == pytest.approx(right, abs=1e-6)
 
 
 # --- the servos -------------------------------------------------------------------------------
@@ -213,11 +214,16 @@ def test_the_servos_bring_the_grasp_point_to_an_ik_target(name: str) -> None:
 # --- a grasp by friction --------------------------------------------------------------------
 
 
-def lift(name: str, close: bool, yaw: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+class Lifted(NamedTuple):
+    cube: np.ndarray  # [3] the cube's displacement since the grasp, m
+    grasp: np.ndarray  # [3] the grasp site's
+    drift: np.ndarray  # [steps] the cube's distance from where the grasp site carries it
+    touching: set[str]  # the geoms touching the cube at the end
+
+
+def lift(name: str, close: bool, yaw: float = 0.0) -> Lifted:
     """Grasp the cube where it rests, the closing axis at `yaw` (fingers closed, or left
-    open), raise the grasp point 5 cm in 0.5 s along top-down IK targets and hold 0.3 s: the
-    cube's and the grasp site's displacements from the grasp, and the cube's worst drift
-    from the site meanwhile."""
+    open), raise the grasp point 5 cm in 0.5 s along top-down IK targets and hold 0.3 s."""
     _, solve, (x, y, z, _), _ = ARMS[name]
     rig = Rig(name, cube=True)
     cube = rig.model.body("cube").id
@@ -234,20 +240,29 @@ def lift(name: str, close: bool, yaw: float = 0.0) -> tuple[np.ndarray, np.ndarr
         rig.data.ctrl[rig.ctrl[:-1]] = q
         rig.step(1)
         drift.append(np.linalg.norm(rig.data.xpos[cube] - cube_0 - (rig.grasp - grasp_0)))
-    return rig.data.xpos[cube] - cube_0, rig.grasp - grasp_0, np.array(drift)
+    contacts = rig.data.contact[: rig.data.ncon]
+    touching = {
+        rig.model.geom(int(g)).name
+        for pair in zip(contacts.geom1, contacts.geom2, strict=True)
+        if rig.model.geom("cube").id in pair
+        for g in pair
+    } - {"cube"}
+    return Lifted(rig.data.xpos[cube] - cube_0, rig.grasp - grasp_0, np.array(drift), touching)
 
 
 @pytest.mark.parametrize("yaw", [0.0, math.pi / 2])
 @pytest.mark.parametrize("name", ARMS)
 def test_the_fingers_lift_a_cube_by_friction(name: str, yaw: float) -> None:
-    cube, grasp, drift = lift(name, close=True, yaw=yaw)
-    assert grasp == pytest.approx((0.0, 0.0, 0.05), abs=5e-4)
-    assert cube == pytest.approx((0.0, 0.0, 0.05), abs=2e-3)
-    assert drift.max() < 2e-3  # the cube moved with the grasp site all the way
+    lifted = lift(name, close=True, yaw=yaw)
+    assert lifted.grasp == pytest.approx((0.0, 0.0, 0.05), abs=5e-4)
+    assert lifted.cube == pytest.approx((0.0, 0.0, 0.05), abs=2e-3)
+    assert lifted.drift.max() < 2e-3  # the cube moved with the grasp site all the way
+    assert lifted.touching == {"finger_left_pad", "finger_right_pad"}  # held by the pads alone
 
 
 @pytest.mark.parametrize("name", ARMS)
 def test_open_fingers_leave_the_cube_on_the_floor(name: str) -> None:
-    cube, grasp, _ = lift(name, close=False)
-    assert grasp[2] == pytest.approx(0.05, abs=5e-4)
-    assert np.linalg.norm(cube) < 1e-3
+    lifted = lift(name, close=False)
+    assert lifted.grasp[2] == pytest.approx(0.05, abs=5e-4)
+    assert np.linalg.norm(lifted.cube) < 1e-3
+    assert lifted.touching == {"floor"}
