@@ -127,7 +127,7 @@ def reference_rate(method: str, steps: int, dtype: str) -> float | None:
 
     n_blocks = WorldConfig().n_blocks
     with jax.enable_x64(dtype == "float64"):
-        draws = replay_draws(seed_keys(0, 1)[0], n_blocks, steps, dtype)
+        draws: dict[str, Any] = replay_draws(seed_keys(0, 1)[0], n_blocks, steps, dtype)
     start = time.perf_counter()
     replay.run(**draws, method=method, agent=AgentConfig(), n_blocks=n_blocks)
     return steps / (time.perf_counter() - start)

@@ -125,8 +125,10 @@ def identity(config: ExperimentConfig) -> dict:
     """The run's identity: its whole typed config (progress and cores only show or place it),
     and the source hash of every signal registered outside jaxcur (`signals.sources`)."""
     from jaxcur.core import signals
+    from jaxcur.core.params import LATER_KEYS
 
-    return store.identity("fig5", signals.with_sources(dataclasses.asdict(config), config.methods))
+    plain = signals.with_sources(dataclasses.asdict(config), config.methods)
+    return store.identity("fig5", plain, later=LATER_KEYS)
 
 
 def check_room(job: Fig5Config, out_dir: Path) -> None:

@@ -35,6 +35,7 @@ from jaxcur.apps import cli, launch
 from jaxcur.config import ExperimentConfig, SweepConfig, from_mapping, grid_points
 from jaxcur.config.hydra import schema
 from jaxcur.core.checks import ConfigError
+from jaxcur.core.params import LATER_KEYS
 from jaxcur.engine import compile_cache
 from jaxcur.engine.numerics import NumericsError
 from jaxcur.io import store
@@ -72,7 +73,7 @@ def hydra_main(cfg: DictConfig) -> None:
         grid = {key: list(values) for key, values in job.grid.items().items()}
         # The grid is part of what the run is: another grid is another run.
         plain = signals.with_sources(dataclasses.asdict(config), config.methods)
-        ident = store.identity("sweep", plain | {"grid": grid})
+        ident = store.identity("sweep", plain | {"grid": grid}, later=LATER_KEYS)
         out_dir, writer = launch.begin(ident)
         if writer is None:
             log.info("%s already holds this finished sweep; skipping it", out_dir)

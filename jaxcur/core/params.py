@@ -10,10 +10,15 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 from jaxcur.core.checks import check_int, check_real, fail, is_int
-from jaxcur.core.constants import MAX_BLOCKS, REWARDS
+from jaxcur.core.constants import MAX_BLOCKS, N_ACTIONS, REWARDS
 
 if TYPE_CHECKING:  # JAX is imported where arrays are made (`agent_params`)
     import jax.numpy as jnp
+
+
+# Keys added to the experiment's config after runs were recorded, with the value that
+# reproduces those runs: a run's identity leaves them out at that value (`store.identity`).
+LATER_KEYS = {"world.floor_actions": N_ACTIONS}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -22,6 +27,10 @@ class WorldConfig:
 
     n_blocks: int = 8  # N blocks
     max_height: int | None = None  # H: towers stop at H; states 0..H, placements 0..H-1; None = N
+    # the actions available on the floor (height 0): 0..floor_actions-1. 6 (SPEC §2: every
+    # action at every available height); 1 is the robot's floor, where attention admits the
+    # floor as the one pair (0, 0) (jaxcur/configs/robot_world.yaml)
+    floor_actions: int = N_ACTIONS
 
     def __post_init__(self) -> None:
         check_int("world.n_blocks", self.n_blocks, 2)
@@ -40,6 +49,14 @@ class WorldConfig:
                 self.max_height,
                 f"expected null (= world.n_blocks) or an integer in [2, {self.n_blocks}] "
                 f"(world.n_blocks={self.n_blocks})",
+            )
+
+        if not is_int(self.floor_actions) or not 1 <= self.floor_actions <= N_ACTIONS:
+            fail(
+                "world.floor_actions",
+                self.floor_actions,
+                f"expected an integer in [1, {N_ACTIONS}] (the actions 0..k-1 available on "
+                f"the floor; {N_ACTIONS}: all of them)",
             )
 
     @property

@@ -114,10 +114,17 @@ def available_states(state: WorldState, max_height: int | None = None) -> jnp.nd
     return present & (heights < limit)
 
 
-def available_transitions(state: WorldState, max_height: int | None = None) -> jnp.ndarray:
-    """Every (s, a) with s available, as a mask [H+1, 6] bool (H as in `available_states`)."""
+def available_transitions(
+    state: WorldState, max_height: int | None = None, floor_actions: int = N_ACTIONS
+) -> jnp.ndarray:
+    """Every (s, a) with s available, as a mask [H+1, 6] bool (H as in `available_states`),
+    on the floor (s = 0) only the actions 0..floor_actions-1 (`WorldConfig.floor_actions`)."""
     available = available_states(state, max_height)
-    return jnp.broadcast_to(available[:, None], (available.shape[0], N_ACTIONS))
+    mask = jnp.broadcast_to(available[:, None], (available.shape[0], N_ACTIONS))
+    if floor_actions >= N_ACTIONS:
+        return mask
+    heights = jnp.arange(available.shape[0])[:, None]
+    return mask & ((heights > 0) | (jnp.arange(N_ACTIONS)[None, :] < floor_actions))
 
 
 def true_margin(true_model: jnp.ndarray, s: jnp.ndarray, a: jnp.ndarray) -> jnp.ndarray:

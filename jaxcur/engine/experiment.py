@@ -159,6 +159,7 @@ def make_run(config: ExperimentConfig, method: str, family: Sequence[str] = ()) 
     lowering.unroll_threefry()
     n_blocks, max_height, dtype = config.world.n_blocks, config.world.max_height, config.dtype
     n_heights = config.world.heights  # H: the agent's placement heights (SPEC §1)
+    floor_actions = config.world.floor_actions
     methods = tuple(family) or (method,)
     if method not in methods:
         raise ValueError(f"method {method!r} is not in the family {list(methods)}")
@@ -186,7 +187,7 @@ def make_run(config: ExperimentConfig, method: str, family: Sequence[str] = ()) 
         carry: Carry, key_t: jax.Array, params: AgentParams, which: jnp.ndarray | int = default
     ) -> tuple[Carry, StepRecord]:
         noise, select_noise = step_noise(key_t, n_blocks, dtype)
-        available = world.available_transitions(carry.world, max_height)
+        available = world.available_transitions(carry.world, max_height, floor_actions)
         agent_state, decision = agent.act(select_noise, carry.agent, available, params, which)
         s, a = decision.state, decision.action
         world_state, outcome = world.step(noise, carry.world, s, a, carry.true_model)

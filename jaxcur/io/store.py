@@ -86,25 +86,33 @@ log = logging.getLogger("jaxcur.store")
 # ----- identity ------------------------------------------------------------------------------
 
 
-def identity(kind: str, config: Mapping[str, Any], presentation: Iterable[str] = ()) -> dict:
+def identity(
+    kind: str,
+    config: Mapping[str, Any],
+    presentation: Iterable[str] = (),
+    later: Mapping[str, Any] | None = None,
+) -> dict:
     """The identity of a run: its kind and resolved config without the presentation keys.
 
     Args:
       kind: what wrote the run ("fig5", "sweep", "play", "bench", "perception_eval").
       config: the resolved config as plain nested mappings.
       presentation: dotted keys that change only how the run is shown, e.g. "progress".
+      later: dotted keys added to the config after runs were recorded, each with the value
+        that reproduces those runs: left out at that value, so the older runs stay valid.
 
     Returns:
       {"kind": kind, "stream": the random stream's version (`constants.STREAM`, SPEC §1),
       "config": the config as JSON-normal data (tuples as lists)}.
     """
     plain = json.loads(json.dumps(config, default=_jsonable))
-    for key in presentation:
+    dropped = [(key, None) for key in presentation] + list((later or {}).items())
+    for key, only_at in dropped:
         *parents, last = key.split(".")
         node = plain
         for part in parents:
             node = node.get(part, {}) if isinstance(node, dict) else {}
-        if isinstance(node, dict):
+        if isinstance(node, dict) and (key in presentation or node.get(last) == only_at):
             node.pop(last, None)
     return {"kind": kind, "stream": STREAM, "config": plain}
 

@@ -302,6 +302,7 @@ def run(
     method: str,
     agent: AgentConfig,
     n_blocks: int = 8,
+    floor_actions: int = N_ACTIONS,
 ) -> Trajectory:
     """One seed of the experiment, in float64, for as many steps as the draws cover.
 
@@ -315,6 +316,8 @@ def run(
       method: a key of SIGNALS.
       agent: hyperparameters.
       n_blocks: N.
+      floor_actions: the actions 0..floor_actions-1 are available on the floor
+        (`WorldConfig.floor_actions`; 6: all).
     """
     true_model = np.asarray(true_model, np.float64)
     n = true_model.shape[0]
@@ -337,6 +340,7 @@ def run(
     for t in range(steps):
         available = np.zeros((n + 1, N_ACTIONS), bool)
         available[sorted(world.available_states())] = True
+        available[0, floor_actions:] = False
         if signal.plans:
             reward = signal.table()
             q, policy = policy_iteration(

@@ -34,16 +34,21 @@ VARIANTS = {
     "true_progress-alpha3": ("true_progress", AgentConfig(alpha=3.0, gamma=0.5), 4),
     "curiosity-n4-h3": ("curiosity", AgentConfig(), 4),  # the robot's world (max_height 3)
     "kl-n4-h3": ("kl", AgentConfig(), 4),
+    # the robot-matched world (configs/robot_world.yaml): the floor admits action 0 only
+    "curiosity-n4-h3-floor1": ("curiosity", AgentConfig(), 4),
+    "optimistic-n4-floor2": ("optimistic", AgentConfig(), 4),
 }
-MAX_HEIGHT = {"curiosity-n4-h3": 3, "kl-n4-h3": 3}  # world.max_height; None for the others
+MAX_HEIGHT = {"curiosity-n4-h3": 3, "kl-n4-h3": 3, "curiosity-n4-h3-floor1": 3}  # else None
+FLOOR_ACTIONS = {"curiosity-n4-h3-floor1": 1, "optimistic-n4-floor2": 2}  # else 6
 
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
 def test_jax_run_replays_reference(variant: str) -> None:
     method, agent, n_blocks = VARIANTS[variant]
     max_height = MAX_HEIGHT.get(variant)
+    floor_actions = FLOOR_ACTIONS.get(variant, 6)
     config = ExperimentConfig(
-        world=WorldConfig(n_blocks=n_blocks, max_height=max_height),
+        world=WorldConfig(n_blocks=n_blocks, max_height=max_height, floor_actions=floor_actions),
         agent=agent,
         methods=(method,),
         seeds=2,
@@ -58,7 +63,13 @@ def test_jax_run_replays_reference(variant: str) -> None:
         draws = [replay_draws(key, n_blocks, config.steps, "float64", max_height) for key in keys]
     falls = 0
     for i, seed_draws in enumerate(draws):
-        ref = replay.run(**seed_draws, method=method, agent=agent, n_blocks=n_blocks)
+        ref = replay.run(
+            **seed_draws,
+            method=method,
+            agent=agent,
+            n_blocks=n_blocks,
+            floor_actions=floor_actions,
+        )
         for name in TRAJECTORY:
             np.testing.assert_array_equal(getattr(result.records, name)[i], getattr(ref, name))
         for name in ("distance", "margin_error"):
@@ -69,4 +80,7 @@ def test_jax_run_replays_reference(variant: str) -> None:
         falls += np.sum((ref.state > 0) & (ref.outcome < 0))
         if max_height is not None:
             assert ref.state.max() < max_height and ref.next_state.max() == max_height
+        on_floor = ref.action[ref.state == 0]
+        assert on_floor.size and set(on_floor) <= set(range(floor_actions))
+        assert floor_actions == 6 or ref.action[ref.state > 0].max() >= floor_actions
     assert falls > 0, "the replay should exercise the falling rule"

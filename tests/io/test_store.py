@@ -236,3 +236,19 @@ def test_another_output_directory_is_advised_as_the_caller_names_it(tmp_path: Pa
         store.begin(run_dir, ident(seeds=8))
     with pytest.raises(store.RunRefusedError, match=r"directory \(--out DIR\) to keep both$"):
         store.begin(run_dir, ident(seeds=8), advice="--out DIR")
+
+
+def test_a_key_added_later_is_left_out_at_the_value_older_runs_had() -> None:
+    """`later`: a config key added after runs were recorded (`params.LATER_KEYS`) is in the
+    identity only where it differs from the value those runs had, so they stay valid."""
+    from jaxcur.apps.fig5 import identity
+    from jaxcur.config import ExperimentConfig
+    from jaxcur.core.params import WorldConfig
+
+    plain = identity(ExperimentConfig())
+    assert "floor_actions" not in plain["config"]["world"]
+    robot = identity(ExperimentConfig(world=WorldConfig(n_blocks=4, floor_actions=1)))
+    assert robot["config"]["world"]["floor_actions"] == 1
+    later = {"a.b": 6}
+    assert store.identity("x", {"a": {"b": 6, "c": 1}}, later=later)["config"] == {"a": {"c": 1}}
+    assert store.identity("x", {"a": {"b": 2}}, later=later)["config"] == {"a": {"b": 2}}
