@@ -5,10 +5,10 @@ the robot play the engine's game?").
     python experiments/robot_vs_world.py PLAY_SWEEP_DIR WORLD_RUN_DIR [--window 10]
 
 For each window it prints, over the robot's finished runs: the share of placements on the
-floor (height 0), the share of the agent's own choices on the floor (`chosen_state`, before
-the ranking fell through), the share of the admitted pairs that are floor pairs
-(`adm_h0_a*` over all `adm_*`), the admitted actions per height, and how often the ranking
-fell through (`rank` > 0); and, for the abstract world's curiosity seeds, the floor share.
+floor (height 0) and at height 2 (beside the world's), the share of the agent's own choices
+on the floor (`chosen_state`, before the ranking fell through), the share of the admitted
+pairs that are floor pairs (`adm_h0_a*` over all `adm_*`), the admitted actions per height,
+and how often the ranking fell through (`rank` > 0).
 Reads only finished, verified runs (`jaxcur.finished_runs`).
 """
 
@@ -54,6 +54,8 @@ def windows(robot: list[pd.DataFrame], world: pd.DataFrame, width: int) -> pd.Da
                 "world floor": float(np.mean(abstract["state"] == 0)),
                 "robot floor": float(np.mean(part["state"] == 0)),
                 "robot chose floor": float(np.mean(part["chosen_state"] == 0)),
+                "world h2": float(np.mean(abstract["state"] == 2)),
+                "robot h2": float(np.mean(part["state"] == 2)),
                 "floor share of admitted": float(part["floor_admitted_share"].mean()),
                 **{f"actions at h{h}": float(part[f"admitted_h{h}"].mean()) for h in HEIGHTS},
                 "fell through": float(np.mean(part["rank"] > 0)),

@@ -27,6 +27,7 @@ from jaxcur.analysis import frames, stats, sweep_tables
 from jaxcur.analysis.runs import differing_keys as differing_keys_of
 from jaxcur.analysis.runs import flatten, spell
 from jaxcur.core import constants
+from jaxcur.core.params import LATER_KEYS
 from jaxcur.io import files, store
 
 KINDS = ("fig5", "sweep", "play")  # run kinds with per-seed results
@@ -176,16 +177,23 @@ def _fig5_groups(run_dir: Path, marker: dict, metric: str) -> list[Group]:
                 n_blocks=placement_heights(config),
                 runs=[run_dir],
                 method=str(method),
-                params=flatten(config),
+                params=with_later_keys(flatten(config)),
             )
         )
     return groups
 
 
+def with_later_keys(params: dict[str, Any]) -> dict[str, Any]:
+    """A run's flattened config with the keys added after it was recorded at the values it
+    ran with (`params.LATER_KEYS`; its identity leaves them out there), so its group is named
+    `world.floor_actions=6` rather than `=null` beside a run that sets the key."""
+    return {**LATER_KEYS, **params}
+
+
 def _sweep_groups(run_dir: Path, marker: dict, metric: str) -> list[Group]:
     config = marker["config"]
     groups = []
-    base = {k: v for k, v in flatten(config).items() if not k.startswith("grid.")}
+    base = {k: v for k, v in with_later_keys(flatten(config)).items() if not k.startswith("grid.")}
     for label, point, rows in sweep_tables.sweep_points(run_dir):
         for method, frame in rows.groupby("method", sort=False):
             frame = frame.sort_values("seed")

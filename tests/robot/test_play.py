@@ -3,6 +3,7 @@
 import dataclasses
 import json
 import os
+import runpy
 import subprocess
 import sys
 from pathlib import Path
@@ -458,9 +459,24 @@ def test_the_floor_fallback_tries_free_floor_farther_out(tmp_path):
     rig.sim.close()
 
 
-def test_a_multirun_over_seeds_gives_each_seed_its_own_run(tmp_path):
+def test_a_multirun_over_seeds_gives_each_seed_its_own_run(tmp_path, capsys):
     """`jaxcur-play -m seed=0,1` (a population, as Hydra's launchers run it): each job plays
-    in its own subdirectory of the sweep, not in one shared `hydra.run.dir`."""
+    in its own subdirectory of the sweep, not in one shared `hydra.run.dir`; and
+    experiments/robot_vs_world.py reads the population beside a robot_world run."""
+    world = tmp_path / "world"
+    made = entry.run(
+        "fig5",
+        "--config-name",
+        "robot_world",
+        "seeds=2",
+        "steps=3",
+        "methods=[curiosity]",
+        "progress=false",
+        f"hydra.run.dir={world}",
+        cwd=ROOT,
+    )
+    assert made.returncode == 0, made.stderr[-3000:]
+    tmp_path = tmp_path / "play"
     done = jaxcur_play(
         "-m",
         "seed=0,1",
@@ -475,3 +491,20 @@ def test_a_multirun_over_seeds_gives_each_seed_its_own_run(tmp_path):
     assert [len(log) for log in logs] == [2, 2]
     for job in (0, 1):
         assert f"seed: {job}\n" in (tmp_path / str(job) / "config.yaml").read_text()
+    both = pd.concat(logs)
+    assert (both["chosen_state"] >= 0).all()
+    admitted = both[[f"adm_h{h}_a{a}" for h in range(3) for a in range(6)]].to_numpy()
+    assert set(np.unique(admitted)) <= {0.0, 1.0} and admitted.any(axis=1).all()
+    script = str(ROOT / "experiments" / "robot_vs_world.py")
+    argv = sys.argv
+    sys.argv = [script, str(tmp_path), str(world), "--window", "2"]
+    try:
+        runpy.run_path(script, run_name="__main__")
+    finally:
+        sys.argv = argv
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0] == "2 finished robot runs; the abstract world's curiosity seeds"
+    rows = [line.split(" | ") for line in lines[3:]]
+    assert [row[0] for row in rows] == ["| 0-1"]  # the window of interactions 0 and 1
+    robot_floor = float(rows[0][2])
+    assert robot_floor == pytest.approx(float(np.mean(both["state"] == 0)), abs=0.005)
