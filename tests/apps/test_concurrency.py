@@ -143,7 +143,7 @@ def test_ctrl_c_ends_a_sweep_with_130_and_nothing_half_written(tmp_path: Path) -
     assert process.stdout is not None
     for line in process.stdout:  # Ctrl-C as the first job starts compiling
         lines.append(line)
-        if "compiling the step" in line or "loaded" in line:
+        if ": compiling " in line or "loaded" in line:
             break
     os.killpg(process.pid, signal.SIGINT)
     out = "".join(lines) + process.stdout.read()
