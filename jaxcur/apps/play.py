@@ -6,6 +6,7 @@
     jaxcur-play faults.rate=0.1                                  # inject faults (sim)
     jaxcur-play robot=katana robot.calibration=calibration.json
     jaxcur-play robot=katana dry_run=true                        # connect, check, park
+    jaxcur-play robot=so101 dry_run=true robot.so101.calibration=NAME.json   # an SO-101
 
 (`python experiments/play.py ...` runs the same from a checkout.) Writes into the run
 directory: interactions.parquet (one row per interaction), checkpoint.npz (learner, world
@@ -19,8 +20,8 @@ checkpoint that can be read and belongs to its log; a log whose checkpoint is go
 refused either way, saying how to start over) or an output that could not be written, or a
 failed dry run; 3: a clean stop on an unhandled
 fault, a failed arm included (resume with resume=true). The arm is never switched off on a
-stop: a Katana holds its position with its motors on (`power_off=true` parks it and
-switches it off after a finished run or dry run).
+stop: a Katana or an SO-101 holds its position with its motors on (`power_off=true` parks
+it and switches it off after a finished run or dry run).
 """
 
 from __future__ import annotations
@@ -53,7 +54,8 @@ from jaxcur.robot.log import Record, read_log
 from jaxcur.robot.play import PlayConfig, PlayStoppedError, Rig
 from jaxcur.robot.reporting.report import injected_counts, write_report
 from jaxcur.robot.reporting.video import VideoWriter, read_video
-from jaxcur.robot.rigs import kind_of, make_rig, recorded
+from jaxcur.robot.rigs import ARMS, kind_of, make_rig, recorded
+from jaxcur.robot.rigs import dry_run as arm_dry_run
 from jaxcur.robot.rundir import SEGMENTS, frame_name, open_player, segment_name
 from jaxcur.robot.seams import ArmError
 
@@ -74,8 +76,8 @@ class PlayJob(PlayConfig):
     frames: tuple[int, ...] = (0, 1, 2, 50, 100, 149)  # interactions whose overlays go to PNG
     progress: bool = True  # log one line per interaction
     compile_cache: str = "auto"  # JAX's persistent compile cache (jaxcur.engine.compile_cache)
-    dry_run: bool = False  # robot=katana: connect, check, read the pose, park; no play
-    power_off: bool = False  # robot=katana: after a finished run or dry run, park, motors off
+    dry_run: bool = False  # a real arm: connect, check, read the pose, park; no play
+    power_off: bool = False  # a real arm: after a finished run or dry run, park, motors off
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -84,9 +86,9 @@ class PlayJob(PlayConfig):
         check_cache(self.compile_cache)
         if isinstance(self.frames, str) or not all(is_int(k) and k >= 0 for k in self.frames):
             fail("frames", self.frames, "expected a list of interaction numbers >= 0")
-        if kind_of(self.robot) != "katana" and (self.dry_run or self.power_off):
+        if kind_of(self.robot) not in ARMS and (self.dry_run or self.power_off):
             key = "dry_run" if self.dry_run else "power_off"
-            fail(key, True, "expected robot=katana: it is for a real arm")
+            fail(key, True, f"expected robot={' or robot='.join(ARMS)}: it is for a real arm")
 
     @property
     def play(self) -> PlayConfig:
@@ -185,11 +187,10 @@ def main(cfg: DictConfig) -> None:
 
 
 def dry_run(job: PlayJob) -> None:
-    """`dry_run=true`: `katana_rig.katana_dry_run`, its result printed as one JSON line."""
+    """`dry_run=true`: the arm's dry run (`rigs.dry_run`), its result printed as one JSON
+    line."""
     try:
-        from jaxcur.robot.backends.katana_rig import katana_dry_run
-
-        seen = katana_dry_run(job.robot, job.power_off)
+        seen = arm_dry_run(job.robot, job.power_off)
     except ConfigError as error:
         launch.stop(f"config error: {error}")
     except ArmError as error:
@@ -263,7 +264,7 @@ def play(cfg: DictConfig, job: PlayJob, run_dir: Path) -> None:
     try:
         player.run(progress)
         if job.power_off:
-            player.rig.arm.shutdown()  # robot=katana only (parse)
+            player.rig.arm.shutdown()  # a real arm only (parse)
         video.close()
         frame = read_log(run_dir)
         summary = write_report(
@@ -286,7 +287,7 @@ def play(cfg: DictConfig, job: PlayJob, run_dir: Path) -> None:
         video.close()
         launch.stop(f"{error}; the run stopped unfinished (resume with resume=true)")
     finally:
-        player.rig.arm.close()  # a Katana's motors stay on: it holds where it is
+        player.rig.arm.close()  # a real arm's motors stay on: it holds where it is
         writer.close()  # a stopped run stays unfinished, its directory free to resume
     figures = {
         "interactions": len(frame),

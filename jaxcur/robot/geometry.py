@@ -6,6 +6,7 @@ pixels. Nothing here imports a backend, so the real Katana's path loads it witho
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable, Sequence
 
 import numpy as np
@@ -14,6 +15,23 @@ BLOCK_SIZE = 0.025  # metres, the paper's wooden cubes (§IV-B)
 COLOURS = ("red", "green", "blue", "yellow")  # the four blocks, in the stand-in's order
 MAX_HEIGHT = 3  # towers stop at this height (§IV-B), so it is never offered to place on
 PLAY_AREA = (0.14, 0.1)  # metres, the |x|, |y| limits of floor placements (the play area)
+
+
+@dataclasses.dataclass(frozen=True)
+class BasePose:
+    """Where an arm's base frame sits on the table: its origin in table metres, its yaw in
+    radians.
+
+    `yaw` is the angle of the arm's x-axis from the table's x-axis, counter-clockwise seen
+    from above; `z` is the height of the base frame's origin above the table surface (each
+    arm's backend says where its origin is).
+    """
+
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+    yaw: float = 0.0
+
 
 IMAGE_SHAPE = (480, 640, 3)  # the overhead camera's RGB frame, uint8: (rows, columns, 3)
 IMAGE_HW = IMAGE_SHAPE[:2]  # (rows, columns)

@@ -1,9 +1,10 @@
 """Building the rig the play loop drives from the config's `robot` section: its `kind`
-picks the backend, whose own module builds the rig (`backends.sim_rig`, `backends.katana_rig`).
+picks the backend, whose own module builds the rig (`backends.sim_rig`, `backends.katana_rig`,
+`backends.so101_rig`), and runs a real arm's dry run.
 
-The section (configs/robot/sim.yaml or katana.yaml) is a free mapping; the rest is built into
-that backend's typed configs with `jaxcur.config.from_mapping`. The Katana's rig never imports
-MuJoCo: the sim backend is imported only for `kind: sim`.
+The section (configs/robot/sim.yaml, katana.yaml or so101.yaml) is a free mapping; the rest is
+built into that backend's typed configs with `jaxcur.config.from_mapping`. The real arms' rigs
+never import MuJoCo: the sim backend is imported only for `kind: sim`.
 """
 
 from __future__ import annotations
@@ -13,12 +14,14 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from jaxcur.core.checks import fail
+from jaxcur.core.checks import ConfigError, fail
 from jaxcur.robot.backends.katana import KatanaConfig
 from jaxcur.robot.backends.opencv_camera import CameraConfig
+from jaxcur.robot.pipeline.calibration import Calibration
 from jaxcur.robot.play import PlayConfig, Rig
 
-KINDS = ("sim", "katana")
+KINDS = ("sim", "katana", "so101")
+ARMS = ("katana", "so101")  # the kinds that are real arms: a dry run checks one
 # The keys a run's identity always records of each backend, at their defaults when not
 # given: those the robot config files listed when play runs were first recorded, so that
 # those runs still resume now that the files list only what differs from the defaults.
@@ -36,28 +39,61 @@ def kind_of(robot: Mapping[str, Any]) -> str:
 
 def recorded(robot: Mapping[str, Any]) -> dict[str, Any]:
     """The robot section as a run's identity records it: the given keys over the defaults
-    of the recorded keys (`RECORDED_SIM`, the camera and `RECORDED_KATANA`)."""
+    of the recorded keys (`RECORDED_SIM`; a real arm's camera, and `RECORDED_KATANA`)."""
     robot = dict(robot)
-    if kind_of(robot) == "sim":
+    kind = kind_of(robot)
+    if kind == "sim":
         from jaxcur.robot.backends.sim import SimConfig
 
         defaults = SimConfig()
         return {"kind": "sim", **{k: getattr(defaults, k) for k in RECORDED_SIM}, **robot}
-    katana = KatanaConfig()
-    return {
-        **robot,
-        "camera": dataclasses.asdict(CameraConfig()) | dict(robot.get("camera") or {}),
-        "katana": {k: getattr(katana, k) for k in RECORDED_KATANA}
-        | dict(robot.get("katana") or {}),
-    }
+    robot["camera"] = dataclasses.asdict(CameraConfig()) | dict(robot.get("camera") or {})
+    if kind == "katana":
+        katana = KatanaConfig()
+        robot["katana"] = {k: getattr(katana, k) for k in RECORDED_KATANA} | dict(
+            robot.get("katana") or {}
+        )
+    return robot
+
+
+def table_calibration(robot: Mapping[str, Any]) -> Calibration:
+    """A real rig's camera calibration, from the file `robot.calibration` names."""
+    path = robot.get("calibration")
+    if not path or path == "???" or not Path(path).exists():
+        raise ConfigError(
+            f"robot.calibration={path!r}: expected the path of a calibration.json made with "
+            "jaxcur.robot.pipeline.calibration.calibrate (see docs/robot.md)"
+        )
+    return Calibration.from_json(path)
 
 
 def make_rig(robot: Mapping[str, Any], config: PlayConfig, calibration: str | Path) -> Rig:
-    """The rig the robot section names (`backends.sim_rig` or `backends.katana_rig`)."""
-    if kind_of(robot) == "sim":
+    """The rig the robot section names (`backends.sim_rig`, `backends.katana_rig` or
+    `backends.so101_rig`)."""
+    kind = kind_of(robot)
+    if kind == "sim":
         from jaxcur.robot.backends.sim_rig import sim_rig
 
         return sim_rig(robot, config, calibration)
-    from jaxcur.robot.backends.katana_rig import katana_rig
+    if kind == "katana":
+        from jaxcur.robot.backends.katana_rig import katana_rig
 
-    return katana_rig(robot)
+        return katana_rig(robot)
+    from jaxcur.robot.backends.so101_rig import so101_rig
+
+    return so101_rig(robot)
+
+
+def dry_run(robot: Mapping[str, Any], power_off: bool = False) -> dict[str, Any]:
+    """The dry run of the real arm the robot section names (`katana_rig.katana_dry_run`,
+    `so101_rig.so101_dry_run`): connect, check, park; what it saw."""
+    kind = kind_of(robot)
+    if kind not in ARMS:
+        fail("dry_run", True, f"expected robot={' or robot='.join(ARMS)}: it checks a real arm")
+    if kind == "katana":
+        from jaxcur.robot.backends.katana_rig import katana_dry_run
+
+        return katana_dry_run(robot, power_off)
+    from jaxcur.robot.backends.so101_rig import so101_dry_run
+
+    return so101_dry_run(robot, power_off)

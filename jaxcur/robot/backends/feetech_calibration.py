@@ -36,6 +36,10 @@ direction, as LeRobot's range modes do (its degrees mode ignores drive_mode, so 
 agree on the files `lerobot-calibrate` writes); and ticks are rounded, where LeRobot
 truncates, so ticks -> radians -> ticks is exact. The conversion holds only on servos that
 hold the file's calibration: `read_calibration(bus, calibration) == calibration`.
+
+The gripper. LeRobot's so101_follower reads its gripper in `MotorNormMode.RANGE_0_100`:
+0 at range_min, 100 at range_max, the other way round with drive_mode 1 (`_normalize`);
+`ticks_to_percent` and `percent_to_ticks` are that mode, rounded to the nearest tick.
 """
 
 from __future__ import annotations
@@ -67,9 +71,11 @@ __all__ = [
     "Calibration",
     "MotorCalibration",
     "load_calibration",
+    "percent_to_ticks",
     "radians_to_ticks",
     "read_calibration",
     "save_calibration",
+    "ticks_to_percent",
     "ticks_to_radians",
     "write_calibration",
 ]
@@ -202,6 +208,22 @@ def radians_to_ticks(angle: float, motor: MotorCalibration) -> int:
             f"[{low:.4f}, {high:.4f}] rad"
         )
     return ticks
+
+
+def ticks_to_percent(ticks: int, motor: MotorCalibration) -> float:
+    """A position the servo reports -> LeRobot's RANGE_0_100 (the gripper's unit): 0 at
+    range_min, 100 at range_max (reversed by drive_mode 1); outside [0, 100] beyond them."""
+    percent = (ticks - motor.range_min) * 100 / (motor.range_max - motor.range_min)
+    return 100 - percent if motor.drive_mode else percent
+
+
+def percent_to_ticks(percent: float, motor: MotorCalibration) -> int:
+    """A position in LeRobot's RANGE_0_100 -> the goal position to send, the nearest tick;
+    ValueError naming the servo outside [0, 100]."""
+    if not (math.isfinite(percent) and 0 <= percent <= 100):
+        raise ValueError(f"servo {motor.id}: {percent!r} % is outside [0, 100] of its range")
+    share = (100 - percent if motor.drive_mode else percent) / 100
+    return round(motor.range_min + share * (motor.range_max - motor.range_min))
 
 
 # --- the servos' copy ---------------------------------------------------------------------

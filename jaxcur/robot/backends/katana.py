@@ -65,6 +65,7 @@ from jaxcur.robot.backends.kni import (
     load_kni,
     status_name,
 )
+from jaxcur.robot.geometry import BasePose
 from jaxcur.robot.seams import DEFAULT_WORKSPACE, ArmError, Workspace
 
 __all__ = [
@@ -85,20 +86,6 @@ log = logging.getLogger("katana")
 
 
 # --- frames ------------------------------------------------------------------------------
-
-
-@dataclasses.dataclass(frozen=True)
-class BasePose:
-    """Where the KNI base frame sits on the table: origin in metres, yaw in radians.
-
-    `yaw` is the angle of the arm's x-axis from the table's x-axis, counter-clockwise
-    seen from above; `z` is the height of the KNI origin above the table surface.
-    """
-
-    x: float = 0.0
-    y: float = 0.0
-    z: float = 0.0
-    yaw: float = 0.0
 
 
 def _wrap(angle: float) -> float:
@@ -191,7 +178,7 @@ class KatanaConfig:
     library: str = "libkni_wrapper.so"  # see docs/robot.md, "Building KNI"
     config_file: str = "katana6M180.cfg"  # KNI's configfiles450/ or configfiles300/
     ip_address: str = "192.168.1.1"  # the Katana's factory address; port 5566 is fixed
-    base: BasePose = BasePose()
+    base: BasePose = dataclasses.field(default_factory=BasePose)
     workspace: Workspace = DEFAULT_WORKSPACE  # the stand-in's box: measure the real one
     park: tuple[float, float, float, float] = (0.0, -0.35, 0.35, 0.0)
     velocity: int = 50

@@ -5,18 +5,16 @@ and the dry run (connect, check, park) that moves no block.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
 from jaxcur.config import from_mapping
-from jaxcur.core.checks import ConfigError, fail
+from jaxcur.core.checks import fail
 from jaxcur.robot.backends.katana import KatanaArm, KatanaConfig
 from jaxcur.robot.backends.kni import KNI
 from jaxcur.robot.backends.opencv_camera import CameraConfig
 from jaxcur.robot.geometry import COLOURS
-from jaxcur.robot.pipeline.calibration import Calibration
 from jaxcur.robot.play import Rig
-from jaxcur.robot.rigs import kind_of
+from jaxcur.robot.rigs import kind_of, table_calibration
 
 
 def katana_rig(robot: Mapping[str, Any], connect: bool = True, kni: KNI | None = None) -> Rig:
@@ -24,18 +22,13 @@ def katana_rig(robot: Mapping[str, Any], connect: bool = True, kni: KNI | None =
 
     `kni` runs the KNI calls (tests pass a `DirectKNI` on a fake); by default a worker
     process on the config's library. `connect` false leaves the arm unconnected."""
-    path = robot.get("calibration")
-    if not path or path == "???" or not Path(path).exists():
-        raise ConfigError(
-            f"robot.calibration={path!r}: expected the path of a calibration.json made with "
-            "jaxcur.robot.pipeline.calibration.calibrate (see docs/robot.md)"
-        )
+    calibration = table_calibration(robot)
     camera = from_mapping(CameraConfig, robot.get("camera"), "robot.camera").open()
     arm = KatanaArm(from_mapping(KatanaConfig, robot.get("katana"), "katana"), kni)
     if connect:
         arm.connect()
     colours = tuple(robot.get("colours") or COLOURS)
-    return Rig(camera, arm, Calibration.from_json(path), colours)
+    return Rig(camera, arm, calibration, colours)
 
 
 def katana_dry_run(

@@ -16,9 +16,11 @@ from jaxcur.robot.backends.feetech_calibration import (
     SO101_FOLLOWER_MOTORS,
     MotorCalibration,
     load_calibration,
+    percent_to_ticks,
     radians_to_ticks,
     read_calibration,
     save_calibration,
+    ticks_to_percent,
     ticks_to_radians,
     write_calibration,
 )
@@ -175,6 +177,23 @@ def test_an_angle_outside_the_range_is_refused():
     for angle in (high + 0.01, low - 0.01, math.nan, math.inf):
         with pytest.raises(ValueError, match=r"servo 1: .* rad is outside .*\[-1\.94"):
             radians_to_ticks(angle, PAN)
+
+
+def test_the_gripper_reads_in_per_cent_as_lerobots_range_0_100(lerobot_file):
+    gripper = load_calibration(lerobot_file)["gripper"]  # range 2016-3446
+    inverted = dataclasses.replace(gripper, drive_mode=1)
+    for ticks in (2016, 2500, 2731, 3446):
+        lerobot = (ticks - 2016) / (3446 - 2016) * 100  # motors_bus.py `_normalize`
+        assert ticks_to_percent(ticks, gripper) == pytest.approx(lerobot)
+        assert ticks_to_percent(ticks, inverted) == pytest.approx(100 - lerobot)
+    assert percent_to_ticks(0, gripper) == 2016 and percent_to_ticks(100, gripper) == 3446
+    assert percent_to_ticks(50, gripper) == 2731 and percent_to_ticks(0, inverted) == 3446
+    for motor in (gripper, inverted):
+        for ticks in range(2016, 3447):
+            assert percent_to_ticks(ticks_to_percent(ticks, motor), motor) == ticks
+    for percent in (-0.1, 100.5, math.nan):
+        with pytest.raises(ValueError, match=r"servo 6: .* % is outside \[0, 100\]"):
+            percent_to_ticks(percent, gripper)
 
 
 def test_a_servo_holds_the_calibration_written_to_it(lerobot_file):
