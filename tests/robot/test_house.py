@@ -1,5 +1,5 @@
-"""The robot side's house rules: only the sim backend imports MuJoCo, so the real Katana's
-path (the play loop, the entry point, its config and its rig) loads without it."""
+"""The robot side's house rules: only the sim backend imports MuJoCo, so the real arms'
+paths (the play loop, the entry point, their configs and rigs) load without it."""
 
 from __future__ import annotations
 
@@ -110,3 +110,78 @@ def test_the_blocker_would_catch_a_mujoco_import(tmp_path: Path) -> None:
         timeout=300,
     )
     assert done.returncode != 0 and "mujoco is blocked" in done.stderr
+
+
+SO101_WITHOUT_MUJOCO = textwrap.dedent(
+    """
+    import sys
+
+    class NoMuJoCo:
+        def find_spec(self, name, path=None, target=None):
+            if name == "mujoco" or name.startswith("mujoco."):
+                raise ImportError(f"{name} is blocked in this test")
+            return None
+
+    sys.meta_path.insert(0, NoMuJoCo())
+
+    import numpy as np
+    from hydra import compose, initialize_config_dir
+
+    import jaxcur.apps.play as app
+    from jaxcur.robot.backends.feetech_calibration import save_calibration
+    from jaxcur.robot.backends.so101_rig import so101_rig
+    from jaxcur.robot.pipeline.calibration import Calibration
+    from jaxcur.robot.play import Player
+    from jaxcur.robot.reporting.video import VideoWriter
+    from jaxcur.robot.rigs import recorded
+    from jaxcur.robot.simtools.fake_feetech import FakeFeetechBus, so101_servos
+    from tests.robot.backends.test_so101 import calibration
+
+    root, tmp = sys.argv[1], sys.argv[2]
+    scale = (0.001, 0.0009375)  # metres per pixel on the table and at 75 mm
+    homographies = [[[s, 0, -320 * s], [0, -s, 240 * s], [0, 0, 1]] for s in scale]
+    Calibration((0.0, 0.075), np.array(homographies)).to_json(f"{tmp}/calibration.json")
+    with VideoWriter(f"{tmp}/camera.avi") as video:  # the camera's source: a recording
+        for _ in range(3):
+            video.append(np.full((480, 640, 3), 120, np.uint8))
+    cal = calibration()
+    save_calibration(cal, f"{tmp}/follower.json")
+    with FakeFeetechBus(so101_servos(cal, speed=20000.0), calibration=cal) as fake:
+        overrides = [
+            "robot=so101",
+            f"robot.calibration={tmp}/calibration.json",
+            f"+robot.camera.source={tmp}/camera.avi",
+            "+robot.camera.warmup=0",
+            f"robot.so101.port={fake.port}",
+            f"robot.so101.calibration={tmp}/follower.json",
+            "interactions=5",
+        ]
+        with initialize_config_dir(f"{root}/jaxcur/configs", version_base=None):
+            job = app.parse(compose("play", overrides))
+        assert job.play.play_area == (0.09, 0.06), job.play.play_area
+        section = recorded(job.robot)
+        assert section["so101"]["port"] == fake.port and section["camera"]["warmup"] == 0
+        rig = so101_rig(job.robot)
+        assert rig.arm.bus is not None and rig.arm.workspace.x == (-0.09, 0.09)
+        assert rig.camera.snapshot().shape == (480, 640, 3)
+        player = Player(job.play, rig, tmp)
+        assert player.config.interactions == 5 and rig.physics_state().size == 0
+        rig.arm.close()
+    assert not any(name.split(".")[0] == "mujoco" for name in sys.modules)
+    print("so101 path ok")
+    """
+)
+
+
+def test_the_so101_path_loads_and_builds_without_mujoco(tmp_path: Path) -> None:
+    """The SO-101's config, rig and play loop, on the fake bus (which imports no MuJoCo
+    either), with MuJoCo blocked."""
+    done = subprocess.run(
+        [sys.executable, "-c", SO101_WITHOUT_MUJOCO, str(ROOT), str(tmp_path)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "so101 path ok" in done.stdout

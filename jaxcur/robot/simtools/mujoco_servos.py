@@ -101,7 +101,8 @@ class MujocoServos:
             self._advance()
 
     def _advance(self) -> None:
-        steps = math.floor((self._clock() - self._time) / self.timestep)
+        # whole timesteps; 1e-9 for a sum of float timesteps that falls a hair short
+        steps = math.floor((self._clock() - self._time) / self.timestep + 1e-9)
         if steps < 1:
             return
         seconds = steps * self.timestep

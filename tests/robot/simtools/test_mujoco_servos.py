@@ -1,0 +1,235 @@
+"""Physics behind the fake bus (`simtools.mujoco_servos`): the unit conversions and the
+wall-clock stepping against a driver in NumPy on a clock the test turns; then hardware in
+the loop with no hardware, `SO101Arm` -> `FeetechBus` -> pty -> `FakeFeetechBus` ->
+`MujocoServos` -> a MuJoCo SO-101 built here from `mjcf.so101()` and `mjcf.scene()` (the
+driver below, over `mujoco.MjData`, is the protocol the stand-in's `Sim` is to offer):
+a reach puts the MuJoCo grasp site at the target, and a grasp holds a cube or closes on
+nothing, as the arm reads them through the bus.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import mujoco
+import numpy as np
+import pytest
+
+from jaxcur.robot.backends.feetech_calibration import (
+    percent_to_ticks,
+    radians_to_ticks,
+    save_calibration,
+    ticks_to_radians,
+)
+from jaxcur.robot.backends.so101 import BASE, SO101Arm, SO101Config
+from jaxcur.robot.geometry import BLOCK_SIZE
+from jaxcur.robot.kinematics import mjcf
+from jaxcur.robot.simtools.fake_feetech import FakeFeetechBus
+from jaxcur.robot.simtools.mujoco_servos import JointDriver, MujocoServos
+from tests.robot.backends.test_so101 import calibration
+
+
+class Clock:
+    """Time that passes only when the test says so."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+class Follower:
+    """A driver in NumPy: each quantity moves towards its target at `rate` units per second;
+    records the seconds of every step."""
+
+    def __init__(self, rate: float = 1.0) -> None:
+        self.rate = rate
+        self.targets = np.zeros(6)
+        self.positions = np.zeros(6)
+        self.steps: list[float] = []
+
+    def set_joint_targets(self, targets: np.ndarray) -> None:
+        self.targets = np.array(targets, dtype=float)
+
+    def joint_positions(self) -> np.ndarray:
+        return self.positions.copy()
+
+    def step(self, seconds: float) -> None:
+        self.steps.append(seconds)
+        gap = self.targets - self.positions
+        self.positions += np.clip(gap, -self.rate * seconds, self.rate * seconds)
+
+
+def test_goals_become_targets_and_positions_come_back_as_ticks():
+    cal = calibration()
+    clock, driver = Clock(), Follower(rate=0.0)  # it moves only where the test puts it
+    servos = MujocoServos(driver, cal, clock=clock).servos
+    assert sorted(servos) == [1, 2, 3, 4, 5, 6]
+    elbow, gripper = cal["elbow_flex"], cal["gripper"]
+    assert servos[3].present_position() == radians_to_ticks(0.0, elbow)  # qpos 0: mid-range
+    assert servos[6].present_position() == gripper.range_min  # gap 0: 0 % of its range
+    for servo in servos.values():
+        servo.torque(True)
+    servos[3].write_goal(2500)
+    servos[6].write_goal(percent_to_ticks(50.0, gripper))
+    clock.now = 0.01
+    servos[3].present_position()  # a call steps the physics first
+    assert driver.targets[2] == pytest.approx(ticks_to_radians(2500, elbow))
+    assert driver.targets[5] == pytest.approx(0.5 * mjcf.GAP_MAX)
+    assert driver.targets[[0, 1, 3, 4]] == pytest.approx(0.0)
+    driver.positions[2] = ticks_to_radians(2400, elbow)
+    driver.positions[5] = 0.25 * mjcf.GAP_MAX
+    clock.now = 0.011  # read after the next step
+    assert servos[3].present_position() == 2400
+    assert servos[6].present_position() == percent_to_ticks(25.0, gripper)
+    inverted = dict(cal) | {"gripper": dataclasses.replace(gripper, drive_mode=1)}
+    flipped = MujocoServos(Follower(), inverted, clock=clock).servos
+    assert flipped[6].present_position() == gripper.range_max  # gap 0 is 0 %: range_max
+
+
+def test_the_physics_steps_in_whole_timesteps_of_wall_time():
+    clock, driver = Clock(), Follower(rate=1.0)
+    servos = MujocoServos(driver, calibration(), clock=clock).servos
+    clock.now = 0.0004
+    servos[1].present_position()
+    assert driver.steps == []  # less than a timestep has passed
+    clock.now = 0.0031
+    servos[1].present_position()
+    assert driver.steps == [pytest.approx(0.003)]  # three, the remainder kept
+    clock.now = 0.0041
+    servos[1].present_position()
+    assert driver.steps[-1] == pytest.approx(0.001) and len(driver.steps) == 2
+
+
+def test_velocity_is_measured_and_torque_off_holds_where_it_is():
+    cal = calibration()
+    clock, driver = Clock(), Follower(rate=0.5)  # rad/s
+    servos = MujocoServos(driver, cal, clock=clock).servos
+    servos[2].write_goal(radians_to_ticks(1.0, cal["shoulder_lift"]))
+    clock.now = 0.5
+    assert servos[2].present_position() == radians_to_ticks(0.0, cal["shoulder_lift"])
+    assert driver.targets[1] == 0.0  # no torque: the target is where it is
+    servos[2].torque(True)  # drives to the goal written meanwhile, as a real servo does
+    clock.now = 1.0
+    servos[2].present_position()
+    assert driver.positions[1] == pytest.approx(0.25)
+    ticks_per_second = 0.5 * 4095 / (2 * math.pi)
+    assert servos[2].present_velocity() == round(ticks_per_second)
+    assert servos[2].present_load() == 0
+    servos[2].torque(False)
+    clock.now = 2.0
+    servos[2].present_position()
+    assert driver.positions[1] == pytest.approx(0.25) and driver.targets[1] == pytest.approx(0.25)
+
+
+# --- hardware in the loop, with MuJoCo ------------------------------------------------------
+
+
+class MjDriver:
+    """`JointDriver` over `mujoco.MjData`: an SO-101 at the rig's base pose (the table is
+    MuJoCo's floor), optionally a 25 mm cube centred at `cube`."""
+
+    def __init__(self, cube: tuple[float, float, float] | None = None) -> None:
+        self.arm = mjcf.so101((BASE.x, BASE.y, BASE.z), BASE.yaw)
+        self.model = mujoco.MjModel.from_xml_string(mjcf.scene(self.arm, cube=cube))
+        self.data = mujoco.MjData(self.model)
+        self.qpos = [self.model.joint(j).qposadr[0] for j in self.arm.joints]
+        self.fingers = [self.model.joint(j).qposadr[0] for j in mjcf.FINGER_JOINTS]
+        self.ctrl = [self.model.actuator(a).id for a in self.arm.actuators]
+        self.site = self.model.site(mjcf.GRASP_SITE).id
+        mujoco.mj_forward(self.model, self.data)
+
+    def set_joint_targets(self, targets: np.ndarray) -> None:
+        self.data.ctrl[self.ctrl] = targets
+
+    def joint_positions(self) -> np.ndarray:
+        return np.array([*self.data.qpos[self.qpos], self.data.qpos[self.fingers].sum()])
+
+    def step(self, seconds: float) -> None:
+        mujoco.mj_step(self.model, self.data, nstep=round(seconds / self.model.opt.timestep))
+
+    def grasp_site(self) -> np.ndarray:
+        return self.data.site_xpos[self.site].copy()
+
+    def body(self, name: str) -> np.ndarray:
+        return self.data.xpos[self.model.body(name).id].copy()
+
+
+class Physical:
+    """The arm, on the fake bus, on MuJoCo: `arm`, `driver`, `servos`."""
+
+    def __init__(self, tmp_path, cube: tuple[float, float, float] | None = None) -> None:
+        cal = calibration()
+        path = tmp_path / "follower.json"
+        save_calibration(cal, path)
+        self.driver = MjDriver(cube)
+        self.servos = MujocoServos(self.driver, cal, timestep=self.driver.model.opt.timestep)
+        self.fake = FakeFeetechBus(self.servos.servos, calibration=cal)
+        config = SO101Config(port=self.fake.port, calibration=str(path), bus_timeout=0.05)
+        self.arm = SO101Arm(config)
+
+    def settle(self, seconds: float) -> None:
+        """Lets `seconds` of wall (and physics) time pass with nobody polling."""
+        time.sleep(seconds)
+        self.servos.advance()
+
+    def close(self) -> None:
+        self.arm.close()
+        self.fake.close()
+
+
+def test_a_reach_through_the_bus_puts_the_mujoco_grasp_site_at_the_target(tmp_path):
+    rig = Physical(tmp_path)
+    try:
+        rig.arm.connect()
+        rig.arm.move_out_of_view()  # from qpos 0: one joint-space move
+        for target in ((0.05, 0.03, 0.06, 0.4), (-0.07, -0.04, 0.02, -1.0)):
+            rig.arm.reach(*target)
+            rig.servos.advance()
+            assert rig.driver.grasp_site() == pytest.approx(target[:3], abs=0.003)  # arrived
+            rig.settle(0.3)
+            assert rig.driver.grasp_site() == pytest.approx(target[:3], abs=0.001)  # at rest
+            assert rig.arm.position()[:3] == pytest.approx(target[:3], abs=0.001)
+    finally:
+        rig.close()
+
+
+def test_a_grasp_through_the_bus_holds_a_cube_and_closes_on_nothing(tmp_path):
+    """Pick the cube where it rests (its centre at table (0.03, 0.02)): the fingers stop on
+    it, the arm reads a block held, and the cube rises with the grasp site; released and
+    closed again on nothing, the arm reads empty."""
+    x, y = 0.03, 0.02
+    rig = Physical(tmp_path, cube=(x, y, BLOCK_SIZE / 2))
+    try:
+        rig.arm.connect()
+        rig.arm.reach(x, y, 0.08, 0.0)
+        rig.arm.move_down(BLOCK_SIZE / 2)
+        assert rig.arm.grasp() is True
+        gap = rig.driver.joint_positions()[5]
+        assert gap == pytest.approx(BLOCK_SIZE, abs=0.001)  # stopped on the cube's faces
+        rig.arm.move_up(0.08)
+        rig.settle(0.2)
+        cube, site = rig.driver.body("cube"), rig.driver.grasp_site()
+        assert cube[2] > BLOCK_SIZE / 2 + 0.05  # lifted off the floor
+        assert np.linalg.norm(cube - site) < 0.006
+        rig.arm.move_down(BLOCK_SIZE / 2 + 0.001)
+        rig.arm.release()
+        rig.arm.move_up(0.08)
+        rig.settle(0.2)
+        assert rig.driver.body("cube")[2] == pytest.approx(BLOCK_SIZE / 2, abs=0.001)  # put down
+        assert rig.arm.grasp() is False
+        assert rig.driver.joint_positions()[5] < 0.002
+    finally:
+        rig.close()
+
+
+def test_the_physics_keeps_up_with_the_wall_clock(tmp_path):
+    """What the servos' wall-clock stepping rests on: the arm model steps faster than real
+    time here, so a bus poll never waits on the physics for long."""
+    driver: JointDriver = MjDriver()
+    start = time.perf_counter()
+    driver.step(1.0)
+    assert time.perf_counter() - start < 0.5
