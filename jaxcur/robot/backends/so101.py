@@ -156,10 +156,6 @@ def unreachable(
     ]
 
 
-def _corners(workspace: Workspace) -> list[tuple[float, float, float]]:
-    return [(x, y, z) for x in workspace.x for y in workspace.y for z in workspace.z]
-
-
 # --- configuration ------------------------------------------------------------------------
 
 # The rig of configs/robot/so101.yaml, which tests/robot/backends/test_so101.py checks: the
@@ -174,8 +170,9 @@ class SO101Config:
 
     Positions of the gripper are LeRobot's (`MotorNormMode.RANGE_0_100`): per cent of its
     calibrated range. `speed` and `acceleration` are written to every servo at `connect`:
-    Goal_Velocity (ticks/s; 0: the servo's top speed) and Acceleration (100 ticks/s^2 a
-    unit; 0: the servo's own ramp), as FTServo's `SMS_STS::WritePosEx` sends them. Built
+    Goal_Velocity (ticks/s) and Acceleration (100 ticks/s^2 a unit), the two limits
+    FTServo's `SMS_STS::WritePosEx` sends with a goal (docs/robot.md: not yet measured on
+    an arm). Built
     from a config file's mapping with `jaxcur.config.from_mapping(SO101Config, raw,
     "so101")`.
     """
@@ -297,6 +294,7 @@ class SO101Arm:
         to where the servo is, switches torque on and opens the gripper (dropping what it
         held). The joints do not move. A failure closes the bus and raises."""
         cfg = self.config
+        self.close()
         self.bus = FeetechBus.open(
             cfg.port, baudrate=cfg.baudrate, timeout=cfg.bus_timeout, retries=cfg.bus_retries
         )
