@@ -388,8 +388,8 @@ def test_a_gripper_that_overloads_on_a_block_still_grasps(tmp_path):
 def test_a_bus_failure_mid_move_is_an_arm_error_torque_left_on(tmp_path, failure):
     """Injected 0.15 s into a reach that takes about a second: each is an `ArmError`
     subclass naming what failed; nothing switched torque off, and the servos hold their
-    last goals (read back where the bus survives; where the port is gone, the servos go on
-    to their goals, which only a servo with torque on does)."""
+    last goals (read back where the bus survives; where the port is gone, a servo still
+    moves to a goal, which only a servo with torque on does)."""
     raised_as = {
         "silence": (NoResponseError, "servo 3 did not answer"),
         "corrupt": (ChecksumError, "from servo 3 has checksum"),
@@ -412,10 +412,11 @@ def test_a_bus_failure_mid_move_is_an_arm_error_torque_left_on(tmp_path, failure
         assert isinstance(raised.value, ArmError)
         assert not torque_off_written(fake)
         goals = goal_writes(fake)[-1]
-        if failure == "close":
-            start = servos[1].present_position()
-            time.sleep(0.05)
-            assert servos[1].present_position() != start  # still driving to its goal
+        if failure == "close":  # no bus to read torque back: a servo with it on still moves
+            moved = servos[1].present_position() + 100
+            servos[1].write_goal(moved)
+            time.sleep(0.3)
+            assert servos[1].present_position() == moved
             return
         fake.silence(3, 0)
         fake.corrupt(3, 0)

@@ -182,6 +182,9 @@ class Physical:
 
 
 def test_a_reach_through_the_bus_puts_the_mujoco_grasp_site_at_the_target(tmp_path):
+    """As the move returns every joint is within 8 ticks (`tolerance`) of its goal, which
+    puts the grasp site within 5 mm (3.5 mm measured); once the servos settle, within
+    0.5 mm (0.26 mm measured: the servos' sag under gravity)."""
     rig = Physical(tmp_path)
     try:
         rig.arm.connect()
@@ -189,10 +192,10 @@ def test_a_reach_through_the_bus_puts_the_mujoco_grasp_site_at_the_target(tmp_pa
         for target in ((0.05, 0.03, 0.06, 0.4), (-0.07, -0.04, 0.02, -1.0)):
             rig.arm.reach(*target)
             rig.servos.advance()
-            assert rig.driver.grasp_site() == pytest.approx(target[:3], abs=0.003)  # arrived
+            assert np.linalg.norm(rig.driver.grasp_site() - target[:3]) < 0.005  # arrived
             rig.settle(0.3)
-            assert rig.driver.grasp_site() == pytest.approx(target[:3], abs=0.001)  # at rest
-            assert rig.arm.position()[:3] == pytest.approx(target[:3], abs=0.001)
+            assert np.linalg.norm(rig.driver.grasp_site() - target[:3]) < 0.0005  # at rest
+            assert rig.arm.position()[:3] == pytest.approx(target[:3], abs=0.0005)
     finally:
         rig.close()
 
