@@ -68,6 +68,7 @@ from jaxcur.robot.backends.feetech import (
     ServoFault,
 )
 from jaxcur.robot.backends.feetech_calibration import (
+    TICKS_PER_TURN,
     Calibration,
     MotorCalibration,
     load_calibration,
@@ -317,6 +318,8 @@ class SO101Arm:
         self._pose = None
 
     def _check_servos(self, bus: FeetechBus) -> None:
+        """ArmError unless every servo answers as an STS3215 in position mode, holds the
+        calibration file and reads a position in its calibrated range (a tolerance over)."""
         for name, motor in self.calibration.items():
             model = bus.ping(motor.id)
             if model != STS3215_MODEL_NUMBER:
@@ -539,7 +542,7 @@ class SO101Arm:
                 names = {motor.id: name for name, motor in self.calibration.items()}
                 off = [
                     f"{names[i]} {goals[i] - present[i]:+d} ticks "
-                    f"({(goals[i] - present[i]) * 2 * math.pi / 4095:+.3f} rad)"
+                    f"({(goals[i] - present[i]) * 2 * math.pi / TICKS_PER_TURN:+.3f} rad)"
                     for i in ids
                     if abs(goals[i] - present[i]) > cfg.tolerance
                 ]
