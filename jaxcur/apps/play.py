@@ -53,7 +53,7 @@ from jaxcur.robot.log import Record, read_log
 from jaxcur.robot.play import PlayConfig, PlayStoppedError, Rig
 from jaxcur.robot.reporting.report import injected_counts, write_report
 from jaxcur.robot.reporting.video import VideoWriter, read_video
-from jaxcur.robot.rigs import kind_of, make_rig, recorded
+from jaxcur.robot.rigs import kind_of, make_rig, play_area, recorded
 from jaxcur.robot.rundir import SEGMENTS, frame_name, open_player, segment_name
 from jaxcur.robot.seams import ArmError
 
@@ -69,6 +69,8 @@ class PlayJob(PlayConfig):
     when it is built (`parse`)."""
 
     robot: dict[str, Any] = dataclasses.field(default_factory=dict)  # configs/robot/*.yaml
+    # null: the robot's (`rigs.play_area`: the stand-in's arm's, or the paper's 0.14 x 0.10)
+    play_area: tuple[float, float] | None = None  # type: ignore[assignment]
     resume: bool = False  # true: continue the run in hydra.run.dir where it stopped
     video: bool = True  # write play.mp4 (camera frames with overlays)
     frames: tuple[int, ...] = (0, 1, 2, 50, 100, 149)  # interactions whose overlays go to PNG
@@ -84,14 +86,20 @@ class PlayJob(PlayConfig):
         check_cache(self.compile_cache)
         if isinstance(self.frames, str) or not all(is_int(k) and k >= 0 for k in self.frames):
             fail("frames", self.frames, "expected a list of interaction numbers >= 0")
+        play_area(self.robot)  # a robot.arm the stand-in lacks is named before any work
         if kind_of(self.robot) != "katana" and (self.dry_run or self.power_off):
             key = "dry_run" if self.dry_run else "power_off"
             fail(key, True, "expected robot=katana: it is for a real arm")
 
     @property
     def play(self) -> PlayConfig:
-        """The run's own config (what its identity records, with the robot section)."""
-        return PlayConfig(**{f.name: getattr(self, f.name) for f in dataclasses.fields(PlayConfig)})
+        """The run's own config (what its identity records, with the robot section), its
+        play area the robot's unless given."""
+        fields: dict[str, Any] = {
+            f.name: getattr(self, f.name) for f in dataclasses.fields(PlayConfig)
+        }
+        fields["play_area"] = self.play_area or play_area(self.robot)
+        return PlayConfig(**fields)
 
 
 _SCHEMA = schema(PlayJob)

@@ -30,6 +30,8 @@ BOARD_SQUARE = 0.02  # metres, the squares' side
 BOARD_SQUARES = (8, 6)  # squares along x and y
 BOARD_PATTERN = (BOARD_SQUARES[0] - 1, BOARD_SQUARES[1] - 1)  # inner corners: 7 x 5
 BOARD_TOP = 0.0014  # metres, the squares' top face above the board's origin
+# where the stand-in lays the board to calibrate its camera (its centre, table metres)
+BOARD_POSITIONS = ((0.0, 0.0), (-0.08, -0.06), (0.08, -0.06), (-0.08, 0.06), (0.08, 0.06))
 
 
 def board_corners(x: float, y: float, z: float) -> np.ndarray:

@@ -3,7 +3,8 @@ picks the backend, whose own module builds the rig (`backends.sim_rig`, `backend
 
 The section (configs/robot/sim.yaml or katana.yaml) is a free mapping; the rest is built into
 that backend's typed configs with `jaxcur.config.from_mapping`. The Katana's rig never imports
-MuJoCo: the sim backend is imported only for `kind: sim`.
+MuJoCo: the sim backend is imported only for `kind: sim` (its arms' mounts, `sim_arms`,
+need no MuJoCo).
 """
 
 from __future__ import annotations
@@ -16,13 +17,16 @@ from typing import Any
 from jaxcur.core.checks import fail
 from jaxcur.robot.backends.katana import KatanaConfig
 from jaxcur.robot.backends.opencv_camera import CameraConfig
+from jaxcur.robot.geometry import PLAY_AREA
 from jaxcur.robot.play import PlayConfig, Rig
 
 KINDS = ("sim", "katana")
 # The keys a run's identity always records of each backend, at their defaults when not
 # given: those the robot config files listed when play runs were first recorded, so that
 # those runs still resume now that the files list only what differs from the defaults.
-RECORDED_SIM = ("placement_noise", "image_noise", "light_jitter", "settle_time")
+# The stand-in's `arm` is recorded too, but only where it is not "ideal": every run recorded
+# before the articulated arms was the ideal arm's, and resumes as one.
+RECORDED_SIM = ("placement_noise", "image_noise", "light_jitter", "settle_time", "arm")
 RECORDED_KATANA = ("library", "config_file", "ip_address")
 
 
@@ -42,7 +46,10 @@ def recorded(robot: Mapping[str, Any]) -> dict[str, Any]:
         from jaxcur.robot.backends.sim import SimConfig
 
         defaults = SimConfig()
-        return {"kind": "sim", **{k: getattr(defaults, k) for k in RECORDED_SIM}, **robot}
+        ident = {"kind": "sim", **{k: getattr(defaults, k) for k in RECORDED_SIM}, **robot}
+        if ident["arm"] == "ideal":
+            del ident["arm"]
+        return ident
     katana = KatanaConfig()
     return {
         **robot,
@@ -50,6 +57,21 @@ def recorded(robot: Mapping[str, Any]) -> dict[str, Any]:
         "katana": {k: getattr(katana, k) for k in RECORDED_KATANA}
         | dict(robot.get("katana") or {}),
     }
+
+
+def play_area(robot: Mapping[str, Any]) -> tuple[float, float]:
+    """The play area (|x|, |y| limits, metres) a run on this robot uses unless the config
+    names one: the stand-in's articulated arm's (`sim_arms.MOUNTS`), or the paper's
+    (`geometry.PLAY_AREA`). ConfigError for an arm the stand-in does not have."""
+    if kind_of(robot) == "sim":
+        from jaxcur.robot.backends.sim_arms import ARMS, MOUNTS
+
+        arm = robot.get("arm", "ideal")
+        if arm not in ARMS:
+            fail("robot.arm", arm, f"expected one of {list(ARMS)}")
+        if arm in MOUNTS:
+            return MOUNTS[arm].play_area
+    return PLAY_AREA
 
 
 def make_rig(robot: Mapping[str, Any], config: PlayConfig, calibration: str | Path) -> Rig:

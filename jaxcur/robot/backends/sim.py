@@ -17,14 +17,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 import mujoco
 import numpy as np
 
-from jaxcur.core.checks import ConfigError
+from jaxcur.core.checks import ConfigError, fail
+from jaxcur.robot.backends.sim_arms import ARMS, MOUNTS, OPEN_GAP
 from jaxcur.robot.geometry import (
     BLOCK_SIZE,
+    BOARD_POSITIONS,
     BOARD_SQUARE,
     BOARD_SQUARES,
     COLOURS,
@@ -34,13 +36,13 @@ from jaxcur.robot.geometry import (
     IMAGE_SHAPE,
     board_corners,
 )
+from jaxcur.robot.kinematics.mjcf import FINGER_JOINTS, GRASP_SITE, physics
 from jaxcur.robot.pipeline.calibration import Calibration, calibrate
 from jaxcur.robot.seams import DEFAULT_WORKSPACE, ArmError, Camera, CameraError, Workspace
 
 _RGB = ((0.85, 0.12, 0.10), (0.10, 0.65, 0.20), (0.10, 0.25, 0.85), (0.95, 0.80, 0.10))
 RGB: dict[str, tuple[float, float, float]] = dict(zip(COLOURS, _RGB, strict=True))  # by name
 BOARD_HIDDEN = (0.0, 0.0, -1.0)  # below the table, out of view
-BOARD_POSITIONS = ((0.0, 0.0), (-0.08, -0.06), (0.08, -0.06), (-0.08, 0.06), (0.08, 0.06))
 BOARD_HEIGHTS = (0.0, 0.075)  # metres: on the table, and on a 75 mm riser (a 3-stack's top)
 SIM_WORKSPACE = DEFAULT_WORKSPACE
 WELD = 'solref="0.004 1" solimp="0.99 0.999 0.001"'  # a stiff weld: the block barely lags
@@ -62,9 +64,18 @@ class SimConfig:
     timestep: float = 0.001
     settle_time: float = 1.0  # seconds simulated after a release before the next frame
     speed: float = 0.25  # gripper speed, metres per second
-    workspace: Workspace = dataclasses.field(default_factory=lambda: SIM_WORKSPACE)
+    arm: str = "ideal"  # `sim_arms.ARMS`: the mocap gripper, or the Katana's or SO-101's model
+    workspace: Workspace | None = None  # None: the arm's (`SIM_WORKSPACE` for the ideal one)
 
     def __post_init__(self) -> None:
+        if self.arm not in ARMS:
+            fail("sim.arm", self.arm, f"expected one of {list(ARMS)}")
+        if self.workspace is None:
+            mount = MOUNTS.get(self.arm)
+            default = SIM_WORKSPACE if mount is None else mount.workspace
+            object.__setattr__(self, "workspace", default)
+        elif not isinstance(self.workspace, Workspace):
+            fail("sim.workspace", self.workspace, "expected a Workspace (x, y, z ranges)")
         if len(self.colours) < 1:
             raise ConfigError("sim.colours={}: expected at least one block colour")
         for name, rgb in self.colours.items():
@@ -93,7 +104,7 @@ def _rgba(rgb: Sequence[float]) -> str:
 def scene_xml(config: SimConfig) -> str:
     """The MJCF of the scene: table, blocks, gripper, checkerboard and camera."""
     half = BLOCK_SIZE / 2
-    blocks, welds = [], []
+    blocks = []
     for i, (name, rgb) in enumerate(config.colours.items()):
         x = -0.09 + 0.06 * i
         blocks.append(
@@ -103,9 +114,6 @@ def scene_xml(config: SimConfig) -> str:
             f'<geom name="{name}_top" type="box" size="{half} {half} 0.0001" '
             f'pos="0 0 {half + 0.0001}" contype="0" conaffinity="0" group="1" mass="0" '
             f'rgba="{_rgba(rgb)}" material="matte"/></body>'
-        )
-        welds.append(
-            f'<weld name="hold_{name}" body1="gripper" body2="{name}" active="false" {WELD}/>'
         )
     nx, ny = BOARD_SQUARES
     squares = [
@@ -117,13 +125,20 @@ def scene_xml(config: SimConfig) -> str:
         if (i + j) % 2 == 0
     ]
     board_half = (nx * BOARD_SQUARE / 2 + 0.02, ny * BOARD_SQUARE / 2 + 0.02)
-    finger = f'type="box" size="{FINGER[0]} {FINGER[1]} {FINGER[2]}" rgba="0.3 0.3 0.32 1"'
+    mount = MOUNTS.get(config.arm)
+    if mount is None:
+        hand, sections = _ideal_gripper(config.colours)
+    else:
+        arm = mount.model()
+        hand = mount.stand() + arm.body
+        sections = (
+            f"<tendon>{arm.tendon}</tendon><equality>{arm.equality}</equality>"
+            f"<actuator>{arm.actuator}</actuator>"
+        )
     return f"""
 <mujoco model="jaxcur_blockworld">
   <compiler angle="radian"/>
-  <option timestep="{config.timestep}" integrator="implicitfast" cone="elliptic"
-          impratio="10"/>
-  <default><geom solref="0.004 1" solimp="0.95 0.99 0.001" friction="0.6 0.005 0.0001"/></default>
+  {physics(config.timestep)}
   <visual>
     <global offwidth="{IMAGE_SHAPE[1]}" offheight="{IMAGE_SHAPE[0]}"/>
     <headlight ambient="0.25 0.25 0.25" diffuse="0 0 0" specular="0 0 0"/>
@@ -138,21 +153,33 @@ def scene_xml(config: SimConfig) -> str:
     <camera name="overhead" pos="0 0 {config.camera_height}" xyaxes="1 0 0 0 1 0"
             fovy="{config.fovy}"/>
     {"".join(blocks)}
-    <body name="gripper" mocap="true" pos="0 -0.35 0.3">
-      <geom name="wrist" type="box" size="0.015 0.015 0.01" pos="0 0 0.035"
-            rgba="0.3 0.3 0.32 1" material="matte" contype="0" conaffinity="0"/>
-      <geom name="finger_l" pos="{-FINGER_X} 0 {FINGER_Z}" {finger} material="matte"/>
-      <geom name="finger_r" pos="{FINGER_X} 0 {FINGER_Z}" {finger} material="matte"/>
-    </body>
+    {hand}
     <body name="board" mocap="true" pos="{" ".join(map(str, BOARD_HIDDEN))}">
       <geom type="box" size="{board_half[0]} {board_half[1]} 0.001" pos="0 0 0"
             rgba="0.95 0.95 0.95 1" material="matte" contype="0" conaffinity="0"/>
       {"".join(squares)}
     </body>
   </worldbody>
-  <equality>{"".join(welds)}</equality>
+  {sections}
 </mujoco>
 """
+
+
+def _ideal_gripper(colours: Iterable[str]) -> tuple[str, str]:
+    """The ideal gripper (a mocap body with two fingers) for `<worldbody>`, and its welds,
+    one per block, switched on at grasp (`Sim.grasp`), for `<equality>`."""
+    finger = f'type="box" size="{FINGER[0]} {FINGER[1]} {FINGER[2]}" rgba="0.3 0.3 0.32 1"'
+    body = f"""<body name="gripper" mocap="true" pos="0 -0.35 0.3">
+      <geom name="wrist" type="box" size="0.015 0.015 0.01" pos="0 0 0.035"
+            rgba="0.3 0.3 0.32 1" material="matte" contype="0" conaffinity="0"/>
+      <geom name="finger_l" pos="{-FINGER_X} 0 {FINGER_Z}" {finger} material="matte"/>
+      <geom name="finger_r" pos="{FINGER_X} 0 {FINGER_Z}" {finger} material="matte"/>
+    </body>"""
+    welds = "".join(
+        f'<weld name="hold_{name}" body1="gripper" body2="{name}" active="false" {WELD}/>'
+        for name in colours
+    )
+    return body, f"<equality>{welds}</equality>"
 
 
 def _yaw_quat(yaw: float) -> np.ndarray:
@@ -183,8 +210,21 @@ class Sim:
         self.colours = tuple(self.config.colours)
         self._block_ids = [self.model.body(n).id for n in self.colours]
         self._top_geoms = np.array([self.model.geom(f"{n}_top").id for n in self.colours])
-        self._welds = [self.model.equality(f"hold_{n}").id for n in self.colours]
-        self._gripper_mocap = self.model.body("gripper").mocapid[0]
+        self.mount = MOUNTS.get(self.config.arm)  # None: the ideal gripper
+        if self.mount is None:
+            self._welds = [self.model.equality(f"hold_{n}").id for n in self.colours]
+            self._gripper_mocap = self.model.body("gripper").mocapid[0]
+            self.servos: tuple[str, ...] = ()
+        else:
+            self.servos = self.mount.model().actuators
+            self._servo_ids = np.array([self.model.actuator(n).id for n in self.servos])
+            self._site = self.model.site(GRASP_SITE).id
+            self._pads = np.array([self.model.geom(f"{n}_pad").id for n in FINGER_JOINTS])
+            self._pad_contacts = (
+                self.model.geom_contype[self._pads].copy(),
+                self.model.geom_conaffinity[self._pads].copy(),
+            )
+            self._park()
         self._board_mocap = self.model.body("board").mocapid[0]
         self._sun = self.model.light("sun").id
         self._sun_diffuse = self.model.light_diffuse[self._sun].copy()
@@ -195,6 +235,12 @@ class Sim:
     def close(self) -> None:
         """Frees the renderer's GL context."""
         self._renderer.close()
+
+    @property
+    def workspace(self) -> Workspace:
+        """The arm's workspace box: `SimConfig.workspace`, the arm's own by default."""
+        assert self.config.workspace is not None  # `SimConfig` fills in the arm's
+        return self.config.workspace
 
     def get_state(self) -> np.ndarray:
         """The full physics state (MuJoCo's integration state), for a checkpoint."""
@@ -280,13 +326,127 @@ class Sim:
         lookup[self._top_geoms] = np.arange(len(self._top_geoms))
         return lookup[geom]
 
-    # ----- the gripper -------------------------------------------------------------------
+    # ----- an articulated arm's servos ------------------------------------------------------
+    # What a driver of the arm's servos needs (`ArticulatedSimArm`, or a servo-bus fake that
+    # answers for them): one target per servo, in `servos` order (the arm's joints base to
+    # wrist, then "gripper"), each a position servo (`kinematics.mjcf`): joint angles in
+    # radians (`kinematics.so101` / `kinematics.katana` angles), the gripper's the gap
+    # between the fingers in metres. Time passes only in `step`.
+
+    def _park(self) -> None:
+        """Puts the arm at its park pose, fingers open, its servos holding there."""
+        assert self.mount is not None  # only an articulated arm has servos
+        model = self.mount.model()
+        for joint, angle in zip(model.joints, self.mount.park, strict=True):
+            self.data.qpos[self.model.joint(joint).qposadr[0]] = angle
+        for finger in FINGER_JOINTS:
+            self.data.qpos[self.model.joint(finger).qposadr[0]] = OPEN_GAP / 2
+        self.data.ctrl[self._servo_ids] = (*self.mount.park, OPEN_GAP)
+
+    def _servo_arm(self) -> np.ndarray:
+        if self.mount is None:
+            raise ArmError("the ideal gripper has no servos: set robot.arm=katana or so101")
+        return self._servo_ids
+
+    def set_joint_targets(
+        self, targets: Mapping[str, float] | Sequence[float] | np.ndarray
+    ) -> None:
+        """Sets servo targets: by name (`{"elbow_flex": 0.3, "gripper": 0.0}`, the rest kept)
+        or one per servo in `servos` order. A target beyond a servo's range is clamped to it,
+        as a servo's angle limits do. ValueError for an unknown name or a wrong count."""
+        ids = self._servo_arm()
+        if isinstance(targets, Mapping):
+            unknown = sorted(set(targets) - set(self.servos))
+            if unknown:
+                raise ValueError(f"unknown servos {unknown}: this arm has {list(self.servos)}")
+            for name, value in targets.items():
+                self.data.ctrl[ids[self.servos.index(name)]] = value
+            return
+        values = np.asarray(targets, dtype=float)
+        if values.shape != ids.shape:
+            raise ValueError(
+                f"{values.shape[0] if values.ndim == 1 else values.shape} targets for "
+                f"{len(ids)} servos {list(self.servos)}"
+            )
+        self.data.ctrl[ids] = values
+
+    def joint_targets(self) -> np.ndarray:
+        """The servos' targets now, in `servos` order (clamped to their ranges)."""
+        ids = self._servo_arm()
+        ranges = self.model.actuator_ctrlrange[ids]
+        return np.clip(self.data.ctrl[ids], ranges[:, 0], ranges[:, 1])
+
+    def joint_positions(self) -> np.ndarray:
+        """Where each servo is, in `servos` order: joint angles (rad), then the finger gap (m)."""
+        return self.data.actuator_length[self._servo_arm()].copy()
+
+    def joint_velocities(self) -> np.ndarray:
+        """Each servo's speed, in `servos` order (rad/s; the gap's in m/s)."""
+        return self.data.actuator_velocity[self._servo_arm()].copy()
+
+    def servo_loads(self) -> np.ndarray:
+        """Each servo's force, in `servos` order (N m; the gripper's N on the gap): at its
+        stall torque (`servo_limits`) it pushes as hard as it can."""
+        return self.data.actuator_force[self._servo_arm()].copy()
+
+    def servo_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each servo's stall force (N m; the gripper's N) and top speed, stall force over
+        the joint's damping (rad/s; the gap's m/s), in `servos` order."""
+        ids = self._servo_arm()
+        force = self.model.actuator_forcerange[ids, 1].copy()
+        dofs = [self.model.jnt_dofadr[self.model.actuator_trnid[i, 0]] for i in ids[:-1]]
+        finger = self.model.jnt_dofadr[self.model.joint(FINGER_JOINTS[0]).id]
+        # the gap is the sum of two slides, each damped: the gap moves at twice a slide's speed
+        damping = [*self.model.dof_damping[dofs], self.model.dof_damping[finger] / 2]
+        return force, force / np.asarray(damping)
+
+    def finger_gap(self) -> float:
+        """The gap between the fingers, metres (`mjcf.GAP_MAX` wide open, 0 closed)."""
+        return float(self.joint_positions()[-1])
+
+    def gripper_stalled(self, tolerance: float = 0.002) -> bool:
+        """Whether the fingers have stopped (under 1 mm/s) more than `tolerance` metres wider
+        than the gripper's target: they are closed on something."""
+        gap, speed = self.finger_gap(), float(self.joint_velocities()[-1])
+        return abs(speed) < 0.001 and gap > float(self.joint_targets()[-1]) + tolerance
+
+    def set_pad_contacts(self, enabled: bool) -> None:
+        """Lets the finger pads touch the world (the default), or nothing: the fault
+        injector's slipping grasp closes through the block."""
+        self._servo_arm()
+        contype, conaffinity = self._pad_contacts
+        self.model.geom_contype[self._pads] = contype if enabled else 0
+        self.model.geom_conaffinity[self._pads] = conaffinity if enabled else 0
+
+    def grasp_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """The grasp site (between the fingertips): its position (3,), table metres, and its
+        axes as the columns of a (3, 3) matrix (x: the fingers' closing axis, z: towards the
+        wrist)."""
+        self._servo_arm()
+        site = self._site
+        return self.data.site_xpos[site].copy(), self.data.site_xmat[site].reshape(3, 3).copy()
+
+    # ----- the ideal gripper -----------------------------------------------------------------
+    # A mocap body moved along straight lines that holds a block through a weld (`SimArm`);
+    # `gripper_position` is an articulated arm's grasp site too, the rest is the ideal one's.
+
     @property
     def gripper_position(self) -> np.ndarray:
+        """The gripper's point (the held block's centre): the mocap body's, or the grasp site's."""
+        if self.mount is not None:
+            return self.grasp_frame()[0]
         return self.data.mocap_pos[self._gripper_mocap].copy()
+
+    def _ideal(self) -> None:
+        if self.mount is not None:
+            raise ArmError(
+                f"the {self.mount.name} has no mocap gripper nor welds: drive its servos "
+                "(`ArticulatedSimArm`, `set_joint_targets`)"
+            )
 
     @property
     def gripper_yaw(self) -> float:
+        self._ideal()
         return _quat_yaw(self.data.mocap_quat[self._gripper_mocap])
 
     def move_gripper(self, target: Sequence[float], yaw: float | None = None) -> None:
@@ -295,6 +455,7 @@ class Sim:
         The configured speed is the mean speed; the 50 ms dwell lets a held block, which
         follows the gripper through a (stiff but soft) weld, come to rest.
         """
+        self._ideal()
         start = self.gripper_position
         goal = np.asarray(target, dtype=float)
         yaw0 = self.gripper_yaw
@@ -310,6 +471,7 @@ class Sim:
 
     def grasp(self, reach: float = 0.008) -> str | None:
         """Welds the block between the fingers, if one is there; returns its colour."""
+        self._ideal()
         grip = self.gripper_position
         best, best_d = None, reach
         for colour in self.colours:
@@ -341,6 +503,7 @@ class Sim:
 
     def release(self) -> str | None:
         """Switches the weld off; returns the colour that was held."""
+        self._ideal()
         held = self.held
         for eq in self._welds:
             self.data.eq_active[eq] = 0
@@ -380,7 +543,7 @@ class SimArm:
 
     def __init__(self, sim: Sim, seed: int = 0) -> None:
         self.sim = sim
-        self.workspace = sim.config.workspace
+        self.workspace = sim.workspace
         self.rng = np.random.default_rng(seed)
         self.slip_next = False  # set by the fault injector: the next grasp slips
 
@@ -437,12 +600,16 @@ def calibrate_sim(
     sim: Sim,
     camera: Camera | None = None,
     heights: Sequence[float] = BOARD_HEIGHTS,
-    positions: Sequence[tuple[float, float]] = BOARD_POSITIONS,
+    positions: Sequence[tuple[float, float]] | None = None,
 ) -> Calibration:
     """Calibrates the stand-in's camera the way a user calibrates the rig's: clears the
     blocks off the table, lays the board flat at each of `positions` on a surface at each of
     `heights` (metres), takes a snapshot each time, hides the board, puts the blocks back
-    and calls `pipeline.calibration.calibrate`. `camera` defaults to a noiseless view."""
+    and calls `pipeline.calibration.calibrate`. `camera` defaults to a noiseless view;
+    `positions` to `BOARD_POSITIONS`, or where an articulated arm's base leaves the board in
+    view (`Mount.boards`)."""
+    if positions is None:
+        positions = BOARD_POSITIONS if sim.mount is None else sim.mount.boards
     snapshot = camera.snapshot if camera is not None else sim.render
     qpos, qvel = sim.data.qpos.copy(), sim.data.qvel.copy()
     views = []

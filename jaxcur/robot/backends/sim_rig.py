@@ -12,6 +12,7 @@ import numpy as np
 
 from jaxcur.config import from_mapping
 from jaxcur.robot.backends.sim import Sim, SimArm, SimCamera, SimConfig, calibrate_sim
+from jaxcur.robot.backends.sim_arms import ArticulatedSimArm
 from jaxcur.robot.geometry import BLOCK_SIZE, spaced
 from jaxcur.robot.pipeline.calibration import Calibration
 from jaxcur.robot.play import PlayConfig, Rig
@@ -24,7 +25,12 @@ def sim_rig(robot: Mapping[str, Any], config: PlayConfig, calibration: str | Pat
     `calibration`, a run's `calibration.json`)."""
     knobs = {k: v for k, v in robot.items() if k != "kind"}
     sim = Sim(from_mapping(SimConfig, knobs, "robot"))
-    camera, arm = SimCamera(sim, seed=config.seed), SimArm(sim, seed=config.seed)
+    camera = SimCamera(sim, seed=config.seed)
+    arm: SimArm | ArticulatedSimArm = (
+        SimArm(sim, seed=config.seed)
+        if sim.mount is None
+        else ArticulatedSimArm(sim, seed=config.seed)
+    )
     path = Path(calibration)
     if path.exists():
         calib = Calibration.from_json(path)
@@ -55,19 +61,27 @@ def sim_rig(robot: Mapping[str, Any], config: PlayConfig, calibration: str | Pat
 
 def tidy(sim: Sim, play_area: tuple[float, float], margin: float = 0.05) -> list[dict]:
     """The stand-in's teacher, on the world's side (the pipeline never calls into the truth):
-    a block left leaning on an edge, or thrown out of the play area, is laid flat on free
-    floor nearby, as the paper's human teacher would. Returns the interventions."""
+    a block left leaning on an edge, thrown out of the play area, or out of the arm's reach
+    (outside its workspace's x, y: an articulated arm's is little larger than its play area)
+    is laid flat on free floor nearby, as the paper's human teacher would ("moved blocks the
+    arm could not grasp", §IV-B). Returns the interventions."""
     ax, ay = play_area
+    ws = sim.workspace
     events = []
     for colour in sim.colours:
         pose = sim.block_pose(colour)
         x, y, _ = pose.position
         out = abs(x) > ax + margin or abs(y) > ay + margin
-        if pose.upright and not out:
+        unreached = not (ws.x[0] <= x <= ws.x[1] and ws.y[0] <= y <= ws.y[1])
+        if pose.upright and not out and not unreached:
             continue
         fx, fy = _free_spot(sim, colour, float(np.clip(x, -ax, ax)), float(np.clip(y, -ay, ay)))
         sim.set_block(colour, fx, fy, BLOCK_SIZE / 2)
-        why = "out of the play area" if out else "not lying flat"
+        why = (
+            "out of the play area"
+            if out
+            else ("out of the arm's reach" if unreached else "not lying flat")
+        )
         events.append(
             {
                 "kind": "teacher_tidy",

@@ -328,10 +328,24 @@ def katana(pos: tuple[float, float, float] = (0.0, 0.0, 0.0), yaw: float = 0.0) 
 # --- a world to load an arm in ----------------------------------------------------------------
 
 
+def physics(timestep: float = 0.001) -> str:
+    """The stand-in's solver settings and contact defaults, as MJCF (`<option>` and
+    `<default>`), for every scene: `scene()` here and `jaxcur.robot.backends.sim`'s.
+
+    A `timestep` step (1 ms by default), the implicit-fast integrator, elliptic friction cones
+    with `impratio` 10, stiff contacts (`solref` 4 ms, `solimp` 0.95-0.99) and friction 0.6;
+    docs/robot.md ("Physics settings") says what they were chosen for.
+    """
+    return (
+        f'<option timestep="{timestep}" integrator="implicitfast" cone="elliptic" '
+        'impratio="10"/>\n  <default><geom solref="0.004 1" solimp="0.95 0.99 0.001" '
+        'friction="0.6 0.005 0.0001"/></default>'
+    )
+
+
 def scene(arm: ArmModel, cube: tuple[float, float, float] | None = None) -> str:
     """A whole MJCF document: `arm`, a floor at z = 0 and, centred at `cube` (metres), a free
-    25 mm cube named "cube" as the stand-in's blocks are (10 g). Solver settings and contact
-    defaults are the stand-in's (`jaxcur.robot.backends.sim`)."""
+    25 mm cube named "cube" as the stand-in's blocks are (10 g), under `physics()`."""
     half = BLOCK_SIZE / 2
     block = (
         ""
@@ -341,8 +355,7 @@ def scene(arm: ArmModel, cube: tuple[float, float, float] | None = None) -> str:
     )
     return f"""<mujoco model="{arm.name}">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.001" integrator="implicitfast" cone="elliptic" impratio="10"/>
-  <default><geom solref="0.004 1" solimp="0.95 0.99 0.001" friction="0.6 0.005 0.0001"/></default>
+  {physics()}
   <worldbody>
     <geom name="floor" type="plane" size="1 1 0.01"/>
     {arm.body}

@@ -2,7 +2,8 @@
 
 Each interaction, with probability `rate`, one fault of the configured kinds is armed:
 
-- `grasp_slip`: the next grasp closes on nothing (`SimArm.slip_next`);
+- `grasp_slip`: the next grasp closes on nothing (`slip_next`: the ideal arm welds nothing,
+  an articulated arm's fingers close through the block);
 - `block_knocked`: a random top block is knocked 3–5 cm aside onto the floor, as a careless
   elbow would, before the interaction's first snapshot;
 - `perception_miss`: perception loses one random block in the next frame;
@@ -25,6 +26,7 @@ from jaxcur.robot.geometry import BLOCK_SIZE, PLAY_AREA, spaced
 
 if TYPE_CHECKING:  # the config is read on every rig; the injector runs on the stand-in only
     from jaxcur.robot.backends.sim import Sim, SimArm, SimCamera
+    from jaxcur.robot.backends.sim_arms import ArticulatedSimArm
 
 FAULT_KINDS = ("grasp_slip", "block_knocked", "perception_miss", "camera_fail")
 
@@ -64,7 +66,7 @@ class FaultInjector:
         config: FaultConfig,
         sim: Sim,
         camera: SimCamera,
-        arm: SimArm,
+        arm: SimArm | ArticulatedSimArm,
         *,
         play_area: tuple[float, float] = PLAY_AREA,
     ) -> None:
