@@ -123,6 +123,9 @@ class Rig:
     # the world-side teacher's tidying after a placement settles (blocks left leaning or
     # thrown out of the play area are laid flat on free floor); returns its interventions
     tidy: Callable[[], list[dict]] | None = None
+    # metres the arm needs around each finger beyond `safety.margin` (`SafetyMonitor`): the
+    # stand-in's articulated arms' (`sim_arms.clearance`); 0 for fingers that go where sent
+    clearance: float = 0.0
 
     def reseed(self, seed: int, step: int) -> None:
         """Gives the stand-in's noise sources the interaction's own streams."""
@@ -168,7 +171,9 @@ class Player:
         self._act = jax.jit(agent.act)
         self._observe = jax.jit(agent.observe)
         self._tables = jax.jit(lambda state: tables(state, agent.reward))
-        self.safety = SafetyMonitor(rig.arm.workspace, config.safety, config.motor)
+        self.safety = SafetyMonitor(
+            rig.arm.workspace, config.safety, config.motor, clearance=rig.clearance
+        )
         self.teacher = Teacher(rig.teacher, rig.calibration, config.play_area)
         self.rows: list[Record] = []
         self.log_digest = ""  # `log.digest(self.rows)`, extended a row at a time

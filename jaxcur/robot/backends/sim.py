@@ -1,10 +1,15 @@
 """The MuJoCo stand-in for the paper's Katana set-up (paper §IV-B, SPEC §4).
 
-A table, four 25 mm cubes of four colours, a fixed overhead camera (640×480) and a
-kinematic gripper: a mocap body that holds a block through a weld equality switched on at
-grasp and off at release. Whether a placed block stays or falls is decided by the physics.
+A table, four 25 mm cubes of four colours, a fixed overhead camera (640×480) and an arm
+(`SimConfig.arm`): by default the ideal gripper, a mocap body moved along straight lines
+that holds a block through a weld equality switched on at grasp and off at release
+(`SimArm`); or the MJCF of a Katana 6M180 or an SO-101 (`kinematics.mjcf`) mounted off the
+play area (`sim_arms`), its position servos driven through `set_joint_targets` and `step`
+(`sim_articulated.ArticulatedSimArm`, or a driver of its own), its fingers holding a block
+by friction alone. Whether a placed block stays or falls is decided by the physics.
 
-Solver settings (`SimConfig`): a 1 ms step, the implicit-fast integrator, elliptic friction
+Solver settings (`SimConfig`; the MJCF text is `kinematics.mjcf.physics`, every scene's): a
+1 ms step, the implicit-fast integrator, elliptic friction
 cones with `impratio` 10 and stiff contacts (`solref` 4 ms, `solimp` 0.95–0.99). Under
 them a cube released 1 mm above another, centred, comes to rest on it, and one released
 15 mm off-centre (its centre of mass 2.5 mm beyond the edge) tips over and falls, every
@@ -23,7 +28,7 @@ import mujoco
 import numpy as np
 
 from jaxcur.core.checks import ConfigError, fail
-from jaxcur.robot.backends.sim_arms import ARMS, MOUNTS, OPEN_GAP
+from jaxcur.robot.backends.sim_arms import ARMS, MOUNTS
 from jaxcur.robot.geometry import (
     BLOCK_SIZE,
     BOARD_POSITIONS,
@@ -340,8 +345,8 @@ class Sim:
         for joint, angle in zip(model.joints, self.mount.park, strict=True):
             self.data.qpos[self.model.joint(joint).qposadr[0]] = angle
         for finger in FINGER_JOINTS:
-            self.data.qpos[self.model.joint(finger).qposadr[0]] = OPEN_GAP / 2
-        self.data.ctrl[self._servo_ids] = (*self.mount.park, OPEN_GAP)
+            self.data.qpos[self.model.joint(finger).qposadr[0]] = self.mount.open_gap / 2
+        self.data.ctrl[self._servo_ids] = (*self.mount.park, self.mount.open_gap)
 
     def _servo_arm(self) -> np.ndarray:
         if self.mount is None:

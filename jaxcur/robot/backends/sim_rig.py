@@ -12,7 +12,8 @@ import numpy as np
 
 from jaxcur.config import from_mapping
 from jaxcur.robot.backends.sim import Sim, SimArm, SimCamera, SimConfig, calibrate_sim
-from jaxcur.robot.backends.sim_arms import ArticulatedSimArm
+from jaxcur.robot.backends.sim_arms import clearance
+from jaxcur.robot.backends.sim_articulated import ArticulatedSimArm
 from jaxcur.robot.geometry import BLOCK_SIZE, spaced
 from jaxcur.robot.pipeline.calibration import Calibration
 from jaxcur.robot.play import PlayConfig, Rig
@@ -56,6 +57,7 @@ def sim_rig(robot: Mapping[str, Any], config: PlayConfig, calibration: str | Pat
         injector=injector,
         teacher=teacher,
         tidy=lambda: tidy(sim, config.play_area),
+        clearance=0.0 if sim.mount is None else clearance(sim.mount),
     )
 
 

@@ -55,7 +55,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from jaxcur.robot.geometry import BLOCK_SIZE, FINGER, FINGER_Z
+from jaxcur.robot.geometry import BLOCK_SIZE, FINGER, FINGER_X, FINGER_Z
 from jaxcur.robot.kinematics import katana as katana_kinematics
 from jaxcur.robot.kinematics import so101 as so101_kinematics
 
@@ -64,7 +64,12 @@ GRASP_SITE = "grasp"
 FINGER_JOINTS = ("finger_left", "finger_right")
 _ARM = 'contype="2" conaffinity="1"'  # touches the world and blocks, not the arm itself
 _PAD = 'condim="4" friction="1 0.005 0.0001" priority="1"'
-_PALM = (0.028, 0.012, 0.01)  # m, the palm's half sizes, just above the pads
+# m, the palm's half sizes, just above the pads. Along the closing axis it reaches 2 mm
+# beyond the stand-in's ideal fingers (`geometry.FINGER_X`), as far as the pads opened 3 mm
+# each side of a block: where the safety monitor clears the fingers' way, the palm's is
+# clear too (a palm wider than the open fingers would come down on a neighbouring tower the
+# fingers clear). Fingers opened wider stick out beyond it.
+_PALM = (FINGER_X + FINGER[0] + 0.002, 0.012, 0.01)
 _PALM_TOP = FINGER_Z + FINGER[2] + 0.002 + 2 * _PALM[2]  # m above the grasp point: 2 mm
 # above the pads, the palm's bottom clears a held cube's top by 9.5 mm
 _SATURATION = 2.94 / 998.22  # rad: the SO-101 servo's error at which its torque saturates

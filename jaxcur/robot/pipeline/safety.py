@@ -5,8 +5,9 @@ arm's workspace and that the gripper's fingers clear the neighbouring blocks on 
 down. When they would not, it adjusts: first by turning the gripper 90° (a cube is grasped
 by either pair of faces and placed the same modulo 90°), then, for a pick only, by nudging
 the grasp point up to `nudge` metres away from the obstacle (the fingers centre the block
-as they close). If no adjustment clears, it vetoes the move and the loop asks the value
-system for its next choice. Every intervention is returned for the log.
+as they close), never out of the workspace. If no adjustment clears, it vetoes the move and
+the loop asks the value system for its next choice. Every intervention is returned for the
+log.
 """
 
 from __future__ import annotations
@@ -76,17 +77,25 @@ def fingers(x: float, y: float, yaw: float, margin: float) -> list[np.ndarray]:
 
 
 class SafetyMonitor:
-    """Checks picks and places against the workspace and the neighbouring blocks."""
+    """Checks picks and places against the workspace and the neighbouring blocks.
+
+    `clearance` (metres) is what the rig's arm needs around each finger beyond
+    `config.margin`: 0 for fingers shaped as `geometry.FINGER` that go where they are sent
+    (the stand-in's ideal gripper); an articulated arm's open fingers reach farther out and
+    stray from their line while moving (`Rig.clearance`).
+    """
 
     def __init__(
         self,
         workspace: Workspace,
         config: SafetyConfig | None = None,
         motor: MotorConfig | None = None,
+        clearance: float = 0.0,
     ) -> None:
         self.workspace = workspace
         self.config = config or SafetyConfig()
         self.motor = motor or MotorConfig()
+        self.clearance = clearance
 
     def _in_workspace(self, x: float, y: float, z: float) -> bool:
         return self.workspace.contains(x, y, self.motor.travel_height) and self.workspace.contains(
@@ -95,7 +104,7 @@ class SafetyMonitor:
 
     def _clashes(self, x: float, y: float, yaw: float, bottom: float, obstacles) -> list[str]:
         hits = []
-        for finger in fingers(x, y, yaw, self.config.margin):
+        for finger in fingers(x, y, yaw, self.config.margin + self.clearance):
             for block in obstacles:
                 if block.top_z > bottom and overlap(finger, block_footprint(block)):
                     hits.append(block.colour)
@@ -130,8 +139,9 @@ class SafetyMonitor:
                 }
             )
             for dx, dy in self._nudges(block, others, hits):
-                if not self._clashes(block.x + dx, block.y + dy, yaw, bottom, others):
-                    return Verdict(True, block.x + dx, block.y + dy, yaw, tuple(log))
+                x, y = block.x + dx, block.y + dy
+                if self._in_workspace(x, y, z) and not self._clashes(x, y, yaw, bottom, others):
+                    return Verdict(True, x, y, yaw, tuple(log))
         log.append({"kind": "veto_clearance", "move": "pick", "block": colour})
         return Verdict(False, block.x, block.y, base, tuple(log))
 

@@ -26,7 +26,7 @@ from jaxcur.robot.geometry import BLOCK_SIZE, PLAY_AREA, spaced
 
 if TYPE_CHECKING:  # the config is read on every rig; the injector runs on the stand-in only
     from jaxcur.robot.backends.sim import Sim, SimArm, SimCamera
-    from jaxcur.robot.backends.sim_arms import ArticulatedSimArm
+    from jaxcur.robot.backends.sim_articulated import ArticulatedSimArm
 
 FAULT_KINDS = ("grasp_slip", "block_knocked", "perception_miss", "camera_fail")
 

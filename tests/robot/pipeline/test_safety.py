@@ -90,3 +90,27 @@ def test_a_taller_neighbour_under_the_held_block_vetoes_the_place():
     verdict = SafetyMonitor(SIM_WORKSPACE).check_place(world, 0.0, 0.0, 0, "green")
     assert not verdict.allowed
     assert verdict.interventions[-1]["obstacles"] == ["blue", "red"]
+
+
+def test_a_nudge_never_leaves_the_workspace():
+    world = model(floor("red", 0.0, 0.0), floor("blue", -0.03, 0.0), floor("green", 0.0, -0.032))
+    nudged = SafetyMonitor(SIM_WORKSPACE).check_pick(world, "red")
+    assert nudged.allowed and (nudged.x, nudged.y) == (0.0, 0.003)
+    edge = Workspace(x=(-0.2, 0.2), y=(-0.2, 0.001), z=(0.0, 0.3))  # red inside, 1 mm in
+    verdict = SafetyMonitor(edge).check_pick(world, "red")
+    assert not verdict.allowed and verdict.interventions[-1]["kind"] == "veto_clearance"
+
+
+def test_a_rigs_clearance_widens_the_fingers_way():
+    """An articulated arm's open fingers reach farther than the modelled ones (`Rig.clearance`):
+    a neighbour 15 mm from the block clears the monitor's fingers, not 10 mm more."""
+    world = model(floor("red", 0.0, 0.0), floor("blue", B + 0.015, 0.0))
+    assert SafetyMonitor(SIM_WORKSPACE).check_pick(world, "red").yaw == 0.0
+    wide = SafetyMonitor(SIM_WORKSPACE, clearance=0.01).check_pick(world, "red")
+    assert wide.allowed and wide.yaw == math.pi / 2
+    assert wide.interventions[0] == {
+        "kind": "turn_gripper",
+        "move": "pick",
+        "block": "red",
+        "obstacles": ["blue"],
+    }
