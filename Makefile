@@ -40,9 +40,11 @@ search: install  ## Optuna search over alpha, gamma and mu for curiosity: 20 tri
 bench: install  ## throughput of the engine, printed as a table and a JSON line
 	$(BIN)/jaxcur-bench $(ARGS)
 
-bench-robot: install  ## host compute per frame and per interaction, and the sim's wall time
+bench-robot: install  ## host compute per frame and per interaction, and the sim's wall time per interaction: the ideal arm, the Katana, the SO-101
 	$(BIN)/jaxcur-perception-eval
 	$(BIN)/jaxcur-play interactions=50 video=false progress=false
+	$(BIN)/jaxcur-play robot.arm=katana interactions=20 video=false progress=false
+	$(BIN)/jaxcur-play robot.arm=so101 interactions=20 video=false progress=false
 
 # pytest-xdist: one worker per core, each test file on one worker (its module fixtures run once)
 XDIST ?= -n auto --dist loadfile

@@ -423,10 +423,10 @@ def test_a_short_play_run_completes_and_only_its_arm_resumes_it(tmp_path, name):
     assert refused.returncode == 2 and "robot.arm" in refused.stderr
 
 
-def play(run_dir, name, interactions, resume=False, **kwargs):
+def play(run_dir, name, interactions, resume=False, seed=4, **kwargs):
     robot = {"kind": "sim", "arm": name}
     config = PlayConfig(
-        interactions=interactions, play_area=MOUNTS[name].play_area, seed=4, **kwargs
+        interactions=interactions, play_area=MOUNTS[name].play_area, seed=seed, **kwargs
     )
     player = open_player(
         run_dir, config, rigs.recorded(robot), resume, lambda c: sim_rig(robot, config, c)
@@ -439,14 +439,27 @@ def play(run_dir, name, interactions, resume=False, **kwargs):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ARMS)
 def test_injected_faults_are_handled_with_an_arm(tmp_path, name):
-    """The slip (the fingers close through the block), a knocked block (set by the injector,
-    the arm parked), a lost block and a dropped frame: each is seen and handled."""
-    play(tmp_path, name, 10, faults=FaultConfig(rate=0.6))
+    """Seed 3 arms all four kinds in 10 interactions: the slip (the fingers close through
+    the block), a knocked block (set by the injector, the arm parked), a lost block and a
+    dropped frame; each is seen and handled as with the ideal arm."""
+    play(tmp_path, name, 10, seed=3, faults=FaultConfig(rate=0.6))
     log = pd.read_parquet(tmp_path / LOG_NAME)
     assert len(log) == 10
-    seen = {f["kind"] for faults in log["faults"] for f in json.loads(faults)}
-    armed = {i["kind"] for i in map(json.loads, log["injected"]) if i}
-    assert "grasp_slip" in armed and "grasp_slip" in seen
+    expect = {
+        "grasp_slip": "grasp_slip",
+        "camera_fail": "camera_fail",
+        "perception_miss": "perception_miss",
+        "block_knocked": "block_moved",
+    }
+    kinds = set()
+    injected, detected = map(json.loads, log["injected"]), map(json.loads, log["faults"])
+    for armed, seen in zip(injected, detected, strict=True):
+        if armed is None or armed.get("skipped"):
+            continue
+        kinds.add(armed["kind"])
+        assert any(f["kind"] == expect[armed["kind"]] for f in seen), (armed, seen)
+        assert all("handling" in f for f in seen)
+    assert kinds == set(expect)
 
 
 @pytest.mark.slow
