@@ -20,6 +20,7 @@ resumed run repeats exactly what the uninterrupted run would have done.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import time
 from collections.abc import Callable
@@ -281,19 +282,28 @@ class Player:
             planned = self._tables(agent_state)
         with now.host:  # steps 5-6: attention, the block to pick, the safety monitor
             found = self._choose(model, ranked, rng, now)
-        if found.jammed and self._teach(
-            lambda: self.teacher.clear_jam(self._scene(model), found.jammed, rng, now.interventions)
-        ):
-            image, model = self._look(model, now)
-            with now.host:
-                found = self._choose(model, ranked, rng, now)
-        choice = found.choice
-        if choice is None:  # the last resort: free floor farther out (only where play stopped)
-            with now.host:
-                choice = choose_floor(
-                    model, ranked, self._scene(model), self.rig.calibration, self.safety, rng,
+        choice: Choice | None = None
+        # The teacher frees one jammed block where the agent's own pair is jammed; where then
+        # no placement passes, even on free floor farther out (play would stop), it frees
+        # jammed blocks one at a time, as many times as there are blocks, before it stops.
+        for teaching in range(len(self.rig.colours)):
+            if teaching > 0 and choice is not None:
+                break
+            if found.jammed and self._teach(
+                functools.partial(
+                    self.teacher.clear_jam,
+                    self._scene(model),
+                    found.jammed,
+                    rng,
                     now.interventions,
-                )  # fmt: skip
+                )
+            ):
+                image, model = self._look(model, now)
+                with now.host:
+                    found = self._choose(model, ranked, rng, now)
+            elif teaching > 0:
+                break
+            choice = found.choice or self._choose_floor(model, ranked, rng, now)
         if choice is None:
             raise self._stop("no placement the scene admits passed the safety monitor")
         s, a = choice.placement.state, choice.placement.action
@@ -469,6 +479,16 @@ class Player:
             rng,
             now.interventions,
         )
+
+    def _choose_floor(
+        self, model: WorldModel, ranked: list[tuple[int, int]], rng: np.random.Generator, now: Notes
+    ) -> Choice | None:
+        """The last resort (`choice.choose_floor`): free floor farther out."""
+        with now.host:
+            return choose_floor(
+                model, ranked, self._scene(model), self.rig.calibration, self.safety, rng,
+                now.interventions,
+            )  # fmt: skip
 
     def _teach(self, call: Callable[[], bool]) -> bool:
         """Runs a teacher's step; a teacher needed but missing stops the loop cleanly."""

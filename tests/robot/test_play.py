@@ -300,6 +300,40 @@ def test_a_jammed_choice_has_the_teacher_free_a_block_for_it(tmp_path):
     rig.sim.close()
 
 
+def test_the_teacher_frees_blocks_one_by_one_until_a_placement_passes(tmp_path):
+    """Every pick vetoed, and the teacher's first move leaves its block jammed (a block put
+    on free floor can still be too near another for an articulated arm's fingers): where
+    play would stop, the teacher frees another, and the interaction goes ahead."""
+    config = PlayConfig(interactions=1, seed=0)
+    player = started(config, tmp_path)
+    rig = player.rig
+    jammed = set(player.model.tops())
+    check_pick, hand = player.safety.check_pick, player.teacher.hand
+    moves = []
+
+    def jam(world, colour):
+        verdict = check_pick(world, colour)
+        if colour not in jammed:
+            return verdict
+        veto = {"kind": "veto_clearance", "move": "pick", "block": colour}
+        return dataclasses.replace(
+            verdict, allowed=False, interventions=(*verdict.interventions, veto)
+        )
+
+    def slow_teacher(colour, x, y):  # its first move frees nothing
+        moves.append(colour)
+        if len(moves) > 1:
+            jammed.discard(colour)
+        hand(colour, x, y)
+
+    player.safety.check_pick, player.teacher.hand = jam, slow_teacher
+    record = player.interact()
+    nudges = [i["block"] for i in record.interventions if i["kind"] == "teacher_nudge"]
+    assert nudges == moves and len(moves) == 2
+    assert record.picked == moves[-1] and record.picked not in jammed
+    rig.sim.close()
+
+
 def test_without_a_teacher_a_jammed_choice_falls_through(tmp_path):
     config = PlayConfig(interactions=1, seed=0)
     player = started(config, tmp_path)

@@ -221,8 +221,12 @@ class Sim:
             self._gripper_mocap = self.model.body("gripper").mocapid[0]
             self.servos: tuple[str, ...] = ()
         else:
-            self.servos = self.mount.model().actuators
+            arm = self.mount.model()
+            self.servos = arm.actuators
             self._servo_ids = np.array([self.model.actuator(n).id for n in self.servos])
+            joints = [self.model.joint(n) for n in (*arm.joints, *FINGER_JOINTS)]
+            self._qpos = np.array([j.qposadr[0] for j in joints])  # the arm's, then fingers'
+            self._dofs = np.array([j.dofadr[0] for j in joints])
             self._site = self.model.site(GRASP_SITE).id
             self._pads = np.array([self.model.geom(f"{n}_pad").id for n in FINGER_JOINTS])
             self._pad_contacts = (
@@ -341,12 +345,14 @@ class Sim:
     def _park(self) -> None:
         """Puts the arm at its park pose, fingers open, its servos holding there."""
         assert self.mount is not None  # only an articulated arm has servos
-        model = self.mount.model()
-        for joint, angle in zip(model.joints, self.mount.park, strict=True):
-            self.data.qpos[self.model.joint(joint).qposadr[0]] = angle
-        for finger in FINGER_JOINTS:
-            self.data.qpos[self.model.joint(finger).qposadr[0]] = self.mount.open_gap / 2
-        self.data.ctrl[self._servo_ids] = (*self.mount.park, self.mount.open_gap)
+        gap = self.mount.open_gap
+        self.data.qpos[self._qpos] = (*self.mount.park, gap / 2, gap / 2)
+        self.data.ctrl[self._servo_ids] = (*self.mount.park, gap)
+
+    def _by_servo(self, values: np.ndarray) -> np.ndarray:
+        """Per-joint values (the arm's joints, then the two fingers') per servo: the fingers'
+        summed into the gap's."""
+        return np.array([*values[:-2], values[-2:].sum()])
 
     def _servo_arm(self) -> np.ndarray:
         if self.mount is None:
@@ -383,11 +389,13 @@ class Sim:
 
     def joint_positions(self) -> np.ndarray:
         """Where each servo is, in `servos` order: joint angles (rad), then the finger gap (m)."""
-        return self.data.actuator_length[self._servo_arm()].copy()
+        self._servo_arm()
+        return self._by_servo(self.data.qpos[self._qpos])
 
     def joint_velocities(self) -> np.ndarray:
         """Each servo's speed, in `servos` order (rad/s; the gap's in m/s)."""
-        return self.data.actuator_velocity[self._servo_arm()].copy()
+        self._servo_arm()
+        return self._by_servo(self.data.qvel[self._dofs])
 
     def servo_loads(self) -> np.ndarray:
         """Each servo's force, in `servos` order (N m; the gripper's N on the gap): at its
@@ -399,11 +407,9 @@ class Sim:
         the joint's damping (rad/s; the gap's m/s), in `servos` order."""
         ids = self._servo_arm()
         force = self.model.actuator_forcerange[ids, 1].copy()
-        dofs = [self.model.jnt_dofadr[self.model.actuator_trnid[i, 0]] for i in ids[:-1]]
-        finger = self.model.jnt_dofadr[self.model.joint(FINGER_JOINTS[0]).id]
+        damping = self.model.dof_damping[self._dofs]
         # the gap is the sum of two slides, each damped: the gap moves at twice a slide's speed
-        damping = [*self.model.dof_damping[dofs], self.model.dof_damping[finger] / 2]
-        return force, force / np.asarray(damping)
+        return force, force / np.array([*damping[:-2], damping[-1] / 2])
 
     def finger_gap(self) -> float:
         """The gap between the fingers, metres (`mjcf.GAP_MAX` wide open, 0 closed)."""

@@ -163,7 +163,7 @@ class ArticulatedSimArm:
         for the joints to settle at its end; ArmError on a stall or no settling."""
         m, sim = self.motion, self.sim
         turns = np.abs(np.diff(path, axis=0)) / self._speeds
-        legs = np.maximum(turns.max(axis=1), 0.0)
+        legs = turns.max(axis=1)  # s each leg takes its slowest joint
         total = max(float(legs.sum()), distance / sim.config.speed, m.tick)
         # the legs stretched to the whole move's time, then eased: zero speed at both ends
         clock = np.concatenate([[0.0], np.cumsum(legs)])
