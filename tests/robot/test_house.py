@@ -23,8 +23,9 @@ def test_only_the_sim_backend_imports_mujoco() -> None:
     assert importers == [SIM_BACKEND]
 
 
-KATANA_WITHOUT_MUJOCO = textwrap.dedent(
-    """
+# the subprocesses' shared lines: MuJoCo blocked from being imported at all, and a camera
+# calibration and a recorded camera in the temporary directory
+BLOCK_MUJOCO = """
     import sys
 
     class NoMuJoCo:
@@ -34,6 +35,32 @@ KATANA_WITHOUT_MUJOCO = textwrap.dedent(
             return None
 
     sys.meta_path.insert(0, NoMuJoCo())
+"""
+CALIBRATION_AND_CAMERA = """
+    root, tmp = sys.argv[1], sys.argv[2]
+    scale = (0.001, 0.0009375)  # metres per pixel on the table and at 75 mm
+    homographies = [[[s, 0, -320 * s], [0, -s, 240 * s], [0, 0, 1]] for s in scale]
+    Calibration((0.0, 0.075), np.array(homographies)).to_json(f"{tmp}/calibration.json")
+    with VideoWriter(f"{tmp}/camera.avi") as video:  # the camera's source: a recording
+        for _ in range(3):
+            video.append(np.full((480, 640, 3), 120, np.uint8))
+"""
+
+
+def run_without_mujoco(code: str, tmp_path: Path) -> subprocess.CompletedProcess:
+    """`code` in a fresh interpreter, with the repository root and `tmp_path` as its argv."""
+    return subprocess.run(
+        [sys.executable, "-c", code, str(ROOT), str(tmp_path)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+KATANA_WITHOUT_MUJOCO = textwrap.dedent(
+    BLOCK_MUJOCO
+    + """
     try:
         import mujoco
     except ImportError:
@@ -54,14 +81,9 @@ KATANA_WITHOUT_MUJOCO = textwrap.dedent(
     from jaxcur.robot.backends.kni import DirectKNI
     from tests.robot.backends.test_katana import FakeKNI
 
-    root, tmp = sys.argv[1], sys.argv[2]
-    scale = (0.001, 0.0009375)  # metres per pixel on the table and at 75 mm
-    homographies = [[[s, 0, -320 * s], [0, -s, 240 * s], [0, 0, 1]] for s in scale]
-    Calibration((0.0, 0.075), np.array(homographies)).to_json(f"{tmp}/calibration.json")
-    with VideoWriter(f"{tmp}/camera.avi") as video:  # the camera's source: a recording
-        for _ in range(3):
-            video.append(np.full((480, 640, 3), 120, np.uint8))
-    overrides = [
+"""
+    + CALIBRATION_AND_CAMERA
+    + """    overrides = [
         "robot=katana",
         f"robot.calibration={tmp}/calibration.json",
         f"+robot.camera.source={tmp}/camera.avi",
@@ -86,13 +108,7 @@ KATANA_WITHOUT_MUJOCO = textwrap.dedent(
 
 
 def test_the_katana_path_loads_and_builds_without_mujoco(tmp_path: Path) -> None:
-    done = subprocess.run(
-        [sys.executable, "-c", KATANA_WITHOUT_MUJOCO, str(ROOT), str(tmp_path)],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    done = run_without_mujoco(KATANA_WITHOUT_MUJOCO, tmp_path)
     assert done.returncode == 0, done.stderr[-3000:]
     assert "katana path ok" in done.stdout
 
@@ -102,27 +118,13 @@ def test_the_blocker_would_catch_a_mujoco_import(tmp_path: Path) -> None:
     code = KATANA_WITHOUT_MUJOCO.replace(
         "import jaxcur.robot.play\n", "import jaxcur.robot.play\nimport jaxcur.robot.backends.sim\n"
     )
-    done = subprocess.run(
-        [sys.executable, "-c", code, str(ROOT), str(tmp_path)],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    done = run_without_mujoco(code, tmp_path)
     assert done.returncode != 0 and "mujoco is blocked" in done.stderr
 
 
 SO101_WITHOUT_MUJOCO = textwrap.dedent(
-    """
-    import sys
-
-    class NoMuJoCo:
-        def find_spec(self, name, path=None, target=None):
-            if name == "mujoco" or name.startswith("mujoco."):
-                raise ImportError(f"{name} is blocked in this test")
-            return None
-
-    sys.meta_path.insert(0, NoMuJoCo())
+    BLOCK_MUJOCO
+    + """
 
     import numpy as np
     from hydra import compose, initialize_config_dir
@@ -137,14 +139,9 @@ SO101_WITHOUT_MUJOCO = textwrap.dedent(
     from jaxcur.robot.simtools.fake_feetech import FakeFeetechBus, so101_servos
     from tests.robot.backends.test_so101 import calibration
 
-    root, tmp = sys.argv[1], sys.argv[2]
-    scale = (0.001, 0.0009375)  # metres per pixel on the table and at 75 mm
-    homographies = [[[s, 0, -320 * s], [0, -s, 240 * s], [0, 0, 1]] for s in scale]
-    Calibration((0.0, 0.075), np.array(homographies)).to_json(f"{tmp}/calibration.json")
-    with VideoWriter(f"{tmp}/camera.avi") as video:  # the camera's source: a recording
-        for _ in range(3):
-            video.append(np.full((480, 640, 3), 120, np.uint8))
-    cal = calibration()
+"""
+    + CALIBRATION_AND_CAMERA
+    + """    cal = calibration()
     save_calibration(cal, f"{tmp}/follower.json")
     with FakeFeetechBus(so101_servos(cal, speed=20000.0), calibration=cal) as fake:
         overrides = [
@@ -176,12 +173,6 @@ SO101_WITHOUT_MUJOCO = textwrap.dedent(
 def test_the_so101_path_loads_and_builds_without_mujoco(tmp_path: Path) -> None:
     """The SO-101's config, rig and play loop, on the fake bus (which imports no MuJoCo
     either), with MuJoCo blocked."""
-    done = subprocess.run(
-        [sys.executable, "-c", SO101_WITHOUT_MUJOCO, str(ROOT), str(tmp_path)],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    done = run_without_mujoco(SO101_WITHOUT_MUJOCO, tmp_path)
     assert done.returncode == 0, done.stderr[-3000:]
     assert "so101 path ok" in done.stdout
