@@ -127,26 +127,33 @@ def test_a_fresh_start_refuses_an_existing_run(tmp_path):
     assert (tmp_path / CHECKPOINT_NAME).exists()
 
 
-def test_injected_faults_are_all_logged_and_handled(tmp_path):
-    play(tmp_path, 12, faults=FaultConfig(rate=0.5), seed=4)
-    log = pd.read_parquet(tmp_path / LOG_NAME)
-    assert len(log) == 12
-    injected = [json.loads(t) for t in log["injected"]]
-    detected = [json.loads(t) for t in log["faults"]]
-    expect = {
-        "grasp_slip": "grasp_slip",
-        "camera_fail": "camera_fail",
-        "perception_miss": "perception_miss",
-        "block_knocked": "block_moved",
-    }
+FAULT_SEEN_AS = {  # an injected fault's kind -> the kind of fault the loop logs for it
+    "grasp_slip": "grasp_slip",
+    "camera_fail": "camera_fail",
+    "perception_miss": "perception_miss",
+    "block_knocked": "block_moved",
+}
+
+
+def handled_faults(log):
+    """The kinds of fault injected in a play log (skipped ones left out), each checked to
+    be seen, as `FAULT_SEEN_AS` says, and handled in the interaction it was injected in."""
+    injected, detected = map(json.loads, log["injected"]), map(json.loads, log["faults"])
     kinds = set()
     for armed, seen in zip(injected, detected, strict=True):
         if armed is None or armed.get("skipped"):
             continue
         kinds.add(armed["kind"])
-        assert any(f["kind"] == expect[armed["kind"]] for f in seen), (armed, seen)
+        assert any(f["kind"] == FAULT_SEEN_AS[armed["kind"]] for f in seen), (armed, seen)
         assert all("handling" in f for f in seen)
-    assert len(kinds) >= 3
+    return kinds
+
+
+def test_injected_faults_are_all_logged_and_handled(tmp_path):
+    play(tmp_path, 12, faults=FaultConfig(rate=0.5), seed=4)
+    log = pd.read_parquet(tmp_path / LOG_NAME)
+    assert len(log) == 12
+    assert len(handled_faults(log)) >= 3
 
 
 @pytest.mark.parametrize(

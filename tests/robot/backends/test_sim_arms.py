@@ -11,7 +11,6 @@ and tests/robot/test_play.py's, which pass unchanged.
 from __future__ import annotations
 
 import itertools
-import json
 import math
 import os
 from pathlib import Path
@@ -49,6 +48,7 @@ from jaxcur.robot.rundir import open_player
 from jaxcur.robot.seams import Arm, ArmError, Workspace, WorkspaceError
 from jaxcur.robot.simtools.faults import FaultConfig
 from tests import entry
+from tests.robot.test_play import FAULT_SEEN_AS, handled_faults
 
 ROOT = Path(__file__).resolve().parents[3]
 ARMS = tuple(MOUNTS)  # katana, so101
@@ -445,21 +445,7 @@ def test_injected_faults_are_handled_with_an_arm(tmp_path, name):
     play(tmp_path, name, 10, seed=3, faults=FaultConfig(rate=0.6))
     log = pd.read_parquet(tmp_path / LOG_NAME)
     assert len(log) == 10
-    expect = {
-        "grasp_slip": "grasp_slip",
-        "camera_fail": "camera_fail",
-        "perception_miss": "perception_miss",
-        "block_knocked": "block_moved",
-    }
-    kinds = set()
-    injected, detected = map(json.loads, log["injected"]), map(json.loads, log["faults"])
-    for armed, seen in zip(injected, detected, strict=True):
-        if armed is None or armed.get("skipped"):
-            continue
-        kinds.add(armed["kind"])
-        assert any(f["kind"] == expect[armed["kind"]] for f in seen), (armed, seen)
-        assert all("handling" in f for f in seen)
-    assert kinds == set(expect)
+    assert handled_faults(log) == set(FAULT_SEEN_AS)
 
 
 @pytest.mark.slow
