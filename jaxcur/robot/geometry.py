@@ -7,6 +7,7 @@ pixels. Nothing here imports a backend, so the real Katana's path loads it witho
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Iterable, Sequence
 
 import numpy as np
@@ -31,6 +32,16 @@ class BasePose:
     y: float = 0.0
     z: float = 0.0
     yaw: float = 0.0
+
+
+def to_base(
+    x: float, y: float, z: float, yaw: float, base: BasePose
+) -> tuple[float, float, float, float]:
+    """A table pose (metres, the gripper's yaw) in the frame of an arm's base at `base`:
+    rotated by -base.yaw about its origin; the yaw is `yaw - base.yaw`, not wrapped."""
+    dx, dy = x - base.x, y - base.y
+    c, s = math.cos(base.yaw), math.sin(base.yaw)
+    return c * dx + s * dy, -s * dx + c * dy, z - base.z, yaw - base.yaw
 
 
 IMAGE_SHAPE = (480, 640, 3)  # the overhead camera's RGB frame, uint8: (rows, columns, 3)

@@ -36,7 +36,14 @@ from typing import ClassVar, Protocol
 import numpy as np
 
 from jaxcur.robot.backends.katana import BasePose, table_to_arm
-from jaxcur.robot.geometry import BLOCK_SIZE, BOARD_POSITIONS, FINGER, FINGER_X, PLAY_AREA
+from jaxcur.robot.geometry import (
+    BLOCK_SIZE,
+    BOARD_POSITIONS,
+    FINGER,
+    FINGER_X,
+    PLAY_AREA,
+    to_base,
+)
 from jaxcur.robot.kinematics import katana, mjcf, so101
 from jaxcur.robot.seams import Workspace
 
@@ -213,12 +220,8 @@ class SO101Mount:
         return _riser(*self.pan_axis, self.riser, 0.06)
 
     def solutions(self, x: float, y: float, z: float, yaw: float) -> list[Joints]:
-        ox, oy = self._origin()
-        c, s = math.cos(self.heading), math.sin(self.heading)
-        dx, dy = x - ox, y - oy
-        return list(
-            so101.solutions(c * dx + s * dy, -s * dx + c * dy, z - self.riser, yaw - self.heading)
-        )
+        base = BasePose(*self._origin(), self.riser, self.heading)
+        return list(so101.solutions(*to_base(x, y, z, yaw, base)))
 
 
 MOUNTS: dict[str, Mount] = {"katana": KatanaMount(), "so101": SO101Mount()}

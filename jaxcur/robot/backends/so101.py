@@ -78,7 +78,7 @@ from jaxcur.robot.backends.feetech_calibration import (
     ticks_to_percent,
     ticks_to_radians,
 )
-from jaxcur.robot.geometry import BasePose
+from jaxcur.robot.geometry import BasePose, to_base
 from jaxcur.robot.kinematics import so101
 from jaxcur.robot.seams import ArmError, Workspace, WorkspaceError
 
@@ -107,15 +107,10 @@ YAWS = (0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4)  # yaws checked for reac
 
 
 def table_to_arm(x: float, y: float, z: float, yaw: float, base: BasePose) -> so101.Grasp:
-    """A table pose (metres, the gripper's yaw) -> the same in the arm's base frame."""
-    dx, dy = x - base.x, y - base.y
-    c, s = math.cos(base.yaw), math.sin(base.yaw)
-    return (
-        c * dx + s * dy,
-        -s * dx + c * dy,
-        z - base.z,
-        math.remainder(yaw - base.yaw, 2 * math.pi),
-    )
+    """A table pose (metres, the gripper's yaw) -> the same in the arm's base frame
+    (`geometry.to_base`), its yaw wrapped into [-pi, pi]."""
+    ax, ay, az, turn = to_base(x, y, z, yaw, base)
+    return ax, ay, az, math.remainder(turn, 2 * math.pi)
 
 
 def arm_to_table(x: float, y: float, z: float, yaw: float, base: BasePose) -> Pose:
