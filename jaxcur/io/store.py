@@ -106,13 +106,15 @@ def identity(
       "config": the config as JSON-normal data (tuples as lists)}.
     """
     plain = json.loads(json.dumps(config, default=_jsonable))
-    dropped = [(key, None) for key in presentation] + list((later or {}).items())
-    for key, only_at in dropped:
+    # (key, always, value): a presentation key always goes, a later key only at its value
+    dropped = [(key, True, None) for key in presentation]
+    dropped += [(key, False, value) for key, value in (later or {}).items()]
+    for key, always, value in dropped:
         *parents, last = key.split(".")
         node = plain
         for part in parents:
             node = node.get(part, {}) if isinstance(node, dict) else {}
-        if isinstance(node, dict) and (key in presentation or node.get(last) == only_at):
+        if isinstance(node, dict) and (always or node.get(last) == value):
             node.pop(last, None)
     return {"kind": kind, "stream": STREAM, "config": plain}
 
