@@ -91,19 +91,28 @@ def play_area(robot: Mapping[str, Any]) -> tuple[float, float]:
 
 def make_rig(robot: Mapping[str, Any], config: PlayConfig, calibration: str | Path) -> Rig:
     """The rig the robot section names (`backends.sim_rig`, `backends.katana_rig` or
-    `backends.so101_rig`)."""
+    `backends.so101_rig`). `calibration` is the run's copy of the camera's calibration: a
+    real rig's is read from `robot.calibration` and written there when the run starts, and
+    read from there when it resumes (the stand-in's is made from rendered board views)."""
     kind = kind_of(robot)
     if kind == "sim":
         from jaxcur.robot.backends.sim_rig import sim_rig
 
         return sim_rig(robot, config, calibration)
+    path = Path(calibration)
+    if path.exists():  # a resumed run keeps the calibration it started with
+        robot = {**robot, "calibration": str(path)}
     if kind == "katana":
         from jaxcur.robot.backends.katana_rig import katana_rig
 
-        return katana_rig(robot)
-    from jaxcur.robot.backends.so101_rig import so101_rig
+        rig = katana_rig(robot)
+    else:
+        from jaxcur.robot.backends.so101_rig import so101_rig
 
-    return so101_rig(robot)
+        rig = so101_rig(robot)
+    if not path.exists():  # the run records the calibration it plays with
+        rig.calibration.to_json(path)
+    return rig
 
 
 def dry_run(robot: Mapping[str, Any], power_off: bool = False) -> dict[str, Any]:

@@ -27,5 +27,7 @@ robot:
     workspace: {x: [-0.09, 0.09], y: [-0.06, 0.06], z: [0.01, 0.12]}
     # park: the box's edge nearest the arm, at its top.
     park: [0.0, -0.06, 0.12, 0.0]
-# floor placements only where the arm reaches (the stand-in's play area is 0.14 x 0.10)
-play_area: [0.09, 0.06]
+# floor placements only where the arm reaches (the stand-in's play area is 0.14 x 0.10), 1 cm
+# inside the workspace box, as the stand-in's arms have theirs: a block placed at its edge,
+# off by the arm's error, can still be picked up
+play_area: [0.08, 0.05]

@@ -28,7 +28,7 @@ import mujoco
 import numpy as np
 
 from jaxcur.core.checks import ConfigError, fail
-from jaxcur.robot.backends.sim_arms import ARMS, MOUNTS
+from jaxcur.robot.backends.sim_arms import ARMS, MOUNTS, Mount
 from jaxcur.robot.geometry import (
     BLOCK_SIZE,
     BOARD_POSITIONS,
@@ -106,8 +106,9 @@ def _rgba(rgb: Sequence[float]) -> str:
     return f"{rgb[0]} {rgb[1]} {rgb[2]} 1"
 
 
-def scene_xml(config: SimConfig) -> str:
-    """The MJCF of the scene: table, blocks, gripper, checkerboard and camera."""
+def scene_xml(config: SimConfig, mount: Mount | None = None) -> str:
+    """The MJCF of the scene: table, blocks, gripper, checkerboard and camera; the arm
+    `mount` if given, else `config.arm`'s (`MOUNTS`)."""
     half = BLOCK_SIZE / 2
     blocks = []
     for i, (name, rgb) in enumerate(config.colours.items()):
@@ -130,7 +131,7 @@ def scene_xml(config: SimConfig) -> str:
         if (i + j) % 2 == 0
     ]
     board_half = (nx * BOARD_SQUARE / 2 + 0.02, ny * BOARD_SQUARE / 2 + 0.02)
-    mount = MOUNTS.get(config.arm)
+    mount = _mount(config, mount)
     if mount is None:
         hand, sections = _ideal_gripper(config.colours)
     else:
@@ -205,17 +206,31 @@ class BlockPose:
     upright: bool  # a face is up (the block is not resting on an edge)
 
 
-class Sim:
-    """The physics world: owns the MuJoCo model and data; tests read its ground truth."""
+def _mount(config: SimConfig, mount: Mount | None) -> Mount | None:
+    """The scene's arm: `mount`, which must be an arm of `config.arm`'s kind, else that
+    arm's `MOUNTS` entry (None: the ideal gripper)."""
+    if mount is None:
+        return MOUNTS.get(config.arm)
+    if mount.name != config.arm:
+        fail("sim.arm", config.arm, f"expected {mount.name!r}, the arm of the mount given")
+    return mount
 
-    def __init__(self, config: SimConfig | None = None) -> None:
+
+class Sim:
+    """The physics world: owns the MuJoCo model and data; tests read its ground truth.
+
+    `mount` stands the arm elsewhere than `MOUNTS` does (a rig of its own, as
+    `simtools.so101_world` stands an SO-101 where configs/robot/so101.yaml has it); give
+    `config.workspace` then too, as the default is `MOUNTS`'."""
+
+    def __init__(self, config: SimConfig | None = None, mount: Mount | None = None) -> None:
         self.config = config or SimConfig()
-        self.model = mujoco.MjModel.from_xml_string(scene_xml(self.config))
+        self.model = mujoco.MjModel.from_xml_string(scene_xml(self.config, mount))
         self.data = mujoco.MjData(self.model)
         self.colours = tuple(self.config.colours)
         self._block_ids = [self.model.body(n).id for n in self.colours]
         self._top_geoms = np.array([self.model.geom(f"{n}_top").id for n in self.colours])
-        self.mount = MOUNTS.get(self.config.arm)  # None: the ideal gripper
+        self.mount = _mount(self.config, mount)  # None: the ideal gripper
         if self.mount is None:
             self._welds = [self.model.equality(f"hold_{n}").id for n in self.colours]
             self._gripper_mocap = self.model.body("gripper").mocapid[0]

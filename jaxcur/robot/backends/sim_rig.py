@@ -77,7 +77,9 @@ def tidy(sim: Sim, play_area: tuple[float, float], margin: float = 0.05) -> list
         unreached = not (ws.x[0] <= x <= ws.x[1] and ws.y[0] <= y <= ws.y[1])
         if pose.upright and not out and not unreached:
             continue
-        fx, fy = _free_spot(sim, colour, float(np.clip(x, -ax, ax)), float(np.clip(y, -ay, ay)))
+        fx, fy = _free_spot(
+            sim, colour, float(np.clip(x, -ax, ax)), float(np.clip(y, -ay, ay)), play_area
+        )
         sim.set_block(colour, fx, fy, BLOCK_SIZE / 2)
         why = (
             "out of the play area"
@@ -97,12 +99,16 @@ def tidy(sim: Sim, play_area: tuple[float, float], margin: float = 0.05) -> list
     return events
 
 
-def _free_spot(sim: Sim, colour: str, x: float, y: float) -> tuple[float, float]:
-    """The point nearest (x, y), on a spiral, at least 1.6 blocks from every other block."""
+def _free_spot(
+    sim: Sim, colour: str, x: float, y: float, play_area: tuple[float, float]
+) -> tuple[float, float]:
+    """The point nearest (x, y), on a spiral, in the play area and at least 1.6 blocks from
+    every other block; (x, y) itself where there is none."""
     others = [sim.block_pose(c).position[:2] for c in sim.colours if c != colour]
+    ax, ay = play_area
     for i in range(400):
         r, angle = 0.002 * i, 0.5 * i
         px, py = x + r * np.cos(angle), y + r * np.sin(angle)
-        if spaced(px, py, others, 1.6):
+        if abs(px) <= ax and abs(py) <= ay and spaced(px, py, others, 1.6):
             return float(px), float(py)
     return x, y

@@ -13,10 +13,13 @@ waypoints at most `path_step` apart. Each waypoint is solved by `so101.inverse` 
 grasp, the solution nearest the previous waypoint's) within the joint limits of the model
 and of the calibration file both (`joint_limits`), all before anything moves: a target out
 of reach is a `WorkspaceError`, and no goal is sent. A waypoint's goals go out in one SYNC
-WRITE, then Present_Position is polled until every joint is within `tolerance` ticks of its
-goal. Each STS3215 runs to its goal at its own speed, none waiting for the others, so one
-joint-space move between two top-down poses bows away from the line between them; the
-waypoints keep the fingers on it. `reach` goes up to the higher of its start and its
+WRITE, after one of their Goal_Velocity; then Present_Position is polled until every joint
+is within `tolerance` ticks of its goal. Each STS3215 runs to its goal at its own
+Goal_Velocity, none waiting for the others, so each joint's is in proportion to how far it
+turns (`speed` for the farthest): the joints arrive together, along a straight line in
+joint space, which between close waypoints keeps the fingers near the line in table space.
+(At one speed for all, the joints that turn least arrive first, and a 2 cm descent bowed
+8-26 mm off its line on the simulated rig.) `reach` goes up to the higher of its start and its
 target, across, then down, so it never moves sideways below both. The first move after
 `connect`, from a pose that is not top-down inside the workspace (the arm folded at rest),
 is one joint-space move to its target: start with the arm above the play area, where the
@@ -513,13 +516,29 @@ class SO101Arm:
             plan.append((pose, ticks))
             current = q
         self._pose = None  # unknown until the move ends
+        previous = self._connected().sync_read(PRESENT_POSITION, list(plan[0][1]))
         for pose, ticks in plan:
-            self._goals(ticks)
+            self._waypoint(ticks, previous)
             self._wait(ticks, pose, legs[-1])
+            previous = dict(ticks)
         self._pose = legs[-1]
 
     def _goals(self, ticks: Mapping[int, int]) -> None:
         self._connected().sync_write(GOAL_POSITION, ticks)
+
+    def _waypoint(self, ticks: Mapping[int, int], previous: Mapping[int, int]) -> None:
+        """Sends a waypoint's goals, each joint's Goal_Velocity in proportion to how far it
+        turns from `previous` (`speed` for the farthest), so that all arrive together: the
+        joints move along the line between the waypoints in joint space, and the fingers
+        stay near the straight line in table space."""
+        turns = {i: abs(ticks[i] - previous[i]) for i in ticks}
+        far = max(turns.values())
+        speed = self.config.speed
+        speeds = {
+            i: max(1, round(speed * turn / far)) if far else speed for i, turn in turns.items()
+        }
+        self._connected().sync_write(GOAL_VELOCITY, speeds)
+        self._goals(ticks)
 
     def _wait(self, goals: Mapping[int, int], pose: Pose, target: Pose) -> None:
         """Polls until every joint is within `tolerance` of its goal; ArmError after

@@ -11,6 +11,7 @@ from typing import Any
 from jaxcur.config import from_mapping
 from jaxcur.core.checks import fail
 from jaxcur.robot.backends.opencv_camera import CameraConfig
+from jaxcur.robot.backends.sim_arms import MOUNTS, clearance
 from jaxcur.robot.backends.so101 import SO101Arm, SO101Config, unreachable
 from jaxcur.robot.geometry import COLOURS
 from jaxcur.robot.kinematics import so101
@@ -21,7 +22,9 @@ from jaxcur.robot.seams import ArmError
 
 def so101_rig(robot: Mapping[str, Any], connect: bool = True) -> Rig:
     """A real SO-101 on its serial bus and an OpenCV camera, with a calibration from file.
-    `connect` false leaves the arm unconnected."""
+    `connect` false leaves the arm unconnected. The safety monitor keeps the room its
+    fingers need (`Rig.clearance`) as the stand-in's SO-101 models them
+    (`sim_arms.clearance`): open fingers wider than the ideal gripper's."""
     calibration = table_calibration(robot)
     config = from_mapping(SO101Config, robot.get("so101"), "so101")
     arm = SO101Arm(config)  # reads the servos' calibration file: a ConfigError before opening
@@ -29,7 +32,7 @@ def so101_rig(robot: Mapping[str, Any], connect: bool = True) -> Rig:
     if connect:
         arm.connect()
     colours = tuple(robot.get("colours") or COLOURS)
-    return Rig(camera, arm, calibration, colours)
+    return Rig(camera, arm, calibration, colours, clearance=clearance(MOUNTS["so101"]))
 
 
 def so101_dry_run(robot: Mapping[str, Any], power_off: bool = False) -> dict[str, Any]:

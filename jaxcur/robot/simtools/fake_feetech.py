@@ -38,6 +38,7 @@ from typing import Protocol
 from jaxcur.robot.backends.feetech import (
     BROADCAST_ID,
     GOAL_POSITION,
+    GOAL_VELOCITY,
     HOMING_OFFSET,
     MAX_ID,
     MAX_POSITION_LIMIT,
@@ -88,6 +89,10 @@ class ServoModel(Protocol):
         """A new goal position."""
         ...
 
+    def write_speed(self, ticks_per_s: int) -> None:
+        """A new Goal_Velocity: the speed at which it runs to its goals (0: its top speed)."""
+        ...
+
     def present_position(self) -> int: ...
 
     def present_velocity(self) -> int: ...
@@ -129,6 +134,9 @@ class KinematicServo:
         with self._lock:
             self._advance()
             self._goal = ticks
+
+    def write_speed(self, ticks_per_s: int) -> None:
+        """Ignored: this servo runs at `speed` whatever Goal_Velocity says."""
 
     def stall_at(self, ticks: int | None, load: int = 800) -> None:
         """An obstacle at `ticks` that the servo cannot pass from where it is now, and
@@ -219,6 +227,10 @@ class _Servo:
         written = range(address, address + len(data))
         if TORQUE_ENABLE.address in written:
             self.model.torque(self.table[TORQUE_ENABLE.address] == 1)
+        if any(a in written for a in range(GOAL_VELOCITY.address, GOAL_VELOCITY.address + 2)):
+            start = GOAL_VELOCITY.address
+            speed = GOAL_VELOCITY.decode(bytes(self.table[start : start + 2]))
+            self.model.write_speed(abs(speed))
         if any(a in written for a in range(GOAL_POSITION.address, GOAL_POSITION.address + 2)):
             start = GOAL_POSITION.address
             self.model.write_goal(GOAL_POSITION.decode(bytes(self.table[start : start + 2])))

@@ -20,6 +20,11 @@ time: before each call the driver is stepped by the whole timesteps that `clock`
 passed since the last, so a joint moves while the bus is polled, as a real servo moves
 between reads.
 
+Speed. Like an STS3215, each servo runs to its goal at its Goal_Velocity (ticks/s, 0: as fast
+as it can): its actuator's target moves towards the goal at that speed, `chunk` seconds at a
+time, and the position servo follows it. Acceleration is not modelled: the target starts and
+stops at full speed.
+
 Torque. The protocol sets targets only, so a servo without torque has its target follow its
 position: it stops where it is instead of going limp, and a goal written meanwhile is
 driven to when torque comes on, as on a real servo. Present_Velocity is the change of
@@ -29,10 +34,11 @@ arm backend judges a grasp from positions).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Protocol
 
 import numpy as np
@@ -82,14 +88,18 @@ class MujocoServos:
         *,
         open_gap: float = GAP_MAX,
         timestep: float = 0.001,
+        chunk: float = 0.005,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.driver, self.open_gap, self.timestep = driver, open_gap, timestep
+        self._chunk = max(1, round(chunk / timestep))  # timesteps between target updates
         self._motors = [calibration[name] for name in SO101_FOLLOWER_MOTORS]
         self._clock = clock
         self._lock = threading.Lock()
         self._positions = np.array(driver.joint_positions(), dtype=float)  # [6]
         self._targets = self._positions.copy()  # [6] the goals, in the driver's units
+        self._setpoints = self._positions.copy()  # [6] the actuators' targets, on the way
+        self._speeds = np.full(len(self._motors), np.inf)  # [6] units/s; inf: top speed
         self._velocities = np.zeros(len(self._motors))  # [6] units/s over the last step
         self._enabled = np.zeros(len(self._motors), dtype=bool)  # [6]
         self._time = clock()
@@ -100,18 +110,40 @@ class MujocoServos:
         with self._lock:
             self._advance()
 
+    @contextlib.contextmanager
+    def held(self) -> Iterator[None]:
+        """The physics stepped up to now, then held still while the block runs (a frame
+        rendered, a block moved by hand): the servos' calls wait for it. Physics time the
+        block spends stepping itself (a settle) is its own; wall time spent in it is stepped
+        at the next call, the servos holding their goals."""
+        with self._lock:
+            self._advance()
+            yield
+            self.driver.set_joint_targets(self._setpoints)
+            self._positions = np.array(self.driver.joint_positions(), dtype=float)
+
     def _advance(self) -> None:
         # whole timesteps; 1e-9 for a sum of float timesteps that falls a hair short
         steps = math.floor((self._clock() - self._time) / self.timestep + 1e-9)
         if steps < 1:
             return
         seconds = steps * self.timestep
-        held = np.where(self._enabled, self._targets, self._positions)
-        self.driver.set_joint_targets(held)
-        self.driver.step(seconds)
-        positions = np.array(self.driver.joint_positions(), dtype=float)
-        self._velocities = (positions - self._positions) / seconds
-        self._positions = positions
+        before = self._positions
+        while steps > 0:  # the targets move on at each servo's speed, a chunk at a time
+            n = min(steps, self._chunk)
+            dt = n * self.timestep
+            goals = np.where(self._enabled, self._targets, self._positions)
+            room = self._speeds * dt
+            self._setpoints = np.where(
+                self._enabled,
+                self._setpoints + np.clip(goals - self._setpoints, -room, room),
+                goals,
+            )
+            self.driver.set_joint_targets(self._setpoints)
+            self.driver.step(dt)
+            self._positions = np.array(self.driver.joint_positions(), dtype=float)
+            steps -= n
+        self._velocities = (self._positions - before) / seconds
         self._time += seconds
 
     # -- units --
@@ -146,6 +178,13 @@ class MujocoServos:
             self._advance()
             self._targets[k] = self._from_ticks(k, ticks)
 
+    def write_speed(self, k: int, ticks_per_s: int) -> None:
+        """Servo `k`'s Goal_Velocity: it runs to its goals at that speed (0: top speed)."""
+        with self._lock:
+            self._advance()
+            rate = abs(ticks_per_s / self._ticks_per_unit(k))
+            self._speeds[k] = rate if ticks_per_s else np.inf
+
     def present_position(self, k: int) -> int:
         with self._lock:
             self._advance()
@@ -168,6 +207,9 @@ class _Servo:
 
     def write_goal(self, ticks: int) -> None:
         self._servos.write_goal(self._index, ticks)
+
+    def write_speed(self, ticks_per_s: int) -> None:
+        self._servos.write_speed(self._index, ticks_per_s)
 
     def present_position(self) -> int:
         return self._servos.present_position(self._index)
