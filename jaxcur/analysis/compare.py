@@ -38,6 +38,8 @@ SKIPPED = {
 }
 PLAY_HEIGHTS = 3  # the robot places upon heights 0..2 (max tower height 3, SPEC §4)
 PLAY_SHOWN_ONLY = ("seed", "interactions", "resume", "video", "frames", "progress", "retries")
+# what a play run's identity leaves out at its default (`rigs.recorded`): groups are named by it
+PLAY_DEFAULTS = {"robot.arm": "ideal"}
 
 
 @dataclasses.dataclass
@@ -227,6 +229,8 @@ def _play_groups(play: list[tuple[Path, dict]]) -> tuple[list[Group], list[str]]
         by_config.setdefault(json.dumps(config, sort_keys=True, default=str), []).append(
             (run_dir, marker)
         )
+    configs = [PLAY_DEFAULTS | flatten(json.loads(key)) for key in by_config]
+    named = differing_keys_of(configs) if len(configs) > 1 else []
     groups, notes = [], []
     for index, runs in enumerate(by_config.values()):
         logs = [files.read_parquet(d / "interactions.parquet", ["step", "state"]) for d, _ in runs]
@@ -252,7 +256,8 @@ def _play_groups(play: list[tuple[Path, dict]]) -> tuple[list[Group], list[str]]
         if any(len(log) != length for log in logs):
             notes.append(f"play runs cut to their shortest log, {length} interactions")
         method = str(runs[0][1]["config"].get("method", "curiosity"))
-        label = f"robot {method}" + (f" #{index + 1}" if len(by_config) > 1 else "")
+        shown = ", ".join(f"{k}={spell(configs[index].get(k))}" for k in named)
+        label = f"robot {method}" + (f" ({shown})" if shown else "")
         seeds = np.asarray([int(m["config"].get("seed", i)) for i, (_, m) in enumerate(runs)])
         states = np.stack([log["state"].to_numpy()[:length] for log in logs])
         groups.append(

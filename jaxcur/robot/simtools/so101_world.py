@@ -24,7 +24,7 @@ a block left on an edge, or out of the play area by more than `stray` metres, fl
 floor nearby (`sim_rig.tidy`), as the paper's teacher did; these are in `interventions`,
 not in the run's log, as a person's are not. The play loop's own teacher calls (a stray
 top block, a jam) go as on any real rig: without a hand the loop stops and asks, or a jam
-falls through.
+falls through; in-process, `hand` is that person's hand for the loop's teacher.
 
 Threads. MuJoCo's renderer works only on the thread whose GL context it made, so the
 scene is built and rendered on one worker thread of the world's own; the bus's serving
@@ -220,6 +220,19 @@ class SO101World:
         """The overhead camera's frame now (RGB), after the person at the rig has tidied
         (while the gripper is open)."""
         return self._on_world(self._tidy_and_render)
+
+    def hand(self, colour: str, x: float, y: float) -> None:
+        """The person at the rig as the play loop's teacher (`Rig.teacher`, a
+        `teacher.Hand`): puts block `colour` flat on the floor at (x, y) and lets it
+        settle. The real rig has no hand (the loop stops and asks); give it this one
+        in-process (`dataclasses.replace(rig, teacher=world.hand)`)."""
+
+        def put() -> None:
+            with self.servos.held():
+                self.sim.set_block(colour, x, y, BLOCK_SIZE / 2)
+                self.sim.settle()
+
+        self._on_world(put)
 
     def _tidy_and_render(self) -> np.ndarray:
         with self.servos.held():

@@ -26,6 +26,7 @@ from jaxcur.config import from_mapping
 from jaxcur.core.checks import ConfigError
 from jaxcur.robot.backends.feetech import (
     GOAL_POSITION,
+    GOAL_VELOCITY,
     OPERATING_MODE,
     TORQUE_ENABLE,
     ChecksumError,
@@ -33,6 +34,7 @@ from jaxcur.robot.backends.feetech import (
     Instruction,
     NoResponseError,
     PortLostError,
+    Register,
     ServoError,
     ServoFault,
 )
@@ -101,23 +103,30 @@ def so101_arm(
             arm.close()
 
 
-def goal_writes(fake: FakeFeetechBus, since: int = 0) -> list[dict[int, int]]:
-    """The goal positions written after the first `since` packets: id -> ticks, a dict a
-    packet."""
+def register_writes(
+    fake: FakeFeetechBus, register: Register = GOAL_POSITION, since: int = 0
+) -> list[dict[int, int]]:
+    """The values of `register` written after the first `since` packets: id -> value, a dict
+    a packet (SYNC WRITE or WRITE)."""
     writes = []
     for packet in fake.received()[since:]:
         params = packet.params
-        if packet.code == Instruction.SYNC_WRITE and params[0] == GOAL_POSITION.address:
+        if packet.code == Instruction.SYNC_WRITE and params[0] == register.address:
             size = params[1]
             writes.append(
                 {
-                    params[k]: GOAL_POSITION.decode(params[k + 1 : k + 1 + size])
+                    params[k]: register.decode(params[k + 1 : k + 1 + size])
                     for k in range(2, len(params), size + 1)
                 }
             )
-        if packet.code == Instruction.WRITE and params[0] == GOAL_POSITION.address:
-            writes.append({packet.servo_id: GOAL_POSITION.decode(params[1:3])})
+        if packet.code == Instruction.WRITE and params[0] == register.address:
+            writes.append({packet.servo_id: register.decode(params[1 : 1 + register.size])})
     return writes
+
+
+def goal_writes(fake: FakeFeetechBus, since: int = 0) -> list[dict[int, int]]:
+    """The goal positions written after the first `since` packets."""
+    return register_writes(fake, GOAL_POSITION, since)
 
 
 def torque_off_written(fake: FakeFeetechBus) -> bool:
@@ -288,6 +297,28 @@ def test_every_primitive_moves_along_straight_lines(tmp_path):
         assert arm.position()[:3] == pytest.approx(arm.config.park[:3], abs=1e-3)
         assert arm.gripper() == pytest.approx(80.0, abs=1.0)
         assert not torque_off_written(fake)
+
+
+def test_each_waypoints_joints_get_speeds_that_bring_them_in_together(tmp_path):
+    """Before each waypoint's goals, one SYNC WRITE of Goal_Velocity: the joint that turns
+    farthest from the last waypoint at `speed`, each other in proportion to its turn (at
+    least 1 tick/s), so that all arrive together."""
+    with so101_arm(tmp_path) as (fake, arm, _):
+        arm.connect()
+        arm.move_out_of_view()
+        seen = len(fake.received())
+        previous = {i: g for i, g in goal_writes(fake)[-1].items()}
+        arm.reach(0.05, 0.03, 0.06, 0.4)
+        goals, speeds = goal_writes(fake, seen), register_writes(fake, GOAL_VELOCITY, seen)
+        assert len(goals) == len(speeds) > 3
+        for goal, speed in zip(goals, speeds, strict=True):
+            assert sorted(speed) == sorted(goal) == [1, 2, 3, 4, 5]  # the joints, no gripper
+            turns = {i: abs(goal[i] - previous[i]) for i in goal}
+            far = max(turns.values())
+            assert max(speed.values()) == arm.config.speed
+            for i, turn in turns.items():
+                assert speed[i] == max(1, round(arm.config.speed * turn / far))
+            previous = goal
 
 
 def test_a_vertical_move_checks_its_direction_and_needs_a_known_pose(tmp_path):

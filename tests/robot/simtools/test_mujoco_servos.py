@@ -50,9 +50,11 @@ class Follower:
         self.targets = np.zeros(6)
         self.positions = np.zeros(6)
         self.steps: list[float] = []
+        self.seen: list[float] = []
 
     def set_joint_targets(self, targets: np.ndarray) -> None:
         self.targets = np.array(targets, dtype=float)
+        self.seen.append(self.targets[1])  # the shoulder lift's, for the speed test
 
     def joint_positions(self) -> np.ndarray:
         return self.positions.copy()
@@ -123,6 +125,30 @@ def test_velocity_is_measured_and_torque_off_holds_where_it_is():
     clock.now = 2.0
     servos[2].present_position()
     assert driver.positions[1] == pytest.approx(0.25) and driver.targets[1] == pytest.approx(0.25)
+
+
+def test_a_servo_runs_to_its_goal_at_its_goal_velocity():
+    """Goal_Velocity (ticks/s) moves the actuator's target towards the goal at that speed,
+    a chunk at a time; 0 is the servo's top speed (the target jumps to the goal)."""
+    cal = calibration()
+    clock, driver = Clock(), Follower(rate=100.0)  # the driver keeps up with any target
+    servos = MujocoServos(driver, cal, clock=clock).servos
+    lift = cal["shoulder_lift"]
+    servos[2].torque(True)
+    servos[2].write_speed(400)  # ticks/s
+    start = servos[2].present_position()
+    servos[2].write_goal(start + 200)
+    clock.now = 0.25
+    assert servos[2].present_position() == pytest.approx(start + 100, abs=1)  # halfway
+    step = 400 * 2 * math.pi / 4095 * 0.005  # rad a 5 ms chunk
+    assert np.diff(driver.seen)[-1] == pytest.approx(step, rel=1e-6)
+    clock.now = 1.0
+    assert servos[2].present_position() == start + 200  # arrived, and stays
+    servos[2].write_speed(0)
+    servos[2].write_goal(start - 300)
+    clock.now = 1.005
+    servos[2].present_position()
+    assert driver.targets[1] == pytest.approx(ticks_to_radians(start - 300, lift))
 
 
 # --- hardware in the loop, with MuJoCo ------------------------------------------------------

@@ -6,10 +6,12 @@ loop as jaxcur-play plays it, unchanged; each bus failure mid-play stops it clea
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 import time
 import urllib.request
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,11 +24,14 @@ from jaxcur.robot.backends.feetech_calibration import (
     radians_to_ticks,
 )
 from jaxcur.robot.backends.opencv_camera import CameraConfig, SnapshotCamera
-from jaxcur.robot.backends.so101 import BASE, table_to_arm
+from jaxcur.robot.backends.so101 import BASE, SO101Arm, table_to_arm
 from jaxcur.robot.geometry import BLOCK_SIZE
 from jaxcur.robot.kinematics import so101
 from jaxcur.robot.log import read_log
 from jaxcur.robot.pipeline.calibration import Calibration
+from jaxcur.robot.play import PlayConfig
+from jaxcur.robot.rigs import make_rig, recorded
+from jaxcur.robot.rundir import open_player
 from jaxcur.robot.seams import CameraError
 from jaxcur.robot.simtools.so101_world import (
     PLAY_AREA,
@@ -155,20 +160,32 @@ def goal_writes(world) -> int:
 
 @pytest.mark.slow
 def test_the_so101_backend_plays_20_interactions_through_the_fake_bus(tmp_path):
-    """The whole loop, the arm's moves and grasps through the pty bus against physics:
-    20 interactions logged, the run finished and verified, blocks stacked and knocked down
-    by the arm itself (its towers are what the log says it built)."""
+    """The whole loop on the real rig (`rigs.make_rig`, `robot=so101`), its moves and
+    grasps through the pty bus against physics, the person at the rig its teacher (as a
+    person answers a real rig's loop): 20 interactions logged, the run finished and
+    verified with its calibration recorded, blocks stacked by the arm itself."""
     with SO101World(tmp_path / "world") as world:
-        done = play(world, tmp_path / "run", "interactions=20", "frames=[0,19]")
-        assert done.returncode == 0, done.stderr
-        log = read_log(tmp_path / "run")
+        robot = world.robot()
+        config = PlayConfig(interactions=20, seed=0, play_area=PLAY_AREA)
+
+        def rig(calibration):
+            return dataclasses.replace(make_rig(robot, config, calibration), teacher=world.hand)
+
+        run_dir = tmp_path / "run"
+        player = open_player(run_dir, config, recorded(robot), False, rig)
+        try:
+            player.run()
+            player.writer.finish(interactions_done=20)
+        finally:
+            player.rig.arm.close()
+            player.writer.close()
+        assert isinstance(player.rig.arm, SO101Arm)
+        log = read_log(run_dir)
         assert list(log["step"]) == list(range(20))
-        finished, _ = jaxcur.finished_runs(tmp_path)
-        assert finished == [tmp_path / "run"]
+        assert jaxcur.finished_runs(tmp_path)[0] == [run_dir]
+        assert (run_dir / "calibration.json").read_text() == Path(robot["calibration"]).read_text()
         assert goal_writes(world) > 20 * 10  # waypoints of every move went over the bus
         assert (log["state"] > 0).any() and log["stable"].any()
-        assert (tmp_path / "run" / "frames" / "0019_0.png").exists()
-        assert "playing interactions 0..19 of curiosity" in done.stderr + done.stdout
 
 
 def later(packets: int, world, inject) -> threading.Thread:
