@@ -256,8 +256,8 @@ def _play_groups(play: list[tuple[Path, dict]]) -> tuple[list[Group], list[str]]
         if any(len(log) != length for log in logs):
             notes.append(f"play runs cut to their shortest log, {length} interactions")
         method = str(runs[0][1]["config"].get("method", "curiosity"))
-        shown = ", ".join(f"{k}={spell(configs[index].get(k))}" for k in named)
-        label = f"robot {method}" + (f" ({shown})" if shown else "")
+        shown = " ".join(f"{k}={spell(configs[index].get(k))}" for k in named)
+        label = f"robot {method}" + (f" [{shown}]" if shown else "")
         seeds = np.asarray([int(m["config"].get("seed", i)) for i, (_, m) in enumerate(runs)])
         states = np.stack([log["state"].to_numpy()[:length] for log in logs])
         groups.append(

@@ -419,3 +419,29 @@ def test_out_into_a_fig5_run_advises_another_out(root: Path, tmp_path: Path) -> 
     assert "choose another output directory (--out ANOTHER_DIR) to keep both" in done.stderr
     assert "hydra." not in done.stderr  # compare takes no Hydra override
     assert {path: path.read_bytes() for path in taken.rglob("*")} == before
+
+
+def test_play_groups_are_named_by_what_differs_the_ideal_arm_by_its_default(tmp_path):
+    """Play populations of three arms side by side: each group is named by the config keys
+    that differ, `robot.arm=ideal` where the identity leaves the arm out at its default."""
+    play = []
+    for name, robot, area in (
+        ("ideal", {"kind": "sim"}, [0.14, 0.1]),
+        ("katana", {"kind": "sim", "arm": "katana"}, [0.14, 0.1]),
+        ("so101", {"kind": "sim", "arm": "so101"}, [0.13, 0.06]),
+    ):
+        for seed in (0, 1):
+            run_dir = tmp_path / name / str(seed)
+            run_dir.mkdir(parents=True)
+            pd.DataFrame({"step": [0, 1], "state": [0, seed]}).to_parquet(
+                run_dir / "interactions.parquet"
+            )
+            config = {"seed": seed, "method": "curiosity", "robot": robot, "play_area": area}
+            play.append((run_dir, {"config": config}))
+    groups, _ = compare._play_groups(play)
+    assert [g.label for g in groups] == [
+        "robot curiosity [robot.arm=ideal play_area=[0.14,0.1]]",
+        "robot curiosity [robot.arm=katana play_area=[0.14,0.1]]",
+        "robot curiosity [robot.arm=so101 play_area=[0.13,0.06]]",
+    ]
+    assert [g.seeds.tolist() for g in groups] == [[0, 1]] * 3

@@ -155,7 +155,7 @@ SO101_WITHOUT_MUJOCO = textwrap.dedent(
         ]
         with initialize_config_dir(f"{root}/jaxcur/configs", version_base=None):
             job = app.parse(compose("play", overrides))
-        assert job.play.play_area == (0.09, 0.06), job.play.play_area
+        assert job.play.play_area == (0.08, 0.05), job.play.play_area
         section = recorded(job.robot)
         assert section["so101"]["port"] == fake.port and section["camera"]["warmup"] == 0
         rig = so101_rig(job.robot)

@@ -41,7 +41,6 @@ from jaxcur.robot.geometry import (
     BOARD_POSITIONS,
     FINGER,
     FINGER_X,
-    PLAY_AREA,
     to_base,
 )
 from jaxcur.robot.kinematics import katana, mjcf, so101
@@ -155,7 +154,11 @@ class KatanaMount:
     name: ClassVar[str] = "katana"
     base: BasePose = KATANA_BASE  # KNI's origin, table m
     pitch: float = 2.95  # theta of KNI's TPos: 11 degrees from straight down
-    play_area: tuple[float, float] = PLAY_AREA
+    # a block inside the workspace (`sim_rig.tidy`): the paper's play area less 15 mm a side
+    play_area: tuple[float, float] = (
+        KATANA_WORKSPACE.x[1] - BLOCK_SIZE,
+        KATANA_WORKSPACE.y[1] - BLOCK_SIZE,
+    )
     workspace: Workspace = KATANA_WORKSPACE
     park: Joints = (4.71, 2.0, 1.0, 4.7, 3.14)
     # wide open: leaning 11 degrees the pads come 2.3 mm nearer the block at its top edge
@@ -192,7 +195,10 @@ class SO101Mount:
     pan_axis: tuple[float, float] = (0.0, -0.16)  # where its pan axis stands, table m
     heading: float = math.pi / 2  # its base x axis (forward at zero pan) on the table
     riser: float = 0.10  # m, the box its base plate stands on
-    play_area: tuple[float, float] = (0.13, 0.06)
+    play_area: tuple[float, float] = (  # a block inside the workspace (`sim_rig.tidy`)
+        SO101_WORKSPACE.x[1] - BLOCK_SIZE,
+        SO101_WORKSPACE.y[1] - BLOCK_SIZE,
+    )
     workspace: Workspace = SO101_WORKSPACE
     park: Joints = (0.0, -1.6, 0.3, 0.5, -1.52)
     open_gap: float = BLOCK_SIZE + 2 * 0.0045  # 4.5 mm a side: the nudge, the stray, 0.5 mm

@@ -61,20 +61,37 @@ def sim_rig(robot: Mapping[str, Any], config: PlayConfig, calibration: str | Pat
     )
 
 
-def tidy(sim: Sim, play_area: tuple[float, float], margin: float = 0.05) -> list[dict]:
+def tidy(
+    sim: Sim,
+    play_area: tuple[float, float],
+    margin: float = 0.05,
+    build_margin: float = BLOCK_SIZE,
+) -> list[dict]:
     """The stand-in's teacher, on the world's side (the pipeline never calls into the truth):
     a block left leaning on an edge, thrown out of the play area, or out of the arm's reach
-    (outside its workspace's x, y: an articulated arm's is little larger than its play area)
     is laid flat on free floor nearby, as the paper's human teacher would ("moved blocks the
-    arm could not grasp", §IV-B). Returns the interventions."""
+    arm could not grasp", §IV-B). Returns the interventions.
+
+    Out of reach is a centre less than `build_margin` inside the workspace's x, y: a block
+    the arm can build on, whose top's placements (up to about half a block and a feature
+    shift beyond its centre) lie in the workspace too. An articulated arm's workspace is
+    little larger than its play area, and a tower left at its edge had most placements on it
+    vetoed (docs/results.md, "Does the robot play the engine's game?")."""
     ax, ay = play_area
     ws = sim.workspace
+    bx, by = (
+        (ws.x[0] + build_margin, ws.x[1] - build_margin),
+        (
+            ws.y[0] + build_margin,
+            ws.y[1] - build_margin,
+        ),
+    )
     events = []
     for colour in sim.colours:
         pose = sim.block_pose(colour)
         x, y, _ = pose.position
         out = abs(x) > ax + margin or abs(y) > ay + margin
-        unreached = not (ws.x[0] <= x <= ws.x[1] and ws.y[0] <= y <= ws.y[1])
+        unreached = not (bx[0] <= x <= bx[1] and by[0] <= y <= by[1])
         if pose.upright and not out and not unreached:
             continue
         fx, fy = _free_spot(

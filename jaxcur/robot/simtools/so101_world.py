@@ -20,11 +20,13 @@ through the bus, its frames through `opencv_camera.SnapshotCamera`.
 
 The world's side. The physics runs in wall-clock time (`MujocoServos`). Before each
 snapshot, while the gripper is open (nothing in hand), the simulated person at the rig lays
-a block left on an edge, or out of the play area by more than `stray` metres, flat on free
-floor nearby (`sim_rig.tidy`), as the paper's teacher did; these are in `interventions`,
-not in the run's log, as a person's are not. The play loop's own teacher calls (a stray
-top block, a jam) go as on any real rig: without a hand the loop stops and asks, or a jam
-falls through; in-process, `hand` is that person's hand for the loop's teacher.
+a block left on an edge, out of the play area by more than `stray` metres, or out of the
+workspace, flat on free floor nearby (`sim_rig.tidy`, with no `build_margin`: so101.yaml's
+play area comes within 1 cm of its workspace's edge), as the paper's teacher did. These
+are in `interventions`, not in the run's log, as a person's are not. The play loop's own
+teacher calls (a stray top block, a jam) go as on any real rig: without a hand the loop
+stops and asks, or a jam falls through; in-process, `hand` is that person's hand for the
+loop's teacher.
 
 Threads. MuJoCo's renderer works only on the thread whose GL context it made, so the
 scene is built and rendered on one worker thread of the world's own; the bus's serving
@@ -237,7 +239,9 @@ class SO101World:
     def _tidy_and_render(self) -> np.ndarray:
         with self.servos.held():
             if float(self.sim.joint_targets()[-1]) > BLOCK_SIZE:  # open: nothing in hand
-                self.interventions.extend(tidy(self.sim, self.play_area, margin=self.stray))
+                self.interventions.extend(
+                    tidy(self.sim, self.play_area, margin=self.stray, build_margin=0.0)
+                )
             return self._camera.snapshot()
 
     def _on_world(self, work: Callable[[], T]) -> T:

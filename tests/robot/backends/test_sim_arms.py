@@ -96,9 +96,11 @@ def stack(sim: Sim, x: float, y: float, colours) -> None:
 
 
 def clear(sim: Sim, keep=()) -> None:
-    """Moves the blocks not in `keep` to the play area's far corners."""
-    for i, colour in enumerate(c for c in sim.colours if c not in keep):
-        sim.set_block(colour, (-1) ** i * 0.12, 0.05, HALF)
+    """Moves the blocks not in `keep` along the play area's far edge, corner to corner."""
+    ax, ay = (a - 0.002 for a in sim.mount.play_area)
+    moved = [c for c in sim.colours if c not in keep]
+    for colour, x in zip(moved, np.linspace(-ax, ax, len(moved)), strict=True):
+        sim.set_block(colour, float(x), ay, HALF)
 
 
 # --- the config -------------------------------------------------------------------------------
@@ -397,14 +399,20 @@ def test_the_parked_arm_leaves_the_play_area_in_view(sim):
 
 def test_the_teacher_tidies_blocks_out_of_the_arms_reach(sim):
     """A block left on the floor outside the workspace but near the play area (which the
-    ideal arm, whose box is large, would still reach) is laid back inside it."""
+    ideal arm, whose box is large, would still reach), or inside it but within a block of
+    its edge (where placements on it would leave the box), is laid back in the play area;
+    the play area lies a block inside the box, so a block on it stays."""
     ws = sim.workspace
+    ax, ay = sim.mount.play_area
+    assert (ax, ay) == pytest.approx((ws.x[1] - BLOCK_SIZE, ws.y[1] - BLOCK_SIZE))
     clear(sim, keep=("red",))
-    sim.set_block("red", 0.0, ws.y[1] + 0.01, HALF)
-    events = tidy(sim, sim.mount.play_area)
-    assert [(e["block"], e["why"]) for e in events] == [("red", "out of the arm's reach")]
-    x, y, _ = sim.block_pose("red").position
-    assert ws.x[0] <= x <= ws.x[1] and ws.y[0] <= y <= ws.y[1]
+    assert tidy(sim, sim.mount.play_area) == []  # the corners of the play area are kept
+    for y in (ws.y[1] + 0.01, ws.y[1] - 0.01):
+        sim.set_block("red", 0.0, y, HALF)
+        events = tidy(sim, sim.mount.play_area)
+        assert [(e["block"], e["why"]) for e in events] == [("red", "out of the arm's reach")]
+        x, y, _ = sim.block_pose("red").position
+        assert abs(x) <= ax + 1e-9 and abs(y) <= ay + 1e-9
 
 
 # --- play -------------------------------------------------------------------------------------
