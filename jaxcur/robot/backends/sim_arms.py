@@ -23,7 +23,12 @@ Nothing here imports MuJoCo, so `rigs` reads the play areas without it.
   0.09 m above its base plate, and the loop carries blocks at the travel height
   (`MotorConfig.travel_height`, 0.12 m, above a 3-stack with a block in hand); on the riser
   every height from 0.01 to 0.12 m is reached over |x| <= 0.13, |y| <= 0.06 m, the widest
-  such play area found for a base outside it.
+  such area found for a base outside it.
+
+Each arm's play area lies a block (25 mm) inside its workspace box: a tower's top places up
+to about half a block and a feature shift beyond its centre, and a tower at the box's edge
+had most placements on it vetoed (docs/results.md, "Does the robot play the engine's
+game?"); the teacher (`sim_rig.tidy`) lays back a block left nearer the edge.
 """
 
 from __future__ import annotations
@@ -155,10 +160,7 @@ class KatanaMount:
     base: BasePose = KATANA_BASE  # KNI's origin, table m
     pitch: float = 2.95  # theta of KNI's TPos: 11 degrees from straight down
     # a block inside the workspace (`sim_rig.tidy`): the paper's play area less 15 mm a side
-    play_area: tuple[float, float] = (
-        KATANA_WORKSPACE.x[1] - BLOCK_SIZE,
-        KATANA_WORKSPACE.y[1] - BLOCK_SIZE,
-    )
+    play_area: tuple[float, float] = (0.125, 0.085)
     workspace: Workspace = KATANA_WORKSPACE
     park: Joints = (4.71, 2.0, 1.0, 4.7, 3.14)
     # wide open: leaning 11 degrees the pads come 2.3 mm nearer the block at its top edge
@@ -195,10 +197,7 @@ class SO101Mount:
     pan_axis: tuple[float, float] = (0.0, -0.16)  # where its pan axis stands, table m
     heading: float = math.pi / 2  # its base x axis (forward at zero pan) on the table
     riser: float = 0.10  # m, the box its base plate stands on
-    play_area: tuple[float, float] = (  # a block inside the workspace (`sim_rig.tidy`)
-        SO101_WORKSPACE.x[1] - BLOCK_SIZE,
-        SO101_WORKSPACE.y[1] - BLOCK_SIZE,
-    )
+    play_area: tuple[float, float] = (0.115, 0.045)  # a block inside the workspace (`tidy`)
     workspace: Workspace = SO101_WORKSPACE
     park: Joints = (0.0, -1.6, 0.3, 0.5, -1.52)
     open_gap: float = BLOCK_SIZE + 2 * 0.0045  # 4.5 mm a side: the nudge, the stray, 0.5 mm

@@ -22,15 +22,17 @@ from jaxcur.robot.seams import ArmError
 
 def so101_rig(robot: Mapping[str, Any], connect: bool = True) -> Rig:
     """A real SO-101 on its serial bus and an OpenCV camera, with a calibration from file.
-    `connect` false leaves the arm unconnected. The safety monitor keeps the room its
-    fingers need (`Rig.clearance`) as the stand-in's SO-101 models them
-    (`sim_arms.clearance`): open fingers wider than the ideal gripper's."""
+    `connect` false leaves the arm unconnected; connected, it is parked out of the camera's
+    view (where a stop mid-move left it, it hides blocks from a resumed run). The safety
+    monitor keeps the room its fingers need (`Rig.clearance`) as the stand-in's SO-101
+    models them (`sim_arms.clearance`): open fingers wider than the ideal gripper's."""
     calibration = table_calibration(robot)
     config = from_mapping(SO101Config, robot.get("so101"), "so101")
     arm = SO101Arm(config)  # reads the servos' calibration file: a ConfigError before opening
     camera = from_mapping(CameraConfig, robot.get("camera"), "robot.camera").open()
     if connect:
         arm.connect()
+        arm.move_out_of_view()  # a run's first look (a resumed one's too) sees the table clear
     colours = tuple(robot.get("colours") or COLOURS)
     return Rig(camera, arm, calibration, colours, clearance=clearance(MOUNTS["so101"]))
 
