@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 import time
 
 import mujoco
@@ -262,3 +263,36 @@ def test_the_physics_keeps_up_with_the_wall_clock(tmp_path):
     start = time.perf_counter()
     driver.step(1.0)
     assert time.perf_counter() - start < 0.5
+
+
+def test_a_descent_through_the_bus_keeps_the_fingers_on_its_line(tmp_path):
+    """The waypoints' synchronised speeds (each joint's Goal_Velocity in proportion to its
+    turn) keep the grasp site within 3 mm of the vertical line of a 2 cm-waypoint descent,
+    sampled as it goes (2.1 mm measured at most; 8-26 mm with one speed for all joints)."""
+    rig = Physical(tmp_path)
+    stop = threading.Event()
+    try:
+        rig.arm.connect()
+        for x, y, yaw in ((0.0, 0.0, 1.57), (-0.07, 0.04, 0.0), (0.07, -0.04, 0.7)):
+            rig.arm.reach(x, y, 0.08, yaw)
+            samples: list[np.ndarray] = []
+            stop.clear()
+
+            def sample(samples: list[np.ndarray] = samples) -> None:
+                while not stop.is_set():
+                    with rig.servos.held():
+                        samples.append(rig.driver.grasp_site())
+                    time.sleep(0.002)
+
+            thread = threading.Thread(target=sample)
+            thread.start()
+            rig.arm.move_down(BLOCK_SIZE / 2)
+            stop.set()
+            thread.join()
+            site = np.array(samples)
+            assert len(site) > 20
+            assert np.hypot(site[:, 0] - x, site[:, 1] - y).max() < 0.003
+            rig.arm.move_up(0.08)
+    finally:
+        stop.set()
+        rig.close()
