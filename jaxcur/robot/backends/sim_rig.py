@@ -61,6 +61,9 @@ def sim_rig(robot: Mapping[str, Any], config: PlayConfig, calibration: str | Pat
     )
 
 
+REACH_SLACK = 1e-6  # m: a block on the play area's edge, a block inside the box, is in reach
+
+
 def tidy(
     sim: Sim,
     play_area: tuple[float, float],
@@ -79,13 +82,8 @@ def tidy(
     vetoed (docs/results.md, "Does the robot play the engine's game?")."""
     ax, ay = play_area
     ws = sim.workspace
-    bx, by = (
-        (ws.x[0] + build_margin, ws.x[1] - build_margin),
-        (
-            ws.y[0] + build_margin,
-            ws.y[1] - build_margin,
-        ),
-    )
+    inset = build_margin - REACH_SLACK
+    bx, by = (ws.x[0] + inset, ws.x[1] - inset), (ws.y[0] + inset, ws.y[1] - inset)
     events = []
     for colour in sim.colours:
         pose = sim.block_pose(colour)

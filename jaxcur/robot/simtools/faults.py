@@ -4,8 +4,9 @@ Each interaction, with probability `rate`, one fault of the configured kinds is 
 
 - `grasp_slip`: the next grasp closes on nothing (`slip_next`: the ideal arm welds nothing,
   an articulated arm's fingers close through the block);
-- `block_knocked`: a random top block is knocked 3–5 cm aside onto the floor, as a careless
-  elbow would, before the interaction's first snapshot;
+- `block_knocked`: a random top block is knocked 3–5 cm aside onto the floor (held to the
+  play area, and at least `KNOCK_MIN` from where it stood), as a careless elbow would,
+  before the interaction's first snapshot;
 - `perception_miss`: perception loses one random block in the next frame;
 - `camera_fail`: the next snapshot raises `CameraError` (`SimCamera.fail_next`).
 
@@ -29,6 +30,9 @@ if TYPE_CHECKING:  # the config is read on every rig; the injector runs on the s
     from jaxcur.robot.backends.sim_articulated import ArticulatedSimArm
 
 FAULT_KINDS = ("grasp_slip", "block_knocked", "perception_miss", "camera_fail")
+
+
+KNOCK_MIN = 0.02  # m a knocked block moves at least, after the play area's edge holds it
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,10 +102,11 @@ class FaultInjector:
         ax, ay = self.play_area
         for _ in range(50):
             angle = rng.uniform(0, 2 * math.pi)
-            distance = rng.uniform(0.03, 0.05)
+            distance = rng.uniform(0.03, 0.05)  # then held to the play area
             x = float(np.clip(position[0] + distance * math.cos(angle), -ax, ax))
             y = float(np.clip(position[1] + distance * math.sin(angle), -ay, ay))
-            if self._clear(colour, x, y):
+            moved = math.hypot(x - position[0], y - position[1])  # the edge may clip it
+            if moved >= KNOCK_MIN and self._clear(colour, x, y):
                 break
         else:
             return {"kind": "block_knocked", "block": colour, "skipped": True}
