@@ -261,6 +261,22 @@ def test_katana_without_a_calibration_is_a_config_error(tmp_path):
     assert done.returncode == 2 and "robot.calibration" in done.stderr
 
 
+def jamming(check_pick, jammed: set[str]):
+    """The safety monitor's `check_pick` with the picks of the blocks in `jammed` (a set
+    the caller may shrink) vetoed for clearance."""
+
+    def jam(world, colour):
+        verdict = check_pick(world, colour)
+        if colour not in jammed:
+            return verdict
+        veto = {"kind": "veto_clearance", "move": "pick", "block": colour}
+        return dataclasses.replace(
+            verdict, allowed=False, interventions=(*verdict.interventions, veto)
+        )
+
+    return jam
+
+
 def test_a_jammed_choice_has_the_teacher_free_a_block_for_it(tmp_path):
     """The agent's own pair has a placement but every block it could pick is vetoed: the
     choice falls through to the next pair, and the teacher frees one jammed block so the
@@ -277,16 +293,8 @@ def test_a_jammed_choice_has_the_teacher_free_a_block_for_it(tmp_path):
     first = chosen(model, []).choice
     base = first.target.below  # the block the agent's pair goes on, picking any other one
     jammed = set(model.tops()) - {base}
-    check_pick, teacher = player.safety.check_pick, player.teacher.hand
-
-    def jam(world, colour):  # the monitor, with the jammed blocks' picks vetoed
-        verdict = check_pick(world, colour)
-        if colour not in jammed:
-            return verdict
-        veto = {"kind": "veto_clearance", "move": "pick", "block": colour}
-        return dataclasses.replace(
-            verdict, allowed=False, interventions=(*verdict.interventions, veto)
-        )
+    teacher = player.teacher.hand
+    jam = jamming(player.safety.check_pick, jammed)
 
     def freeing_teacher(colour, x, y):
         jammed.discard(colour)
@@ -316,17 +324,9 @@ def test_the_teacher_frees_blocks_one_by_one_until_a_placement_passes(tmp_path):
     player = started(config, tmp_path)
     rig = player.rig
     jammed = set(player.model.tops())
-    check_pick, hand = player.safety.check_pick, player.teacher.hand
+    hand = player.teacher.hand
+    jam = jamming(player.safety.check_pick, jammed)
     moves = []
-
-    def jam(world, colour):
-        verdict = check_pick(world, colour)
-        if colour not in jammed:
-            return verdict
-        veto = {"kind": "veto_clearance", "move": "pick", "block": colour}
-        return dataclasses.replace(
-            verdict, allowed=False, interventions=(*verdict.interventions, veto)
-        )
 
     def slow_teacher(colour, x, y):  # its first move frees nothing
         moves.append(colour)

@@ -84,6 +84,11 @@ def _to_rgb(frame: np.ndarray, size: tuple[int, int], source: object) -> np.ndar
     return np.ascontiguousarray(rgb)
 
 
+def _check_warmup(warmup: int) -> None:
+    if isinstance(warmup, bool) or not isinstance(warmup, int) or warmup < 0:
+        raise ValueError(f"warmup={warmup!r}: expected an integer >= 0")
+
+
 def _check_size(size: tuple[int, int]) -> tuple[int, int]:
     if len(size) != 2 or not all(
         isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in size
@@ -107,8 +112,7 @@ class OpenCVCamera:
         warmup: int = 0,
     ) -> None:
         self.size = _check_size(size)
-        if isinstance(warmup, bool) or not isinstance(warmup, int) or warmup < 0:
-            raise ValueError(f"warmup={warmup!r}: expected an integer >= 0")
+        _check_warmup(warmup)
         if isinstance(source, bool) or not isinstance(source, (int, str, os.PathLike)):
             raise ValueError(f"source={source!r}: expected a device index or a file path")
         self.source: int | str = source if isinstance(source, int) else os.fspath(source)
@@ -169,8 +173,7 @@ class SnapshotCamera:
         if not is_url(url):
             raise ValueError(f"url={url!r}: expected an http:// or https:// URL")
         self.size = _check_size(size)
-        if isinstance(warmup, bool) or not isinstance(warmup, int) or warmup < 0:
-            raise ValueError(f"warmup={warmup!r}: expected an integer >= 0")
+        _check_warmup(warmup)
         if not timeout > 0:
             raise ValueError(f"timeout={timeout!r}: expected seconds > 0")
         self.source, self.timeout = url, float(timeout)
