@@ -12,14 +12,13 @@ host compute of an interaction, and the teacher's and the world's interventions.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import tempfile
 import time
 from pathlib import Path
 
 from jaxcur.robot.log import read_log
 from jaxcur.robot.play import PlayConfig, PlayStoppedError
-from jaxcur.robot.rigs import make_rig, recorded
+from jaxcur.robot.rigs import recorded
 from jaxcur.robot.rundir import open_player
 from jaxcur.robot.simtools.so101_world import PLAY_AREA, SO101World
 
@@ -30,11 +29,10 @@ def play_seed(seed: int, interactions: int, root: Path) -> str:
         robot = world.robot()
         config = PlayConfig(interactions=interactions, seed=seed, play_area=PLAY_AREA)
 
-        def rig(calibration: Path):  # the real rig, the world's person as its teacher
-            return dataclasses.replace(make_rig(robot, config, calibration), teacher=world.hand)
-
         run_dir = root / f"run{seed}"
-        player = open_player(run_dir, config, recorded(robot), False, rig)
+        player = open_player(
+            run_dir, config, recorded(robot), False, lambda c: world.rig(config, c)
+        )
         assert player is not None and player.writer is not None  # a fresh run, started
         writer = player.writer
         start = time.perf_counter()

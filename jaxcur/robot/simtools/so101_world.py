@@ -37,6 +37,7 @@ mid-step.
 from __future__ import annotations
 
 import concurrent.futures
+import dataclasses
 import http.server
 import math
 import threading
@@ -61,6 +62,8 @@ from jaxcur.robot.backends.sim_rig import tidy
 from jaxcur.robot.backends.so101 import BASE, WORKSPACE, SO101Config
 from jaxcur.robot.geometry import BLOCK_SIZE, BasePose
 from jaxcur.robot.kinematics import so101
+from jaxcur.robot.play import PlayConfig, Rig
+from jaxcur.robot.rigs import make_rig
 from jaxcur.robot.seams import Workspace
 from jaxcur.robot.simtools.fake_feetech import FakeFeetechBus
 from jaxcur.robot.simtools.mujoco_servos import MujocoServos
@@ -223,11 +226,17 @@ class SO101World:
         (while the gripper is open)."""
         return self._on_world(self._tidy_and_render)
 
+    def rig(self, config: PlayConfig, calibration: str | Path) -> Rig:
+        """The real rig on this world (`rigs.make_rig` of `robot()`: the SO-101 backend on
+        the bus, its camera at the URL), the person at the rig its teacher (`hand`):
+        `make_rig` for `rundir.open_player`, in-process."""
+        return dataclasses.replace(make_rig(self.robot(), config, calibration), teacher=self.hand)
+
     def hand(self, colour: str, x: float, y: float) -> None:
         """The person at the rig as the play loop's teacher (`Rig.teacher`, a
         `teacher.Hand`): puts block `colour` flat on the floor at (x, y) and lets it
-        settle. The real rig has no hand (the loop stops and asks); give it this one
-        in-process (`dataclasses.replace(rig, teacher=world.hand)`)."""
+        settle. The real rig has no hand (the loop stops and asks); `rig` gives it this
+        one in-process."""
 
         def put() -> None:
             with self.servos.held():

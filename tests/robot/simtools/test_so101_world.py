@@ -6,7 +6,6 @@ loop as jaxcur-play plays it, unchanged; each bus failure mid-play stops it clea
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import threading
 import time
@@ -30,7 +29,7 @@ from jaxcur.robot.kinematics import so101
 from jaxcur.robot.log import read_log
 from jaxcur.robot.pipeline.calibration import Calibration
 from jaxcur.robot.play import PlayConfig
-from jaxcur.robot.rigs import make_rig, recorded
+from jaxcur.robot.rigs import recorded
 from jaxcur.robot.rundir import open_player
 from jaxcur.robot.seams import CameraError
 from jaxcur.robot.simtools.so101_world import (
@@ -168,11 +167,10 @@ def test_the_so101_backend_plays_20_interactions_through_the_fake_bus(tmp_path):
         robot = world.robot()
         config = PlayConfig(interactions=20, seed=0, play_area=PLAY_AREA)
 
-        def rig(calibration):
-            return dataclasses.replace(make_rig(robot, config, calibration), teacher=world.hand)
-
         run_dir = tmp_path / "run"
-        player = open_player(run_dir, config, recorded(robot), False, rig)
+        player = open_player(
+            run_dir, config, recorded(robot), False, lambda c: world.rig(config, c)
+        )
         try:
             player.run()
             player.writer.finish(interactions_done=20)
